@@ -1,0 +1,105 @@
+"""Constraint terms: each fills rows of G, h in G Δq ≥ h (Eq. 2, 3), or joint-space bounds lb ≤ Δq ≤ ub."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hisar.control.context import ControlContext
+from hisar.geometry import N_JOINTS, PASSIVE_JOINTS
+
+Rows = tuple[NDArray[np.float64], NDArray[np.float64]]
+
+FULCRUM_EPSILON = 1e-7  # m: ε_f = 0.0001 mm (Section 3.2)
+
+
+class Constraint(Protocol):
+    def constraint_rows(self, ctx: ControlContext) -> Rows:
+        """(G, h) with G Δq ≥ h."""
+        ...
+
+
+class Bound(Protocol):
+    def bounds(self, ctx: ControlContext) -> Rows:
+        """(lb, ub): a joint-space constraint with ʲJ = I, given to the solver as box bounds."""
+        ...
+
+
+@dataclass(frozen=True)
+class FulcrumConstraint:
+    """Eq. (6): ‖(ᶠJ Δq) · [1, 1, 0, 0, 0, 0]ᵀ‖ ≤ ε_f on the x, y translation of {f}.
+
+    The 2-norm bound is a cone; we impose the inscribed square |Δx|, |Δy| ≤ ε_f/√2, which implies it
+    and keeps the problem a QP. z is free so that the scope can slide in and out through the port.
+    """
+
+    epsilon: float = FULCRUM_EPSILON
+
+    def constraint_rows(self, ctx: ControlContext) -> Rows:
+        s = 1.0 / ctx.length_scale
+        J_xy = s * ctx.jacobian("f")[:2]
+        bound = s * self.epsilon / np.sqrt(2.0)
+        return np.vstack([J_xy, -J_xy]), np.full(4, -bound)
+
+
+@dataclass(frozen=True)
+class InsertionLimits:
+    """λ_min ≤ λ̂ + ᶠJ_z Δq ≤ λ_max: the scope neither leaves the patient nor pushes its clamp into the port.
+
+    ᶠJ_z Δq is the instrument's sliding out of the patient at the fulcrum, which lengthens λ by as
+    much. Like the joint limits, a λ̂ found outside the range is brought back gently.
+    """
+
+    recovery: float = 2e-6  # m per cycle
+
+    def constraint_rows(self, ctx: ControlContext) -> Rows:
+        s = 1.0 / ctx.length_scale
+        lo, hi = ctx.geometry.lambda_range
+        J_z = s * ctx.jacobian("f")[2]
+        lower, upper = _recovering_bounds(lo - ctx.lambda_hat, hi - ctx.lambda_hat, self.recovery)
+        return np.vstack([J_z, -J_z]), s * np.array([lower, -upper])
+
+
+# The passive angles are predicted by a linearisation; keeping the prediction this far inside the
+# wrist's stops means the true angles, a second-order error away, never reach them.
+PASSIVE_LIMIT_MARGIN = float(np.deg2rad(1.0))  # rad
+
+
+def _recovering_bounds(lower: ArrayLike, upper: ArrayLike, recovery: float) -> Rows:
+    """Bounds on a displacement from (target range − current value).
+
+    Inside the range they are the range. Outside it (second-order prediction error creeps a value
+    past a limit that the linear model holds exactly), they ask for a step of at most ``recovery``
+    back towards it rather than one large jump, and never allow going further out.
+    """
+    return np.minimum(lower, recovery), np.maximum(upper, -recovery)
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """q_min − q ≤ Δq ≤ q_max − q (Appendix I, frame {j}), the passive joints with a margin.
+
+    A joint found outside its range (a passive angle the linearisation let creep past its margin) is
+    brought back by at most ``recovery`` per cycle.
+    """
+
+    passive_margin: float = PASSIVE_LIMIT_MARGIN
+    recovery: float = 1e-5  # rad per cycle
+
+    def bounds(self, ctx: ControlContext) -> Rows:
+        g, q = ctx.geometry, ctx.q
+        margin = np.zeros(N_JOINTS)
+        margin[list(PASSIVE_JOINTS)] = self.passive_margin
+        return _recovering_bounds(g.q_min + margin - q, g.q_max - margin - q, self.recovery)
+
+
+@dataclass(frozen=True)
+class VelocityLimits:
+    """|Δq| ≤ q̇_max · dt: joint velocity limits for one control period."""
+
+    def bounds(self, ctx: ControlContext) -> Rows:
+        step = ctx.geometry.v_max * ctx.dt
+        return -step, step

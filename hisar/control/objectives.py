@@ -1,0 +1,111 @@
+"""Objective terms: each fills rows of E, f in ‖E Δq − f‖ (Eq. 1, Eq. 4)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hisar.control.context import ControlContext
+from hisar.geometry import N_JOINTS
+
+Rows = tuple[NDArray[np.float64], NDArray[np.float64]]
+
+
+class Objective(Protocol):
+    def objective_rows(self, ctx: ControlContext) -> Rows:
+        """(E, f), already weighted: the term contributes ‖E Δq − f‖²."""
+        ...
+
+
+def _vector6(name: str, value: ArrayLike) -> NDArray[np.float64]:
+    v = np.array(value, dtype=float)
+    if v.shape != (6,):
+        raise ValueError(f"{name} must be a 6-vector (vx, vy, vz, ωx, ωy, ωz), got shape {v.shape}")
+    return v
+
+
+@dataclass(frozen=True)
+class TaskFrameObjective:
+    """‖W_f (ᶠJ Δq − Δᶠx_d)‖ for one task frame, with diagonal weights (Eq. 1).
+
+    ``delta_x_d`` is the desired displacement of the frame this cycle, expressed in the frame itself
+    (m, rad). Position rows are measured in units of ``ctx.length_scale`` (see PAPER_LENGTH_UNIT).
+    """
+
+    frame: str  # "r", "c", "g" or "f"
+    weights: NDArray[np.float64]  # the diagonal of W_f, e.g. [H, H, H, L, L, H]
+    delta_x_d: NDArray[np.float64] = field(default_factory=lambda: np.zeros(6))
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "weights", _vector6("weights", self.weights))
+        object.__setattr__(self, "delta_x_d", _vector6("delta_x_d", self.delta_x_d))
+
+    def objective_rows(self, ctx: ControlContext) -> Rows:
+        ws = self.weights * ctx.task_scale()
+        return ws[:, None] * ctx.jacobian(self.frame), ws * self.delta_x_d
+
+
+@dataclass(frozen=True)
+class JointMotionObjective:
+    """‖W_j (Δq − Δq_d)‖: the joint-space frame with ʲJ = I (Section 2); Δq_d = 0 is minimum motion."""
+
+    weights: NDArray[np.float64]
+    delta_q_d: NDArray[np.float64] = field(default_factory=lambda: np.zeros(N_JOINTS))
+
+    def __post_init__(self) -> None:
+        w = np.broadcast_to(np.asarray(self.weights, dtype=float), (N_JOINTS,)).copy()
+        object.__setattr__(self, "weights", w)
+
+    def objective_rows(self, ctx: ControlContext) -> Rows:
+        return np.diag(self.weights), self.weights * self.delta_q_d
+
+
+@dataclass(frozen=True)
+class JointSmoothnessObjective:
+    """‖W_s (Δq − Δq_prev)‖: the joint-space frame with Δq_d = last cycle's motion.
+
+    Not in Appendix I, whose tasks were stepped at a few hertz. At a kilohertz the velocity bound
+    lets a cycle spend full joint speed in the cheap L-weighted directions for a sliver of progress
+    on an H-weighted row that the arm cannot follow (at a joint or insertion limit, near a
+    singularity), and the next cycle's linearisation takes it back: the arm chatters. Penalising the
+    change of Δq removes that two-cycle, and costs nothing in steady motion.
+    """
+
+    weight: float
+
+    def objective_rows(self, ctx: ControlContext) -> Rows:
+        return self.weight * np.eye(N_JOINTS), self.weight * ctx.previous_dq
+
+
+@dataclass(frozen=True)
+class HorizonObjective:
+    """Keep the image upright with the camera rotation θ7 (why θ7 is motorised, Section 3.1).
+
+    The horizon angle φ = atan2(x_c·z_b, −y_c·z_b) is zero when the image's x axis is level and its
+    y axis (image down) points down. One row asks the camera's rotation to undo φ this cycle, at most
+    θ7's speed limit. Looking straight up or down the horizon is undefined and the term is silent.
+    """
+
+    weight: float
+
+    def horizon_angle(self, ctx: ControlContext) -> float:
+        R = ctx.kinematics.poses["c"][:3, :3]
+        return float(np.arctan2(R[2, 0], -R[2, 1]))
+
+    def objective_rows(self, ctx: ControlContext) -> Rows:
+        R = ctx.kinematics.poses["c"][:3, :3]
+        x, y = R[:, 0], R[:, 1]
+        z_b = np.array([0.0, 0.0, 1.0])
+        A, B = x @ z_b, -(y @ z_b)
+        norm2 = A * A + B * B
+        if norm2 < 1e-6:
+            return np.zeros((0, N_JOINTS)), np.zeros(0)
+        # dφ/dt = ω_b · (B (x × z_b) + A (y × z_b)) / (A² + B²); expressed in {c} for ᶜJ's ω rows.
+        gradient = R.T @ ((B * np.cross(x, z_b) + A * np.cross(y, z_b)) / norm2)
+        phi = np.arctan2(A, B)
+        step_limit = ctx.geometry.v_max[6] * ctx.dt
+        E = self.weight * (gradient @ ctx.jacobian("c")[3:])
+        return E[None, :], np.array([-self.weight * np.clip(phi, -step_limit, step_limit)])

@@ -1,0 +1,1 @@
+"""Headless experiments that reproduce the paper's results."""

@@ -1,0 +1,259 @@
+"""Figure 4 of the paper: the four view tasks on the 30° scope, commanded vs actual gaze motion.
+
+Each task runs ``steps`` iterations; the caption's increment is applied for the first half and its
+negative for the second, so every trajectory goes out and comes back. The commanded trajectory (thin
+lines) is the composition of those increments; the actual one (thick) is the gaze frame's displacement
+from its initial pose, both in the initial gaze frame. By default each step asks the controller for
+exactly the caption's increment, in the current gaze frame (camera frame for zoom), as the paper does;
+``--closed-loop`` instead asks for the displacement from the actual gaze frame to the next commanded
+pose, as a teleoperation loop tracking an integrated joystick target does.
+
+Outputs ``DIR/<task>.csv``, ``DIR/fig4.png``, and a table of RMS and final errors per DOF.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hisar.geometry import Geometry
+from hisar.simulation import Simulation
+from hisar.tasks import Mode, build_task
+from hisar.transforms import make_pose, pose_displacement, rotation_from_vector
+
+MM, RAD = 1e-3, 1.0
+# The caption's Δx_d per step (SI): gaze frame, or camera frame for zoom-gaze.
+CAPTION_INCREMENTS: dict[Mode, NDArray[np.float64]] = {
+    Mode.TRANSLATE_GAZE: np.array([MM, MM, 0, 0, 0, 0]),
+    Mode.ZOOM_GAZE: np.array([0, 0, MM, 0, 0, 0]),
+    Mode.ROTATE_VIEW: np.array([0, 0, 0, 0, 0, 0.01 * RAD]),
+    Mode.PIVOT_GAZE: np.array([0, 0, 0, 0.01 * RAD, 0.01 * RAD, 0]),
+}
+DOF = ("x", "y", "z", "rx", "ry", "rz")
+COLUMNS = (
+    ["step"]
+    + [f"des_{d}" for d in DOF]
+    + [f"act_{d}" for d in DOF]
+    + ["fulcrum_x", "fulcrum_y", "fulcrum_z", "port_distance", "lambda_est", "lambda_true", "qp_status"]
+)
+DEFAULT_STEPS = 40
+DEFAULT_DT = 0.05  # s per iteration: the joint velocity limits allow the caption's increments
+
+
+@dataclass
+class TaskRun:
+    """One task's trajectory, row per step (row 0 is the start)."""
+
+    mode: Mode
+    des: list[NDArray[np.float64]] = field(default_factory=list)
+    act: list[NDArray[np.float64]] = field(default_factory=list)
+    fulcrum: list[NDArray[np.float64]] = field(default_factory=list)
+    port_distance: list[float] = field(default_factory=list)
+    lambda_est: list[float] = field(default_factory=list)
+    lambda_true: list[float] = field(default_factory=list)
+    qp_status: list[str] = field(default_factory=list)
+
+    def arrays(self) -> dict[str, NDArray[np.float64]]:
+        return {
+            "des": np.array(self.des),
+            "act": np.array(self.act),
+            "fulcrum": np.array(self.fulcrum),
+            "port_distance": np.array(self.port_distance),
+        }
+
+
+def _gaze_to_camera(delta_g: NDArray[np.float64], geometry: Geometry) -> NDArray[np.float64]:
+    """A gaze-frame displacement of the gaze frame, as the camera frame's (rigidly attached) displacement."""
+    R = geometry.c_T_g[:3, :3]
+    p = geometry.c_T_g[:3, 3]
+    w_c = R @ delta_g[3:]
+    return np.concatenate([R @ delta_g[:3] - np.cross(w_c, p), w_c])
+
+
+def run_task(mode: Mode, steps: int, dt: float, lambda_error: float, open_loop: bool, solver: str) -> TaskRun:
+    sim = Simulation(dt=dt, lambda_error=lambda_error, solver=solver)
+    geometry = sim.geometry
+    increment = CAPTION_INCREMENTS[mode]
+    # The commanded motion of the gaze frame (zoom's is the camera's, reversed: Appendix I).
+    gaze_increment = -increment if mode is Mode.ZOOM_GAZE else increment
+    run = TaskRun(mode)
+    kin = sim.kinematics()
+    g0 = kin.poses["g"]
+    T_des = g0.copy()
+    fulcrum = np.zeros(3)
+
+    def record(status: str) -> None:
+        pose = sim.kinematics().poses["g"]
+        run.des.append(pose_displacement(g0, T_des))
+        run.act.append(pose_displacement(g0, pose))
+        run.fulcrum.append(fulcrum.copy())
+        run.port_distance.append(sim.plant.port_distance())
+        run.lambda_est.append(sim.estimator.lambda_hat)
+        run.lambda_true.append(sim.plant.lambda_true)
+        run.qp_status.append(status)
+
+    record("ok")
+    for k in range(steps):
+        sign = 1.0 if k < steps // 2 else -1.0
+        step_g = sign * gaze_increment
+        T_des = T_des @ make_pose(rotation_from_vector(step_g[3:]), step_g[:3])
+        if open_loop:
+            command = sign * increment
+        else:
+            wanted_g = pose_displacement(sim.kinematics().poses["g"], T_des)
+            command = _gaze_to_camera(wanted_g, geometry) if mode is Mode.ZOOM_GAZE else wanted_g
+        report = sim.step(build_task(mode, command))
+        # Fig. 4's dashed lines: the instrument's point at the fulcrum, each step in that step's {f}.
+        before = report.kinematics.fulcrum_pose(report.context.lambda_hat)
+        after_r = report.kinematics_after.poses["r"]
+        moved = after_r[:3, 3] - report.context.lambda_hat * after_r[:3, 2] - before[:3, 3]
+        fulcrum += before[:3, :3].T @ moved
+        record(report.qp.status if report.plant.status == "ok" else f"plant_{report.plant.status}")
+    return run
+
+
+def write_csv(run: TaskRun, path: Path) -> None:
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(COLUMNS)
+        for k in range(len(run.des)):
+            values = [
+                *run.des[k],
+                *run.act[k],
+                *run.fulcrum[k],
+                run.port_distance[k],
+                run.lambda_est[k],
+                run.lambda_true[k],
+            ]
+            writer.writerow([k, *(repr(float(v)) for v in values), run.qp_status[k]])
+
+
+def read_csv(path: Path) -> dict[str, NDArray]:
+    """The CSV as columns: floats, and ``qp_status`` as strings."""
+    with path.open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    out: dict[str, NDArray] = {}
+    for name in COLUMNS:
+        values = [row[name] for row in rows]
+        out[name] = np.array(values) if name == "qp_status" else np.array(values, dtype=float)
+    return out
+
+
+def errors_from_columns(cols: dict[str, NDArray]) -> NDArray[np.float64]:
+    """act − des per row and DOF (m, rad)."""
+    return np.column_stack([cols[f"act_{d}"] - cols[f"des_{d}"] for d in DOF])
+
+
+def plot(runs: Sequence[TaskRun], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colors = ("tab:red", "tab:green", "tab:blue")
+    fig, axes = plt.subplots(2, len(runs), figsize=(4.2 * len(runs), 6.4), sharex=True, squeeze=False)
+    for col, run in enumerate(runs):
+        data = run.arrays()
+        steps = np.arange(len(data["des"]))
+        top, bottom = axes[0, col], axes[1, col]
+        for i in range(3):
+            top.plot(steps, data["des"][:, i] / MM, color=colors[i], lw=0.9, alpha=0.9)
+            top.plot(steps, data["act"][:, i] / MM, color=colors[i], lw=2.6, alpha=0.55)
+            top.plot(steps, data["fulcrum"][:, i] / MM, color=colors[i], lw=1.2, ls="--")
+            bottom.plot(steps, data["des"][:, 3 + i], color=colors[i], lw=0.9, alpha=0.9)
+            bottom.plot(steps, data["act"][:, 3 + i], color=colors[i], lw=2.6, alpha=0.55)
+        inc = CAPTION_INCREMENTS[run.mode]
+        shown = [f"±{v / MM:g}" if i < 3 and v else (f"±{v:g}" if v else "0") for i, v in enumerate(inc)]
+        top.set_title(f"{run.mode.value}\nΔx_d = [{', '.join(shown)}]", fontsize=10)
+        top.set_ylabel("translation (mm)")
+        bottom.set_ylabel("rotation (rad)")
+        bottom.set_xlabel("step")
+        for ax, min_span in ((top, 2.0), (bottom, 0.05)):
+            ax.grid(alpha=0.3)
+            ax.axhline(0, color="k", lw=0.5)
+            lo, hi = ax.get_ylim()  # rounding-level motion should look flat, not fill the panel
+            if hi - lo < min_span:
+                mid = (hi + lo) / 2
+                ax.set_ylim(mid - min_span / 2, mid + min_span / 2)
+    from matplotlib.lines import Line2D
+
+    styles = [
+        Line2D([], [], color="gray", lw=0.9, label="commanded"),
+        Line2D([], [], color="gray", lw=2.6, alpha=0.55, label="actual"),
+        Line2D([], [], color="gray", lw=1.2, ls="--", label="fulcrum"),
+    ] + [Line2D([], [], color=c, lw=2, label=f"{a} / r{a}") for c, a in zip(colors, "xyz", strict=True)]
+    fig.legend(handles=styles, loc="lower center", ncol=6, fontsize=9, frameon=False)
+    fig.suptitle("HISAR view tasks (Fig. 4): commanded thin, actual thick, fulcrum dashed", fontsize=12)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def error_table(columns: dict[str, dict[str, NDArray]]) -> str:
+    """RMS and final act − des per DOF per task: mm for translation, mrad for rotation."""
+    scale = np.array([1e3, 1e3, 1e3, 1e3, 1e3, 1e3])
+    header = f"{'task':<15}{'':>7}" + "".join(f"{d + (' mm' if i < 3 else ' mrad'):>11}" for i, d in enumerate(DOF))
+    lines = [header, "-" * len(header)]
+    for name, cols in columns.items():
+        e = errors_from_columns(cols)
+        rms = np.sqrt(np.mean(e**2, axis=0)) * scale
+        final = e[-1] * scale
+        lines.append(f"{name:<15}{'rms':>7}" + "".join(f"{v:11.4f}" for v in rms))
+        lines.append(f"{'':<15}{'final':>7}" + "".join(f"{v:11.4f}" for v in final))
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from hisar.experiments.section4 import check_section4, gaze_equivalent_error
+
+    parser = argparse.ArgumentParser(
+        prog="hisar-fig4", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--out", type=Path, required=True, help="directory for the CSVs and fig4.png")
+    parser.add_argument(
+        "--steps", type=int, default=DEFAULT_STEPS, help=f"iterations per task (default {DEFAULT_STEPS})"
+    )
+    parser.add_argument("--dt", type=float, default=DEFAULT_DT, help=f"seconds per iteration (default {DEFAULT_DT})")
+    parser.add_argument(
+        "--lambda-error", type=float, default=0.0, help="start the fulcrum estimate off by this much (m)"
+    )
+    parser.add_argument(
+        "--open-loop", action="store_true", help="feed the caption's raw increments instead of tracking the trajectory"
+    )
+    parser.add_argument("--solver", default="piqp", help="qpsolvers backend (default piqp)")
+    args = parser.parse_args(argv)
+    if args.steps < 2:
+        parser.error("--steps must be at least 2")
+    if not args.dt > 0:
+        parser.error("--dt must be positive")
+    args.out.mkdir(parents=True, exist_ok=True)
+    runs = [run_task(mode, args.steps, args.dt, args.lambda_error, args.open_loop, args.solver) for mode in Mode]
+    columns = {}
+    for run in runs:
+        path = args.out / f"{run.mode.value}.csv"
+        write_csv(run, path)
+        columns[run.mode.value] = read_csv(path)
+    plot(runs, args.out / "fig4.png")
+    print(error_table(columns))
+    print()
+    scores = gaze_equivalent_error(columns)
+    print(
+        "relative tracking error (rotations as arcs at the gaze distance): "
+        + ", ".join(f"{k} {v:.3f}" for k, v in scores.items())
+    )
+    checks = check_section4(columns)
+    for check in checks:
+        print(f"[{'PASS' if check.passed else 'FAIL'}] {check.statement}: {check.evidence}")
+    print(f"wrote {', '.join(f'{m.value}.csv' for m in Mode)} and fig4.png to {args.out}")
+    return 0 if all(c.passed for c in checks) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

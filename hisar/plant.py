@@ -1,0 +1,193 @@
+"""The simulated HISAR: active joints that follow commands, and a passive wrist that complies with the port.
+
+The wrist and the instrument form an inverted pendulum about the port of entry (Section 3.1): given
+the active joints θ1..θ3, the passive angles θ4, θ5 take whatever values make the instrument axis
+pass through the true port. Only this module knows where the port is; the controller must estimate
+it (Section 3.2). The passive solution is closed-form, so it is exact to rounding and never
+iterates; what can fail is reported, never hidden:
+
+* ``no_passive_solution``: no wrist angles put the axis through the port (the port is out of reach
+  of the holder's geometry, or the wrist is on the wrong side of it);
+* ``passive_limit``: the solution exists but a passive angle would leave its limits;
+* ``scope_out_of_port``: the port would no longer lie on the shaft (the lens would come out of the
+  patient, or the clamp would go into the port).
+
+A step that fails leaves the state untouched (the port, not the wrist, would give).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hisar.geometry import ACTIVE_JOINTS, PASSIVE_JOINTS
+from hisar.robot import Robot
+from hisar.transforms import rot, trans
+
+PLANT_OK = "ok"
+NO_PASSIVE_SOLUTION = "no_passive_solution"
+PASSIVE_LIMIT = "passive_limit"
+BAD_COMMAND = "bad_command"
+SCOPE_OUT_OF_PORT = "scope_out_of_port"
+
+
+class PassiveWristError(ValueError):
+    """The passive wrist cannot comply with the port in the requested configuration."""
+
+    def __init__(self, status: str, detail: str) -> None:
+        super().__init__(f"{status}: {detail}")
+        self.status = status
+
+
+@dataclass(frozen=True)
+class PassiveSolution:
+    status: str
+    theta4: float = float("nan")
+    theta5: float = float("nan")
+    lambda_true: float = float("nan")  # m, from {r} to the port along the axis (Eq. 7's λ)
+    detail: str = ""
+
+
+@dataclass(frozen=True)
+class PlantStep:
+    """What one plant step did."""
+
+    status: str
+    q: NDArray[np.float64]  # the state after the step (unchanged if status != ok)
+    applied_dq: NDArray[np.float64]  # what the joints actually moved
+    scaled: bool  # the command exceeded the velocity limits and was scaled down
+    port_distance: float  # m
+    lambda_true: float  # m
+    detail: str = ""
+
+
+def _wrap_near(angle: float, reference: float) -> float:
+    return reference + (angle - reference + np.pi) % (2 * np.pi) - np.pi
+
+
+class Plant:
+    """The "real" robot: holds the true port and the joint state q = (θ1..θ7)."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        dt: float,
+        port: ArrayLike | None = None,
+        q0: ArrayLike | None = None,
+    ) -> None:
+        if not dt > 0:
+            raise ValueError(f"dt must be positive, got {dt}")
+        self.robot = robot
+        self.geometry = g = robot.geometry
+        self.dt = float(dt)
+        self.port = np.array(g.port if port is None else port, dtype=float)
+        if self.port.shape != (3,) or not np.all(np.isfinite(self.port)):
+            raise ValueError("port must be a finite 3-vector")
+        holder = trans("y", g.d) @ trans("z", -g.e) @ rot("x", -g.alpha_prime) @ trans("y", g.f)
+        self._o0 = holder[:3, 3]  # origin of {r} in the holder frame at θ4 = θ5 = 0
+        self._u0 = holder[:3, 2]  # the instrument axis in the same frame
+        q = np.array(g.q_home if q0 is None else q0, dtype=float)
+        solution = self.solve_passive(q, reference=(q[3], q[4]))
+        if solution.status != PLANT_OK:
+            raise PassiveWristError(solution.status, f"at the initial configuration: {solution.detail}")
+        q[3], q[4] = solution.theta4, solution.theta5
+        self._q = q
+        self._lambda_true = solution.lambda_true
+
+    @property
+    def q(self) -> NDArray[np.float64]:
+        return self._q.copy()
+
+    @property
+    def lambda_true(self) -> float:
+        return self._lambda_true
+
+    def solve_passive(self, q: ArrayLike, reference: tuple[float, float]) -> PassiveSolution:
+        """θ4, θ5 that put the instrument axis through the port, nearest ``reference``.
+
+        In the wrist frame (after T(y,c)) the port is p_w and the axis, at θ4 = θ5 = 0, is the line
+        o0 + t u0. Rotations keep lengths, so the port's point on the axis is where ‖o0 + t u0‖ = ‖p_w‖
+        (with t = -λ < 0: the port is below {r}); then Ry(θ5) fixes the x component and Rx(θ4) the rest.
+        """
+        g = self.geometry
+        q = np.asarray(q, dtype=float)
+        wrist = self.robot.pose(q, "wrist")  # depends on θ1..θ3 only
+        p = wrist[:3, :3].T @ (self.port - wrist[:3, 3])
+        rho2 = p @ p
+        o0, u0 = self._o0, self._u0
+        ou = o0 @ u0
+        disc = ou * ou - o0 @ o0 + rho2
+        if disc < 0:
+            return PassiveSolution(NO_PASSIVE_SOLUTION, detail="the port is closer to the wrist than the axis")
+        t = -ou - np.sqrt(disc)
+        if t > 0:
+            return PassiveSolution(NO_PASSIVE_SOLUTION, detail="the port would be above the instrument clamp")
+        v = o0 + t * u0
+        r = np.hypot(v[0], v[2])
+        if r < 1e-12 or abs(p[0]) > r:
+            return PassiveSolution(NO_PASSIVE_SOLUTION, detail="no wrist angle reaches the port across the x axis")
+        phi = np.arctan2(v[2], v[0])
+        spread = np.arccos(np.clip(p[0] / r, -1.0, 1.0))
+        candidates = []
+        for theta5 in (phi + spread, phi - spread):
+            c5, s5 = np.cos(theta5), np.sin(theta5)
+            w_y, w_z = v[1], -v[0] * s5 + v[2] * c5
+            theta4 = np.arctan2(p[2], p[1]) - np.arctan2(w_z, w_y)
+            theta4 = _wrap_near(theta4, reference[0])
+            theta5 = _wrap_near(theta5, reference[1])
+            candidates.append((abs(theta4 - reference[0]) + abs(theta5 - reference[1]), theta4, theta5))
+        _, theta4, theta5 = min(candidates)
+        if -t > g.scope_length:
+            return PassiveSolution(SCOPE_OUT_OF_PORT, detail=f"λ = {-t * 1e3:.1f} mm: the lens would leave the patient")
+        lo, hi = g.q_min[list(PASSIVE_JOINTS)], g.q_max[list(PASSIVE_JOINTS)]
+        if not (lo[0] <= theta4 <= hi[0] and lo[1] <= theta5 <= hi[1]):
+            return PassiveSolution(
+                PASSIVE_LIMIT,
+                theta4,
+                theta5,
+                -t,
+                detail=f"θ4={np.rad2deg(theta4):.1f}°, θ5={np.rad2deg(theta5):.1f}° outside the passive limits",
+            )
+        return PassiveSolution(PLANT_OK, theta4, theta5, -t)
+
+    def step(self, dq: ArrayLike) -> PlantStep:
+        """Apply the active part of a commanded Δq for one period and let the passive wrist comply.
+
+        The command is scaled down uniformly (keeping its direction) if any active joint would exceed
+        its velocity limit over ``dt``, and clipped to the active joint limits. The passive entries of
+        ``dq`` are ignored: those joints are not actuated.
+        """
+        g = self.geometry
+        dq = np.asarray(dq, dtype=float)
+        if dq.shape != (7,) or not np.all(np.isfinite(dq)):
+            return self._refuse(BAD_COMMAND, "Δq must be 7 finite numbers")
+        active = list(ACTIVE_JOINTS)
+        step = np.zeros(7)
+        step[active] = dq[active]
+        limit = g.v_max[active] * self.dt
+        ratio = float(np.max(np.abs(step[active]) / limit))
+        scaled = ratio > 1.0
+        if scaled:
+            step /= ratio
+        q_new = self._q.copy()
+        q_new[active] = np.clip(q_new[active] + step[active], g.q_min[active], g.q_max[active])
+        solution = self.solve_passive(q_new, reference=(self._q[3], self._q[4]))
+        if solution.status != PLANT_OK:
+            return self._refuse(solution.status, solution.detail)
+        q_new[3], q_new[4] = solution.theta4, solution.theta5
+        applied = q_new - self._q
+        self._q = q_new
+        self._lambda_true = solution.lambda_true
+        return PlantStep(PLANT_OK, self.q, applied, scaled, self.port_distance(), self._lambda_true)
+
+    def _refuse(self, status: str, detail: str) -> PlantStep:
+        return PlantStep(status, self.q, np.zeros(7), False, self.port_distance(), self._lambda_true, detail)
+
+    def port_distance(self, q: ArrayLike | None = None) -> float:
+        """Distance (m) from the true port to the instrument axis at q (default: the current state)."""
+        pose = self.robot.forward(self._q if q is None else q)["r"]
+        offset = self.port - pose[:3, 3]
+        axis = pose[:3, 2]
+        return float(np.linalg.norm(offset - (offset @ axis) * axis))

@@ -1,0 +1,106 @@
+"""HISAR's kinematic model: pinocchio, built from the URDF that :mod:`hisar.urdf` generates.
+
+Task-frame Jacobians are the paper's ᶠJ(q): pinocchio's LOCAL reference frame, rows ordered
+(vx, vy, vz, ωx, ωy, ωz) as the paper's 6-vectors, so that ᶠJ Δq is the displacement of {f}
+expressed in {f} itself.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from hisar.geometry import JOINT_NAMES, N_JOINTS, Geometry
+from hisar.transforms import Mat, skew
+from hisar.urdf import FRAME_LINKS, build_urdf
+
+TASK_FRAMES = ("r", "c", "g")
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """One cycle's kinematics at q: poses in {b} and LOCAL task-frame Jacobians (6x7)."""
+
+    q: NDArray[np.float64]
+    poses: dict[str, Mat]  # "wrist", "r", "c", "g"
+    jacobians: dict[str, NDArray[np.float64]]  # "r", "c", "g"
+
+    @property
+    def axis_point(self) -> NDArray[np.float64]:
+        """Origin of {r}: a point on the instrument axis, outside the patient."""
+        return self.poses["r"][:3, 3]
+
+    @property
+    def axis_direction(self) -> NDArray[np.float64]:
+        """z of {r}: the instrument axis, pointing out of the patient."""
+        return self.poses["r"][:3, 2]
+
+    def fulcrum_pose(self, lambda_: float) -> Mat:
+        """ᵇT_f = ᵇT_r T(z, -λ) (Eq. 7)."""
+        T = self.poses["r"].copy()
+        T[:3, 3] -= lambda_ * T[:3, 2]
+        return T
+
+    def fulcrum_jacobian(self, lambda_: float) -> NDArray[np.float64]:
+        """ᶠJ for {f} = {r} T(z, -λ): same orientation, so v_f = v_r + ω_r x p with p = (0, 0, -λ)."""
+        J_r = self.jacobians["r"]
+        J = J_r.copy()
+        J[:3] -= skew([0.0, 0.0, -lambda_]) @ J_r[3:]
+        return J
+
+
+class Robot:
+    """The pinocchio model of HISAR for a given :class:`Geometry`."""
+
+    def __init__(self, geometry: Geometry | None = None) -> None:
+        self.geometry = geometry or Geometry()
+        self.urdf = build_urdf(self.geometry)
+        self.model = pin.buildModelFromXML(self.urdf)
+        self.data = self.model.createData()
+        names = tuple(self.model.names[1:])
+        if names != JOINT_NAMES or self.model.nq != N_JOINTS:
+            raise RuntimeError(f"unexpected joint order in the HISAR model: {names}")
+        self._frame_ids = {k: self.model.getFrameId(link) for k, link in FRAME_LINKS.items()}
+
+    @property
+    def q_min(self) -> NDArray[np.float64]:
+        return self.geometry.q_min
+
+    @property
+    def q_max(self) -> NDArray[np.float64]:
+        return self.geometry.q_max
+
+    def forward(self, q: ArrayLike) -> dict[str, Mat]:
+        """4x4 poses in {b} of the named frames ``wrist``, ``r``, ``c``, ``g``."""
+        q = np.asarray(q, dtype=float)
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return {k: self.data.oMf[i].homogeneous.copy() for k, i in self._frame_ids.items()}
+
+    def pose(self, q: ArrayLike, frame: str) -> Mat:
+        """4x4 pose in {b} of one named frame."""
+        pin.forwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
+        return pin.updateFramePlacement(self.model, self.data, self._frame_ids[frame]).homogeneous
+
+    def jacobian(self, q: ArrayLike, frame: str) -> NDArray[np.float64]:
+        """ᶠJ(q) of frame ``r``, ``c``, ``g`` (or ``wrist``), LOCAL, 6x7."""
+        q = np.asarray(q, dtype=float)
+        return pin.computeFrameJacobian(self.model, self.data, q, self._frame_ids[frame], pin.LOCAL)
+
+    def kinematics(self, q: ArrayLike) -> Kinematics:
+        """Poses and task-frame Jacobians at q, from one pass of pinocchio."""
+        q = np.array(q, dtype=float)
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        poses = {k: data.oMf[i].homogeneous.copy() for k, i in self._frame_ids.items()}
+        jacobians = {k: pin.getFrameJacobian(model, data, self._frame_ids[k], pin.LOCAL) for k in TASK_FRAMES}
+        return Kinematics(q=q, poses=poses, jacobians=jacobians)
+
+    def wrist_position_jacobian(self, q: ArrayLike) -> NDArray[np.float64]:
+        """∂(wrist centre position in {b})/∂(θ1, θ2, θ3): the extra-corporeal positioning linkage."""
+        q = np.asarray(q, dtype=float)
+        J = pin.computeFrameJacobian(self.model, self.data, q, self._frame_ids["wrist"], pin.LOCAL_WORLD_ALIGNED)
+        return J[:3, :3]

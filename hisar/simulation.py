@@ -1,0 +1,69 @@
+"""One control cycle, end to end: read the joints, track the fulcrum, solve the QP, move the plant."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hisar.control.context import ControlContext
+from hisar.control.controller import DEFAULT_SOLVER, Controller, QPResult
+from hisar.estimator import EstimatorUpdate, FulcrumEstimator
+from hisar.geometry import Geometry
+from hisar.plant import Plant, PlantStep
+from hisar.robot import Kinematics, Robot
+from hisar.tasks import ViewTask
+
+
+@dataclass(frozen=True)
+class CycleReport:
+    kinematics: Kinematics  # at the start of the cycle, where the controller linearised
+    context: ControlContext
+    qp: QPResult
+    plant: PlantStep
+    estimator: EstimatorUpdate  # the fulcrum estimate for the state after the step
+    kinematics_after: Kinematics
+
+    @property
+    def q(self) -> NDArray[np.float64]:
+        return self.plant.q
+
+
+class Simulation:
+    """Robot model, plant (with the true port), fulcrum estimator and controller, stepped together."""
+
+    def __init__(
+        self,
+        geometry: Geometry | None = None,
+        dt: float = 0.002,
+        solver: str = DEFAULT_SOLVER,
+        lambda_error: float = 0.0,
+        port: NDArray[np.float64] | None = None,
+        q0: NDArray[np.float64] | None = None,
+    ) -> None:
+        self.robot = Robot(geometry)
+        self.geometry = self.robot.geometry
+        self.dt = dt
+        self.plant = Plant(self.robot, dt=dt, port=port, q0=q0)
+        self.controller = Controller(solver)
+        self._kinematics = self.robot.kinematics(self.plant.q)
+        self.estimator = FulcrumEstimator(self.plant.lambda_true + lambda_error, self._kinematics)
+        self._previous_dq = np.zeros(7)
+
+    def kinematics(self) -> Kinematics:
+        """Kinematics of the current joint state (computed once per cycle)."""
+        return self._kinematics
+
+    def step(self, task: ViewTask) -> CycleReport:
+        """Linearise at the current state, solve, move the plant, then update λ̂ for the new state."""
+        kinematics = self._kinematics
+        ctx = ControlContext(
+            kinematics, self.estimator.lambda_hat, self.dt, self.geometry, previous_dq=self._previous_dq
+        )
+        qp = self.controller.solve(ctx, task.objectives, task.constraints)
+        plant_step = self.plant.step(qp.dq)
+        self._previous_dq = plant_step.applied_dq
+        self._kinematics = self.robot.kinematics(self.plant.q)
+        estimate = self.estimator.update(self._kinematics)
+        return CycleReport(kinematics, ctx, qp, plant_step, estimate, self._kinematics)

@@ -1,0 +1,59 @@
+"""Task-frame Jacobians (the paper's ᶠJ, pinocchio LOCAL) against finite differences of the poses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hisar.transforms import inverse, pose_displacement
+
+STEP = 1e-6
+
+
+def finite_difference_jacobian(pose_of, q: np.ndarray) -> np.ndarray:
+    """Central differences of the body-frame displacement, column by column."""
+    J = np.zeros((6, q.size))
+    T0 = pose_of(q)
+    for i in range(q.size):
+        dq = np.zeros_like(q)
+        dq[i] = STEP
+        plus = pose_displacement(T0, pose_of(q + dq))
+        minus = pose_displacement(T0, pose_of(q - dq))
+        J[:, i] = (plus - minus) / (2 * STEP)
+    return J
+
+
+@pytest.mark.parametrize("frame", ["r", "c", "g"])
+def test_task_frame_jacobians(robot, rng, frame):
+    for _ in range(10):
+        q = rng.uniform(-1.5, 1.5, 7)
+        numeric = finite_difference_jacobian(lambda x: robot.forward(x)[frame], q)
+        analytic = robot.kinematics(q).jacobians[frame]
+        np.testing.assert_allclose(analytic, numeric, atol=1e-7)
+        np.testing.assert_allclose(robot.jacobian(q, frame), analytic, atol=1e-14)
+
+
+def test_fulcrum_frame_jacobian(robot, rng):
+    for lambda_ in (0.0, 0.12, 0.2, 0.35):
+        q = rng.uniform(-1.5, 1.5, 7)
+        numeric = finite_difference_jacobian(lambda x, lam=lambda_: robot.kinematics(x).fulcrum_pose(lam), q)
+        np.testing.assert_allclose(robot.kinematics(q).fulcrum_jacobian(lambda_), numeric, atol=1e-7)
+
+
+def test_fulcrum_frame_is_eq7(robot, rng):
+    q = rng.uniform(-1, 1, 7)
+    kin = robot.kinematics(q)
+    T_f = kin.fulcrum_pose(0.2)
+    offset = inverse(kin.poses["r"]) @ T_f
+    np.testing.assert_allclose(offset[:3, :3], np.eye(3), atol=1e-14)  # orientation of {r}
+    np.testing.assert_allclose(offset[:3, 3], [0, 0, -0.2], atol=1e-14)  # T(z, -λ)
+
+
+def test_wrist_position_jacobian(robot, rng):
+    q = rng.uniform(-1.5, 1.5, 7)
+    numeric = np.zeros((3, 3))
+    for i in range(3):
+        dq = np.zeros(7)
+        dq[i] = STEP
+        numeric[:, i] = (robot.forward(q + dq)["wrist"][:3, 3] - robot.forward(q - dq)["wrist"][:3, 3]) / (2 * STEP)
+    np.testing.assert_allclose(robot.wrist_position_jacobian(q), numeric, atol=1e-8)
