@@ -30,6 +30,19 @@ class CycleReport:
         return self.plant.q
 
 
+def fulcrum_point_motion(report: CycleReport) -> NDArray[np.float64]:
+    """This cycle's motion of the instrument's point at the fulcrum, in the cycle's {f} (Fig. 4's dashes).
+
+    The point is the one that was at T(z, -λ̂) from {r} when the cycle began; x, y are what Eq. (6)
+    holds to ε_f (to first order), z is the sliding through the port.
+    """
+    lambda_hat = report.context.lambda_hat
+    before = report.kinematics.fulcrum_pose(lambda_hat)
+    after = report.kinematics_after.poses["r"]
+    moved = after[:3, 3] - lambda_hat * after[:3, 2] - before[:3, 3]
+    return before[:3, :3].T @ moved
+
+
 class Simulation:
     """Robot model, plant (with the true port), fulcrum estimator and controller, stepped together."""
 

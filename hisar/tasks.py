@@ -71,12 +71,12 @@ MODE_DOFS: dict[Mode, tuple[int, ...]] = {
 class ViewTask:
     """A set of objectives and constraints for one control cycle."""
 
-    mode: Mode
+    mode: Mode | None  # None for joint-space motions (going home, to a saved view)
     objectives: tuple[Objective, ...]
     constraints: tuple[Constraint | Bound, ...]
 
 
-def _common(mode: Mode, objectives: list[Objective], horizon: bool, smoothing: float) -> ViewTask:
+def _common(mode: Mode | None, objectives: list[Objective], horizon: bool, smoothing: float) -> ViewTask:
     objectives.append(JointMotionObjective(weights=np.full(7, L)))
     if horizon:
         objectives.append(HorizonObjective(weight=M))
@@ -123,3 +123,13 @@ def build_task(mode: Mode | str, delta_x_d: ArrayLike, *, horizon: bool = False,
     if mode is Mode.ROTATE_VIEW:
         return rotate_view(delta_x_d, smoothing=smoothing)
     return pivot_gaze(delta_x_d, horizon=horizon, smoothing=smoothing)
+
+
+def joint_goal(delta_q_d: ArrayLike, *, smoothing: float = 0.0) -> ViewTask:
+    """Move in joint space: the {j} objective with Δq_d toward a goal (Section 2: ʲJ = I, Δʲx_d = Δq_d).
+
+    Used to go home or to a saved view; the fulcrum constraint still holds, so the passive wrist's
+    entries of Δq_d are only what the port allows.
+    """
+    j = JointMotionObjective(weights=np.full(7, H), delta_q_d=np.asarray(delta_q_d, dtype=float))
+    return _common(None, [j], False, smoothing)

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hisar.geometry import Geometry
-from hisar.simulation import Simulation
+from hisar.simulation import Simulation, fulcrum_point_motion
 from hisar.tasks import Mode, build_task
 from hisar.transforms import make_pose, pose_displacement, rotation_from_vector
 
@@ -110,11 +110,7 @@ def run_task(mode: Mode, steps: int, dt: float, lambda_error: float, open_loop: 
             wanted_g = pose_displacement(sim.kinematics().poses["g"], T_des)
             command = _gaze_to_camera(wanted_g, geometry) if mode is Mode.ZOOM_GAZE else wanted_g
         report = sim.step(build_task(mode, command))
-        # Fig. 4's dashed lines: the instrument's point at the fulcrum, each step in that step's {f}.
-        before = report.kinematics.fulcrum_pose(report.context.lambda_hat)
-        after_r = report.kinematics_after.poses["r"]
-        moved = after_r[:3, 3] - report.context.lambda_hat * after_r[:3, 2] - before[:3, 3]
-        fulcrum += before[:3, :3].T @ moved
+        fulcrum += fulcrum_point_motion(report)  # Fig. 4's dashed lines
         record(report.qp.status if report.plant.status == "ok" else f"plant_{report.plant.status}")
     return run
 
