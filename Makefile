@@ -4,7 +4,7 @@ PYTHON ?= python3
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test lint format demo fig4 clean
+.PHONY: setup test lint format demo fig4 screenshots clean
 
 setup: $(STAMP)
 
@@ -25,8 +25,15 @@ format: setup
 test: lint
 	$(PY) -m pytest
 
+demo: setup
+	$(VENV)/bin/hisar-demo
+
 fig4: setup
 	$(VENV)/bin/hisar-fig4 --out out/fig4
+
+# Regenerate docs/overview.png and docs/surgeons-view.png (needs chromium).
+screenshots: setup
+	$(PY) tools/screenshots.py docs
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

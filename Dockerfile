@@ -1,0 +1,30 @@
+# The HISAR teleoperation demo server.
+#   docker build -t hisar-demo .
+#   docker run --rm -p 127.0.0.1:8080:8080 hisar-demo     # then open http://localhost:8080
+# Inside the container the server must listen on 0.0.0.0 to be reachable through the published
+# port; publish it on 127.0.0.1 (as above) unless you mean to expose the robot to your network.
+FROM python:3.11-slim
+
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1
+
+RUN useradd --create-home --uid 1000 hisar
+WORKDIR /opt/hisar
+
+# Dependencies first, so that code changes do not re-download them.
+COPY pyproject.toml README.md ./
+RUN python -c "import tomllib; deps = tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']; open('/tmp/requirements.txt', 'w').write('\n'.join(deps))" \
+    && pip install -r /tmp/requirements.txt
+
+COPY hisar ./hisar
+COPY app ./app
+COPY assets ./assets
+RUN pip install --no-deps . && python -c "import hisar.robot, app.server; hisar.robot.Robot()"
+
+USER hisar
+EXPOSE 8080
+HEALTHCHECK --interval=30s --timeout=5s --start-period=20s \
+    CMD python -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8080/', timeout=4)"
+CMD ["hisar-demo", "--host", "0.0.0.0", "--port", "8080"]

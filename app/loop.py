@@ -1,0 +1,182 @@
+"""The control loop thread: teleoperator, controller, plant and estimator at a fixed rate.
+
+GUI callbacks only enqueue commands; this thread is the single writer of robot state. Deadlines sit
+on a fixed grid (start + k·period) taken from the monotonic clock, so the rate does not drift; a
+cycle that ends past the next deadline is an overrun, and the loop then skips to the next future
+deadline instead of running a burst of late cycles. The plant always steps by the nominal period,
+so a stall never turns into a catch-up jump.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hisar import commands as cmd
+from hisar.teleop import Teleoperator, TeleopReport
+
+STATS_WINDOW = 2048  # cycles kept for the timing statistics
+HISTORY_SECONDS = 10.0  # of per-cycle traces kept for the plots
+
+
+class RingBuffer:
+    """Fixed-size numpy ring of rows; one writer (the loop), readers take copies."""
+
+    def __init__(self, size: int, width: int = 1) -> None:
+        self.data = np.full((size, width), np.nan)
+        self.count = 0
+
+    def push(self, values: float | NDArray[np.float64]) -> None:
+        self.data[self.count % len(self.data)] = values
+        self.count += 1
+
+    def latest(self, n: int | None = None) -> NDArray[np.float64]:
+        """The last n rows (all held, by default), oldest first."""
+        size = len(self.data)
+        n = min(self.count, size if n is None else n)
+        end = self.count % size
+        idx = (np.arange(end - n, end)) % size
+        return self.data[idx].copy()
+
+
+@dataclass(frozen=True)
+class LoopStats:
+    """Timing figures over the last STATS_WINDOW cycles (seconds unless noted)."""
+
+    cycles: int
+    overruns: int
+    rate_hz: float
+    period_median: float
+    period_p99: float
+    jitter_p99: float  # |period − nominal|
+    cycle_median: float
+    cycle_p99: float
+    qp_median: float
+    qp_p99: float
+
+
+class ControlLoop:
+    """Runs ``teleop.cycle()`` every 1/rate_hz seconds on its own thread."""
+
+    def __init__(self, teleop: Teleoperator, rate_hz: float, on_cycle: Callable[[TeleopReport], None] | None = None):
+        if not 1 <= rate_hz <= 5000:
+            raise ValueError(f"rate must be between 1 and 5000 Hz, got {rate_hz}")
+        self.teleop = teleop
+        self.rate_hz = float(rate_hz)
+        self.period = 1.0 / rate_hz
+        self.on_cycle = on_cycle
+        self.commands: queue.SimpleQueue[cmd.Command] = queue.SimpleQueue()
+        self.latest: TeleopReport | None = None
+        self.refusals: queue.SimpleQueue[tuple[int, str]] = queue.SimpleQueue()
+        self.overruns = 0
+        self.cycles = 0
+        self._periods = RingBuffer(STATS_WINDOW)
+        self._cycle_times = RingBuffer(STATS_WINDOW)
+        self._qp_times = RingBuffer(STATS_WINDOW)
+        history = int(HISTORY_SECONDS * rate_hz)
+        self.tracking_history = RingBuffer(history, 6)
+        self.fulcrum_history = RingBuffer(history, 3)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="hisar-control-loop", daemon=True)
+        self.error: BaseException | None = None
+
+    # -- interface for other threads --------------------------------------------------------
+
+    def submit(self, command: cmd.Command) -> None:
+        """Queue a command for the next cycle (thread-safe; never touches robot state)."""
+        self.commands.put(command)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    def stats(self) -> LoopStats:
+        periods = self._periods.latest()[:, 0]
+        cycles = self._cycle_times.latest()[:, 0]
+        qps = self._qp_times.latest()[:, 0]
+
+        def pct(x: NDArray[np.float64], p: float) -> float:
+            x = x[np.isfinite(x)]
+            return float(np.percentile(x, p)) if x.size else float("nan")
+
+        median_period = pct(periods, 50)
+        return LoopStats(
+            cycles=self.cycles,
+            overruns=self.overruns,
+            rate_hz=1.0 / median_period if median_period > 0 else float("nan"),
+            period_median=median_period,
+            period_p99=pct(periods, 99),
+            jitter_p99=pct(np.abs(periods - self.period), 99),
+            cycle_median=pct(cycles, 50),
+            cycle_p99=pct(cycles, 99),
+            qp_median=pct(qps, 50),
+            qp_p99=pct(qps, 99),
+        )
+
+    # -- the loop ---------------------------------------------------------------------------
+
+    def run_cycles(self, n: int) -> None:
+        """Run n cycles now on the calling thread, without timing (tests, headless replays)."""
+        for _ in range(n):
+            self._cycle()
+
+    def _cycle(self) -> TeleopReport:
+        while True:
+            try:
+                command = self.commands.get_nowait()
+            except queue.Empty:
+                break
+            refusal = self.teleop.submit(command)
+            if refusal:
+                self.refusals.put((self.teleop.cycle_index, refusal))
+        report = self.teleop.cycle()
+        if report.refusal and report.refusal != getattr(self.latest, "refusal", None):
+            self.refusals.put((report.cycle, report.refusal))
+        self.latest = report
+        self.cycles += 1
+        self._qp_times.push(report.cycle_report.qp.solve_time)
+        self.tracking_history.push(report.tracking_error)
+        self.fulcrum_history.push(report.fulcrum_motion)
+        if self.on_cycle is not None:
+            self.on_cycle(report)
+        return report
+
+    def _run(self) -> None:
+        clock = time.perf_counter  # monotonic, highest resolution
+        start = clock()
+        deadline = start
+        last_start = None
+        try:
+            while not self._stop.is_set():
+                now = clock()
+                if deadline > now:
+                    time.sleep(deadline - now)
+                began = clock()
+                if last_start is not None:
+                    self._periods.push(began - last_start)
+                last_start = began
+                self._cycle()
+                ended = clock()
+                self._cycle_times.push(ended - began)
+                deadline += self.period
+                if ended > deadline:
+                    self.overruns += 1
+                    missed = int((ended - deadline) / self.period) + 1
+                    deadline += missed * self.period  # back on the grid, no burst of late cycles
+        except BaseException as error:  # keep the reason; the server reports it and shuts down
+            self.error = error
+            raise

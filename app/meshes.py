@@ -1,0 +1,154 @@
+"""Meshes for the scene, built with trimesh: the arm from the URDF's visuals, and the patient.
+
+The arm's link meshes come from the same ``assets/hisar.urdf`` that pinocchio loads, so what the
+browser shows is the model the controller uses.
+"""
+
+from __future__ import annotations
+
+import itertools
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from numpy.typing import NDArray
+from PIL import Image
+
+from hisar.transforms import Mat, make_pose
+
+Color = tuple[int, int, int]
+
+
+def _rpy_matrix(rpy: NDArray[np.float64]) -> NDArray[np.float64]:
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+def _floats(text: str | None, default: str = "0 0 0") -> NDArray[np.float64]:
+    return np.array([float(v) for v in (text or default).split()])
+
+
+def _colored(mesh: trimesh.Trimesh, rgba: NDArray[np.float64]) -> trimesh.Trimesh:
+    mesh.visual.face_colors = np.tile((np.clip(rgba, 0, 1) * 255).astype(np.uint8), (len(mesh.faces), 1))
+    return mesh
+
+
+def link_meshes(urdf_path: Path) -> dict[str, trimesh.Trimesh]:
+    """One colored mesh per link with visuals, in the link's own frame (boxes and cylinders)."""
+    root = ET.parse(urdf_path).getroot()
+    materials = {
+        m.get("name"): _floats(m.find("color").get("rgba"))
+        for m in root.findall("material")
+        if m.find("color") is not None
+    }
+    out = {}
+    for link in root.findall("link"):
+        parts = []
+        for visual in link.findall("visual"):
+            origin = visual.find("origin")
+            T = make_pose(
+                _rpy_matrix(_floats(origin.get("rpy") if origin is not None else None)),
+                _floats(origin.get("xyz") if origin is not None else None),
+            )
+            geometry = visual.find("geometry")
+            box, cylinder = geometry.find("box"), geometry.find("cylinder")
+            if box is not None:
+                mesh = trimesh.creation.box(extents=_floats(box.get("size")))
+            elif cylinder is not None:
+                mesh = trimesh.creation.cylinder(
+                    radius=float(cylinder.get("radius")), height=float(cylinder.get("length")), sections=28
+                )
+            else:
+                continue
+            mesh.apply_transform(T)
+            material = visual.find("material")
+            rgba = materials.get(material.get("name") if material is not None else None, np.array([0.8, 0.8, 0.8, 1]))
+            parts.append(_colored(mesh, rgba))
+        if parts:
+            out[link.get("name")] = trimesh.util.concatenate(parts)
+    return out
+
+
+def ellipsoid(radii: tuple[float, float, float], subdivisions: int = 3) -> trimesh.Trimesh:
+    mesh = trimesh.creation.icosphere(subdivisions=subdivisions)
+    mesh.apply_scale(radii)
+    return mesh
+
+
+def tissue_texture(size: int = 512, seed: int = 3) -> NDArray[np.uint8]:
+    """A pink, mottled, vascular-looking texture for the inside of the abdomen."""
+    rng = np.random.default_rng(seed)
+    noise = np.zeros((size, size))
+    for scale, amplitude in ((6, 0.5), (16, 0.3), (48, 0.2)):
+        coarse = Image.fromarray((rng.random((scale, scale)) * 255).astype(np.uint8))
+        noise += amplitude * np.asarray(coarse.resize((size, size), Image.Resampling.BICUBIC), dtype=float) / 255
+    y, x = np.mgrid[0:size, 0:size] / size
+    vessels = np.exp(-(((np.sin(9 * x + 3 * np.sin(5 * y)) - 0.2 * np.cos(7 * y)) / 0.08) ** 2))
+    base = np.array([214, 120, 118], dtype=float)
+    image = base[None, None, :] * (0.75 + 0.35 * noise[..., None])
+    image[..., 1:] *= 1 - 0.35 * vessels[..., None]
+    image[..., 0] *= 1 - 0.1 * vessels
+    return np.clip(image, 0, 255).astype(np.uint8)
+
+
+def textured_disc(radii: tuple[float, float], texture: NDArray[np.uint8], segments: int = 64) -> trimesh.Trimesh:
+    """A flat elliptical disc in the xy plane, facing +z, with the texture mapped across it."""
+
+    angles = np.linspace(0, 2 * np.pi, segments, endpoint=False)
+    rim = np.column_stack([radii[0] * np.cos(angles), radii[1] * np.sin(angles), np.zeros(segments)])
+    vertices = np.vstack([[0.0, 0.0, 0.0], rim])
+    faces = np.array([[0, 1 + i, 1 + (i + 1) % segments] for i in range(segments)])
+    uv = 0.5 + 0.5 * vertices[:, :2] / np.array(radii)
+    material = trimesh.visual.material.SimpleMaterial(image=Image.fromarray(texture))
+    visual = trimesh.visual.TextureVisuals(uv=uv, material=material)
+    return trimesh.Trimesh(vertices, faces, visual=visual, process=False)
+
+
+def tube(points: NDArray[np.float64], radius: float, sections: int = 12) -> trimesh.Trimesh:
+    """A tube swept along a polyline (bowel loops, vessels)."""
+    pieces = []
+    for p0, p1 in itertools.pairwise(points):
+        segment = trimesh.creation.cylinder(radius=radius, segment=np.array([p0, p1]), sections=sections)
+        pieces.append(segment)
+        pieces.append(trimesh.creation.icosphere(subdivisions=1, radius=radius).apply_translation(p1))
+    return trimesh.util.concatenate(pieces)
+
+
+def organs(center: NDArray[np.float64]) -> list[tuple[str, trimesh.Trimesh, Color]]:
+    """Organ-like shapes on the cavity floor around ``center`` (where the home view looks), in {b}.
+
+    Sized for a scope 60-100 mm away, whose 70° view covers about a 100 mm patch: the liver's edge
+    across the top of the image, the gallbladder under it, bowel loops and a vessel below.
+    """
+    c = np.asarray(center, dtype=float)
+    liver = ellipsoid((0.10, 0.055, 0.022)).apply_translation(c + np.array([-0.05, 0.075, 0.012]))
+    stomach = ellipsoid((0.05, 0.04, 0.02)).apply_translation(c + np.array([0.085, 0.07, 0.01]))
+    gallbladder = ellipsoid((0.028, 0.012, 0.011)).apply_translation(c + np.array([0.0, 0.022, 0.012]))
+    t = np.linspace(0, 4 * np.pi, 60)
+    bowel_path = c + np.column_stack(
+        [0.02 + 0.03 * np.cos(t) + 0.006 * t, -0.045 + 0.02 * np.sin(t), 0.01 + 0.003 * np.sin(3 * t)]
+    )
+    bowel = tube(bowel_path, 0.009)
+    s = np.linspace(0, 1, 25)
+    vessel_path = c + np.column_stack([-0.15 + 0.3 * s, -0.012 + 0.008 * np.sin(6 * s), 0.004 + 0 * s])
+    vessel = tube(vessel_path, 0.003, sections=8)
+    return [
+        ("liver", liver, (128, 40, 38)),
+        ("stomach", stomach, (222, 150, 140)),
+        ("gallbladder", gallbladder, (92, 140, 60)),
+        ("bowel", bowel, (196, 112, 100)),
+        ("vessel", vessel, (170, 20, 30)),
+    ]
+
+
+def pose_along(axis: NDArray[np.float64], origin: NDArray[np.float64]) -> Mat:
+    """A pose at ``origin`` whose z axis is ``axis`` (any roll)."""
+    z = axis / np.linalg.norm(axis)
+    x = np.cross([0.0, 1.0, 0.0] if abs(z[1]) < 0.9 else [1.0, 0.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    return make_pose(np.column_stack([x, np.cross(z, x), z]), origin)

@@ -1,0 +1,334 @@
+"""The control panel: per-browser controls (mode, gizmo, jog, views, surgeon's view) and shared readouts.
+
+Every control only submits a command to the loop's queue; nothing here touches robot state.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+
+from app.loop import ControlLoop, LoopStats
+from hisar import commands as cmd
+from hisar.geometry import JOINT_NAMES, PASSIVE_JOINTS, Geometry
+from hisar.tasks import Mode
+from hisar.teleop import TeleopReport
+from hisar.transforms import quat_wxyz
+
+MODE_LABELS: dict[Mode, str] = {
+    Mode.TRANSLATE_GAZE: "Pan",
+    Mode.ZOOM_GAZE: "Zoom",
+    Mode.ROTATE_VIEW: "Rotate",
+    Mode.PIVOT_GAZE: "Pivot",
+}
+MODE_HELP: dict[Mode, str] = {
+    Mode.TRANSLATE_GAZE: "Pan (translate-gaze): move the gaze point across the image.",
+    Mode.ZOOM_GAZE: "Zoom (zoom-gaze): move camera and gaze point along the line of sight.",
+    Mode.ROTATE_VIEW: "Rotate view: turn the image about the line of sight (camera head, θ7).",
+    Mode.PIVOT_GAZE: "Pivot (pivot-gaze): turn the line of sight about the gaze point. The port allows "
+    "only part of it: the paper's least well tracked task.",
+}
+# Jog buttons per mode: label and direction in the mode's DOF (see hisar.tasks.MODE_DOFS).
+# Gaze frame: x = image right, y = image up, z = towards the camera.
+JOG_BUTTONS: dict[Mode, tuple[tuple[str, tuple[float, ...]], ...]] = {
+    Mode.TRANSLATE_GAZE: (("← Left", (-1, 0)), ("→ Right", (1, 0)), ("↑ Up", (0, 1)), ("↓ Down", (0, -1))),
+    Mode.ZOOM_GAZE: (("Zoom in", (1,)), ("Zoom out", (-1,))),
+    Mode.ROTATE_VIEW: (("↺ Rotate left", (1,)), ("↻ Rotate right", (-1,))),
+    Mode.PIVOT_GAZE: (("Pivot ↑", (-1, 0)), ("Pivot ↓", (1, 0)), ("Pivot ←", (0, -1)), ("Pivot →", (0, 1))),
+}
+# Which handles of the gizmo each mode offers: (translation axes, rotations enabled).
+GIZMO_AXES: dict[Mode, tuple[tuple[bool, bool, bool], bool]] = {
+    Mode.TRANSLATE_GAZE: ((True, True, False), False),
+    Mode.ZOOM_GAZE: ((False, False, True), False),
+    Mode.ROTATE_VIEW: ((False, False, True), True),
+    Mode.PIVOT_GAZE: ((True, True, False), True),
+}
+HOLD_HZ = 10.0  # hold-to-move messages per second (the browser caps GUI messages at ~20 Hz)
+
+
+@dataclass
+class SavedCamera:
+    position: np.ndarray
+    look_at: np.ndarray
+    up: np.ndarray
+    fov: float
+
+
+GAZE_COLOR = (60, 140, 255)
+
+
+class ViewDecorations:
+    """One browser's view cone, optical axis and gaze frame (hidden in that browser's surgeon's view)."""
+
+    def __init__(self, client: viser.ClientHandle, geometry: Geometry) -> None:
+        scene = client.scene
+        self.cone = scene.add_camera_frustum(
+            "/view/cone",
+            fov=geometry.angle_of_view,
+            aspect=4 / 3,
+            scale=geometry.gaze_distance * 0.9,
+            color=GAZE_COLOR,
+            thickness=0.0012,
+        )
+        self.axis = scene.add_line_segments(
+            "/view/optical_axis", np.zeros((1, 2, 3)), colors=GAZE_COLOR, thickness=0.001
+        )
+        self.gaze = scene.add_frame(
+            "/view/gaze", axes_length=0.018, axes_radius=0.0012, origin_radius=0.003, origin_color=GAZE_COLOR
+        )
+        self._visible = True
+
+    @property
+    def visible(self) -> bool:
+        return self._visible
+
+    @visible.setter
+    def visible(self, value: bool) -> None:
+        self._visible = value
+        for handle in (self.cone, self.axis, self.gaze):
+            handle.visible = value
+
+    def update(self, c: np.ndarray, g: np.ndarray) -> None:
+        if not self._visible:
+            return
+        self.cone.position, self.cone.wxyz = c[:3, 3], quat_wxyz(c[:3, :3])
+        self.gaze.position, self.gaze.wxyz = g[:3, 3], quat_wxyz(g[:3, :3])
+        self.axis.points = np.array([[c[:3, 3], g[:3, 3]]])
+
+
+class ClientSession:
+    """One browser: its controls, its gizmo at the gaze frame, and its surgeon's-view camera."""
+
+    def __init__(self, client: viser.ClientHandle, loop: ControlLoop, on_mode: Callable[[Mode], None]) -> None:
+        self.client = client
+        self.loop = loop
+        self._on_mode = on_mode
+        self.dragging = False
+        self.surgeon_view = False
+        self._saved_camera: SavedCamera | None = None
+        self._lock = threading.Lock()
+        gui = client.gui
+        self.mode = loop.teleop.mode
+        with gui.add_folder("View mode", order=0):
+            self.mode_buttons = gui.add_button_group("Mode", [MODE_LABELS[m] for m in Mode])
+            self.mode_help = gui.add_markdown(MODE_HELP[self.mode])
+            self.mode_buttons.on_click(self._mode_clicked)
+            self.jog: dict[Mode, list[viser.GuiButtonHandle]] = {}
+            for mode, buttons in JOG_BUTTONS.items():
+                self.jog[mode] = []
+                for label, direction in buttons:
+                    button = gui.add_button(
+                        label, visible=mode is self.mode, hint="Hold to move; click for a small step"
+                    )
+                    button.on_hold(self._hold(direction), callback_hz=HOLD_HZ)
+                    button.on_click(self._release(direction))
+                    self.jog[mode].append(button)
+            self.speed = gui.add_slider("Speed (%)", min=10, max=100, step=5, initial_value=50)
+            self.speed.on_update(self._speed_changed)
+        with gui.add_folder("Motion", order=1):
+            stop = gui.add_button("Stop", color="red", icon=viser.Icon.PLAYER_STOP)
+            stop.on_click(lambda _: loop.submit(cmd.Stop()))
+            home = gui.add_button("Home", icon=viser.Icon.HOME)
+            home.on_click(lambda _: loop.submit(cmd.Home()))
+            self.horizon = gui.add_checkbox("Keep horizon upright (θ7)", initial_value=False)
+            self.horizon.on_update(lambda ev: ev.client and loop.submit(cmd.SetHorizon(self.horizon.value)))
+            store = gui.add_button_group("Store view", ["1", "2", "3"])
+            store.on_click(lambda ev: loop.submit(cmd.StoreView(int(ev.target.value))))
+            goto = gui.add_button_group("Go to view", ["1", "2", "3"])
+            goto.on_click(lambda ev: loop.submit(cmd.GoToView(int(ev.target.value))))
+        with gui.add_folder("Camera", order=2):
+            self.surgeon = gui.add_checkbox("Surgeon's view (through the scope)", initial_value=False)
+            self.surgeon.on_update(self._surgeon_toggled)
+        self.decorations = ViewDecorations(client, loop.teleop.sim.geometry)
+        axes, rotations = GIZMO_AXES[self.mode]
+        self.gizmo = client.scene.add_transform_controls(
+            "/gizmo",
+            scale=0.05,
+            line_width=2.0,
+            active_axes=axes,
+            disable_rotations=not rotations,
+            disable_sliders=True,
+            depth_test=False,
+        )
+        self.gizmo.on_update(self._gizmo_moved)
+
+    # -- callbacks (viser's thread pool) ----------------------------------------------------
+
+    def _mode_clicked(self, event: viser.GuiEvent) -> None:
+        mode = next(m for m, label in MODE_LABELS.items() if label == event.target.value)
+        self.loop.submit(cmd.SetMode(mode))
+        self._on_mode(mode)
+
+    def show_mode(self, mode: Mode) -> None:
+        """Show the jog buttons and gizmo handles of ``mode`` (called for every browser)."""
+        with self._lock:
+            self.mode = mode
+            self.mode_help.content = MODE_HELP[mode]
+            for m, buttons in self.jog.items():
+                for button in buttons:
+                    button.visible = m is mode
+            axes, rotations = GIZMO_AXES[mode]
+            self.gizmo.active_axes = axes
+            self.gizmo.disable_rotations = not rotations
+
+    def _hold(self, direction: tuple[float, ...]) -> Callable[[viser.GuiEvent], None]:
+        return lambda _: self.loop.submit(cmd.Jog(direction, "hold"))
+
+    def _release(self, direction: tuple[float, ...]) -> Callable[[viser.GuiEvent], None]:
+        return lambda _: self.loop.submit(cmd.Jog(direction, "release"))
+
+    def _speed_changed(self, event: viser.GuiEvent) -> None:
+        if event.client is not None:
+            self.loop.submit(cmd.SetSpeed(float(self.speed.value) / 100.0))
+
+    def _gizmo_moved(self, event: viser.TransformControlsEvent) -> None:
+        self.dragging = event.phase != "end"
+        self.loop.submit(cmd.GizmoTarget(tuple(self.gizmo.position), tuple(self.gizmo.wxyz), event.phase))
+
+    def _surgeon_toggled(self, event: viser.GuiEvent) -> None:
+        if event.client is None:
+            return
+        camera = self.client.camera
+        with self._lock:
+            if self.surgeon.value and not self.surgeon_view:
+                self._saved_camera = SavedCamera(
+                    np.array(camera.position), np.array(camera.look_at), np.array(camera.up_direction), camera.fov
+                )
+                self.surgeon_view = True
+                self.decorations.visible = False
+                self.gizmo.visible = False
+                camera.near = 0.002  # the default near plane would clip tissue close to the lens
+            elif not self.surgeon.value and self.surgeon_view:
+                self.surgeon_view = False
+                self.decorations.visible = True
+                self.gizmo.visible = True
+                saved = self._saved_camera
+                if saved is not None:
+                    with self.client.atomic():
+                        camera.position = saved.position
+                        camera.look_at = saved.look_at  # after position: the position setter moves look_at
+                        camera.up_direction = saved.up
+                        camera.fov = saved.fov
+
+    # -- publisher thread -------------------------------------------------------------------
+
+    def update(self, report: TeleopReport, geometry: Geometry) -> None:
+        poses = report.cycle_report.kinematics_after.poses
+        with self._lock:
+            if not self.dragging:
+                self.gizmo.position = poses["g"][:3, 3]
+                self.gizmo.wxyz = quat_wxyz(poses["g"][:3, :3])
+            self.decorations.update(poses["c"], poses["g"])
+            if self.surgeon_view:
+                camera = self.client.camera
+                with self.client.atomic():
+                    camera.wxyz = quat_wxyz(poses["c"][:3, :3])  # both OpenCV: +z forward, +y down
+                    camera.position = poses["c"][:3, 3]
+                    camera.fov = geometry.angle_of_view
+
+
+def _bar(value: float, low: float, high: float, width: int = 12) -> str:
+    filled = round(float(np.clip((value - low) / (high - low), 0, 1) * (width - 1)))
+    return "".join("●" if i == filled else "·" for i in range(width))
+
+
+def status_markdown(report: TeleopReport, stats: LoopStats, geometry: Geometry, nominal_hz: float) -> str:
+    cycle = report.cycle_report
+    lam_hat, lam_true = cycle.estimator.lambda_hat, cycle.plant.lambda_true
+    lines = [
+        f"**Mode** {MODE_LABELS[report.mode]} · **motion** {report.motion}",
+        "",
+        "| loop | |",
+        "|---|---|",
+        f"| rate | {stats.rate_hz:.0f} Hz of {nominal_hz:.0f}, {stats.overruns} overruns |",
+        f"| cycle | {stats.cycle_median * 1e6:.0f} µs median, {stats.cycle_p99 * 1e6:.0f} µs p99 |",
+        f"| QP solve | {stats.qp_median * 1e6:.0f} µs median, {stats.qp_p99 * 1e6:.0f} µs p99 |",
+        f"| QP status | {cycle.qp.status} |",
+        f"| port ↔ axis | {cycle.plant.port_distance * 1e9:.2f} nm |",
+        f"| λ̂ / λ | {lam_hat * 1e3:.1f} / {lam_true * 1e3:.1f} mm (error {abs(lam_hat - lam_true) * 1e3:.2f} mm) |",
+        f"| singularity | wrist {report.singularity_distance * 1e3:.0f} mm from the torso axis |",
+        "",
+        "| joint | angle | range |",
+        "|---|---|---|",
+    ]
+    q = cycle.q
+    for i, name in enumerate(JOINT_NAMES):
+        lo, hi = np.rad2deg(geometry.q_min[i]), np.rad2deg(geometry.q_max[i])
+        tag = " *(passive)*" if i in PASSIVE_JOINTS else ""
+        lines.append(
+            f"| θ{i + 1} {name}{tag} | {np.rad2deg(q[i]):6.1f}° "
+            f"| {lo:.0f}° {_bar(np.rad2deg(q[i]), lo, hi)} {hi:.0f}° |"
+        )
+    if report.blocked_by:
+        lines += ["", f"**Blocked:** {', '.join(report.blocked_by)}"]
+    return "\n".join(lines)
+
+
+class StatusPanel:
+    """Shared readouts: the status table, tracking-error and fulcrum plots."""
+
+    def __init__(self, server: viser.ViserServer, loop: ControlLoop, geometry: Geometry) -> None:
+        self.loop = loop
+        self.geometry = geometry
+        gui = server.gui
+        with gui.add_folder("Status", order=10):
+            self.refusal = gui.add_markdown("")
+            self.text = gui.add_markdown("starting…")
+        with gui.add_folder("Plots", order=11, expand_by_default=True):
+            empty = (np.zeros(1),) * 4
+            axis_style = {"x": {"time": False}, "y": {"auto": True}}
+            self.position_plot = gui.add_uplot(
+                empty,
+                (
+                    {"label": "s"},
+                    {"label": "x mm", "stroke": "#d33"},
+                    {"label": "y mm", "stroke": "#2a2"},
+                    {"label": "z mm", "stroke": "#36f"},
+                ),
+                title="Gaze tracking error, translation (mm)",
+                scales=axis_style,
+                aspect=2.0,
+            )
+            self.rotation_plot = gui.add_uplot(
+                empty,
+                (
+                    {"label": "s"},
+                    {"label": "rx mrad", "stroke": "#d33"},
+                    {"label": "ry mrad", "stroke": "#2a2"},
+                    {"label": "rz mrad", "stroke": "#36f"},
+                ),
+                title="Gaze tracking error, rotation (mrad)",
+                scales=axis_style,
+                aspect=2.0,
+            )
+            self.fulcrum_plot = gui.add_uplot(
+                (np.zeros(1),) * 3,
+                ({"label": "s"}, {"label": "x µm", "stroke": "#d33"}, {"label": "y µm", "stroke": "#2a2"}),
+                title="Fulcrum x, y motion per cycle (µm)",
+                scales=axis_style,
+                aspect=2.0,
+            )
+
+    def show_refusal(self, text: str) -> None:
+        self.refusal.content = f"⚠ **{text}**" if text else ""
+
+    def update_text(self, report: TeleopReport) -> None:
+        self.text.content = status_markdown(report, self.loop.stats(), self.geometry, self.loop.rate_hz)
+
+    def update_plots(self, points: int = 300) -> None:
+        tracking = self.loop.tracking_history.latest()
+        fulcrum = self.loop.fulcrum_history.latest()
+        n = len(tracking)
+        if n < 2:
+            return
+        step = max(1, n // points)
+        t = (np.arange(n)[::step] - n) / self.loop.rate_hz
+        tr = tracking[::step] * 1e3
+        fu = fulcrum[::step] * 1e6
+        self.position_plot.data = (t, tr[:, 0], tr[:, 1], tr[:, 2])
+        self.rotation_plot.data = (t, tr[:, 3], tr[:, 4], tr[:, 5])
+        self.fulcrum_plot.data = (t, fu[:, 0], fu[:, 1])

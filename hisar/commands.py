@@ -1,0 +1,71 @@
+"""Operator commands: what a GUI, a script or a recorded session asks of the teleoperator.
+
+Plain, immutable data, so that a command can be queued between threads, written to a session file
+and replayed. Poses are in the base frame {b}; speeds are fractions of each mode's maximum.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from hisar.tasks import Mode
+
+
+@dataclass(frozen=True)
+class SetMode:
+    mode: Mode
+
+
+@dataclass(frozen=True)
+class Jog:
+    """Hold-to-move: ``hold`` starts or keeps a jog alive, ``release`` ends it.
+
+    ``direction`` has one entry per DOF of the mode (``MODE_DOFS``), each -1, 0 or +1: e.g. (1, 0)
+    pans towards the image's right. A hold that is not renewed within the dead-man timeout stops.
+    """
+
+    direction: tuple[float, ...]
+    phase: Literal["hold", "release"] = "hold"
+
+
+@dataclass(frozen=True)
+class GizmoTarget:
+    """A drag of the gaze gizmo: the target gaze pose, position (m) and unit quaternion (w, x, y, z)."""
+
+    position: tuple[float, float, float]
+    wxyz: tuple[float, float, float, float]
+    phase: Literal["start", "update", "end"] = "update"
+
+
+@dataclass(frozen=True)
+class Stop:
+    """Halt now: end every motion."""
+
+
+@dataclass(frozen=True)
+class Home:
+    """Return smoothly to the home pose."""
+
+
+@dataclass(frozen=True)
+class SetSpeed:
+    fraction: float  # of each mode's maximum speed, (0, 1]
+
+
+@dataclass(frozen=True)
+class SetHorizon:
+    enabled: bool  # keep the image upright with θ7
+
+
+@dataclass(frozen=True)
+class StoreView:
+    slot: int
+
+
+@dataclass(frozen=True)
+class GoToView:
+    slot: int
+
+
+Command = SetMode | Jog | GizmoTarget | Stop | Home | SetSpeed | SetHorizon | StoreView | GoToView

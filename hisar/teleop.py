@@ -1,0 +1,362 @@
+"""The teleoperator: operator commands in, one view task per control cycle out.
+
+It turns what a GUI (or a script) asks for into the per-cycle increments Δx_d of the Appendix I
+tasks: jogging at a speed (hold-to-move, with a dead-man timeout), tracking a dragged gizmo target,
+or moving in joint space to the home pose or a saved view. It is deterministic: time is counted in
+control cycles, never read from a clock, so a recorded command sequence replays exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hisar import commands as cmd
+from hisar.control.constraints import PASSIVE_LIMIT_MARGIN
+from hisar.geometry import JOINT_NAMES, PASSIVE_JOINTS
+from hisar.simulation import CycleReport, Simulation, fulcrum_point_motion
+from hisar.singularity import eq9_measure
+from hisar.tasks import MODE_DOFS, TELEOP_SMOOTHING, Mode, ViewTask, build_task, joint_goal
+from hisar.transforms import Mat, make_pose, pose_displacement, rotation_from_quat_wxyz, rotation_from_vector
+
+DEG = np.pi / 180
+
+
+@dataclass(frozen=True)
+class TeleopLimits:
+    """Speeds and timeouts of the operator interface (SI units)."""
+
+    # Full speed per mode: m/s for pan and zoom, rad/s for rotate and pivot.
+    max_speed: dict[Mode, float] = field(
+        default_factory=lambda: {
+            Mode.TRANSLATE_GAZE: 0.040,
+            Mode.ZOOM_GAZE: 0.030,
+            Mode.ROTATE_VIEW: 45 * DEG,
+            Mode.PIVOT_GAZE: 20 * DEG,
+        }
+    )
+    # A plain click (press and release) moves at least this far.
+    click_step: dict[Mode, float] = field(
+        default_factory=lambda: {
+            Mode.TRANSLATE_GAZE: 0.002,
+            Mode.ZOOM_GAZE: 0.002,
+            Mode.ROTATE_VIEW: 2 * DEG,
+            Mode.PIVOT_GAZE: 1 * DEG,
+        }
+    )
+    ramp_time: float = 0.15  # s from rest to the jog speed
+    hold_timeout: float = 0.4  # s without a hold message before a jog stops (dead-man)
+    drag_timeout: float = 0.6  # s without a gizmo update before a drag stops (dead-man)
+    gizmo_speed_factor: float = 2.0  # the gizmo may drive this much faster than a jog
+    gizmo_reach: float = 0.10  # m, a drag target further than this from the drag start is clamped
+    gizmo_turn: float = 60 * DEG  # rad, likewise for rotations
+    joint_goal_speed: float = 0.4  # rad/s, going home or to a saved view
+    joint_goal_tolerance: float = 1e-4  # rad, arrived
+    view_slots: int = 3
+
+
+@dataclass
+class _Jog:
+    direction: NDArray[np.float64]  # unit 6-vector in the mode's frame
+    last_hold: int  # cycle of the last hold message
+    speed: float = 0.0  # current, ramping up
+    traveled: float = 0.0
+    released: bool = False
+
+
+@dataclass
+class _Drag:
+    start: Mat  # gaze pose at drag start
+    target: Mat
+    last_update: int
+
+
+@dataclass
+class _JointGoal:
+    name: str
+    q_goal: NDArray[np.float64]
+    best_distance: float = np.inf
+    best_cycle: int = 0
+
+
+@dataclass(frozen=True)
+class TeleopReport:
+    """One cycle of teleoperation, for the GUI, recordings and checks."""
+
+    cycle: int
+    mode: Mode
+    motion: str  # "idle", "jog", "gizmo", "home", "view 1", ...
+    delta_g_x_d: NDArray[np.float64]  # this cycle's commanded gaze displacement (gaze frame, m/rad)
+    delta_g_x: NDArray[np.float64]  # what the gaze frame actually did (its own frame)
+    tracking_error: NDArray[np.float64]  # Σ(actual − commanded) since the motion began (m, rad)
+    fulcrum_motion: NDArray[np.float64]  # the instrument's point at the fulcrum this cycle, in {f} (m)
+    singularity_distance: float  # m, Eq. (9)
+    blocked_by: tuple[str, ...]  # limits the commanded motion is pressing against
+    refusal: str | None  # why motion was refused or stopped this cycle, if it was
+    cycle_report: CycleReport
+
+
+class Teleoperator:
+    """Commands in, Simulation cycles out. Call :meth:`submit` for commands, :meth:`cycle` per period."""
+
+    def __init__(self, sim: Simulation, limits: TeleopLimits | None = None) -> None:
+        self.sim = sim
+        self.limits = limits or TeleopLimits()
+        self.dt = sim.dt
+        self.mode = Mode.TRANSLATE_GAZE
+        self.speed_fraction = 0.5
+        self.horizon = False
+        self.home_q = sim.plant.q
+        self.views: dict[int, NDArray[np.float64]] = {}
+        self.cycle_index = 0
+        self._jog: _Jog | None = None
+        self._drag: _Drag | None = None
+        self._goal: _JointGoal | None = None
+        self._tracking_error = np.zeros(6)
+        self._pending_refusal: str | None = None
+
+    # -- commands ---------------------------------------------------------------------------
+
+    @property
+    def motion(self) -> str:
+        if self._jog:
+            return "jog"
+        if self._drag:
+            return "gizmo"
+        if self._goal:
+            return self._goal.name
+        return "idle"
+
+    def submit(self, command: cmd.Command) -> str | None:
+        """Apply a command now; returns why it was refused, or None."""
+        refusal = self._apply(command)
+        if refusal:
+            self._pending_refusal = refusal
+        return refusal
+
+    def _apply(self, command: cmd.Command) -> str | None:
+        if isinstance(command, cmd.Stop):
+            self._end_motion()
+            return None
+        if isinstance(command, cmd.SetMode):
+            mode = Mode(command.mode)
+            if mode is not self.mode:
+                self._end_motion()
+                self.mode = mode
+            return None
+        if isinstance(command, cmd.SetSpeed):
+            if not np.isfinite(command.fraction) or not 0 < command.fraction <= 1:
+                return f"speed must be in (0, 1], got {command.fraction}"
+            self.speed_fraction = float(command.fraction)
+            return None
+        if isinstance(command, cmd.SetHorizon):
+            self.horizon = bool(command.enabled)
+            return None
+        if isinstance(command, cmd.Jog):
+            return self._jog_command(command)
+        if isinstance(command, cmd.GizmoTarget):
+            return self._gizmo_command(command)
+        if isinstance(command, cmd.Home):
+            self._end_motion()
+            self._goal = _JointGoal("home", self.home_q.copy())
+            return None
+        if isinstance(command, cmd.StoreView):
+            if not 1 <= command.slot <= self.limits.view_slots:
+                return f"no view slot {command.slot}"
+            self.views[command.slot] = self.sim.plant.q
+            return None
+        if isinstance(command, cmd.GoToView):
+            if command.slot not in self.views:
+                return f"view {command.slot} has not been stored"
+            self._end_motion()
+            self._goal = _JointGoal(f"view {command.slot}", self.views[command.slot].copy())
+            return None
+        return f"unknown command {type(command).__name__}"
+
+    def _jog_command(self, command: cmd.Jog) -> str | None:
+        dofs = MODE_DOFS[self.mode]
+        direction = np.asarray(command.direction, dtype=float)
+        if direction.shape != (len(dofs),) or not np.all(np.isfinite(direction)) or not np.any(direction):
+            return f"a {self.mode.value} jog takes {len(dofs)} direction entries, got {command.direction}"
+        if command.phase == "release":
+            if self._jog is not None:
+                self._jog.released = True
+            return None
+        six = np.zeros(6)
+        six[list(dofs)] = np.clip(direction, -1.0, 1.0)
+        six /= np.linalg.norm(six)
+        if self._jog is not None and np.allclose(self._jog.direction, six):
+            self._jog.last_hold = self.cycle_index
+            self._jog.released = False
+            return None
+        self._end_motion()
+        self._jog = _Jog(direction=six, last_hold=self.cycle_index)
+        return None
+
+    def _gizmo_command(self, command: cmd.GizmoTarget) -> str | None:
+        position = np.asarray(command.position, dtype=float)
+        wxyz = np.asarray(command.wxyz, dtype=float)
+        if (
+            position.shape != (3,)
+            or wxyz.shape != (4,)
+            or not (np.all(np.isfinite(position)) and np.all(np.isfinite(wxyz)))
+        ):
+            return "gizmo pose must be finite"
+        if command.phase == "end":
+            if self._drag is not None:
+                self._end_motion()
+            return None
+        norm = np.linalg.norm(wxyz)
+        if norm < 1e-9:
+            return "gizmo orientation is not a rotation"
+        if command.phase == "start" or self._drag is None:
+            self._end_motion()
+            self._drag = _Drag(self.gaze_pose(), self.gaze_pose(), self.cycle_index)
+        target = make_pose(rotation_from_quat_wxyz(wxyz / norm), position)
+        self._drag.target = self._project_target(self._drag.start, target)
+        self._drag.last_update = self.cycle_index
+        return None
+
+    def _project_target(self, start: Mat, target: Mat) -> Mat:
+        """Keep only the mode's DOF of the drag (in the gaze frame at drag start), within reach."""
+        d = pose_displacement(start, target)
+        masked = np.zeros(6)
+        dofs = list(MODE_DOFS[self.mode])
+        masked[dofs] = d[dofs]
+        lin, ang = np.linalg.norm(masked[:3]), np.linalg.norm(masked[3:])
+        if lin > self.limits.gizmo_reach:
+            masked[:3] *= self.limits.gizmo_reach / lin
+        if ang > self.limits.gizmo_turn:
+            masked[3:] *= self.limits.gizmo_turn / ang
+        return start @ make_pose(rotation_from_vector(masked[3:]), masked[:3])
+
+    def _end_motion(self) -> None:
+        self._jog = self._drag = self._goal = None
+        self._tracking_error = np.zeros(6)
+
+    # -- the cycle --------------------------------------------------------------------------
+
+    def gaze_pose(self) -> Mat:
+        return self.sim.kinematics().poses["g"]
+
+    def _mode_speed(self) -> float:
+        return self.limits.max_speed[self.mode] * self.speed_fraction
+
+    def _increment(self) -> tuple[ViewTask | None, NDArray[np.float64], str | None]:
+        """This cycle's task, its commanded gaze displacement, and a refusal if a motion ended."""
+        zero = np.zeros(6)
+        if self._jog is not None:
+            jog = self._jog
+            if self.cycle_index - jog.last_hold > self.limits.hold_timeout / self.dt and not jog.released:
+                self._end_motion()
+                return None, zero, "jog stopped: the hold signal stopped arriving"
+            top = self._mode_speed()
+            accel = top * self.dt / self.limits.ramp_time
+            if jog.released and jog.traveled >= self.limits.click_step[self.mode]:
+                jog.speed = max(0.0, jog.speed - accel)  # released: ramp down as it ramped up
+                if jog.speed == 0.0:
+                    self._end_motion()
+                    return None, zero, None
+            else:
+                jog.speed = min(top, jog.speed + accel)
+            step = jog.direction * jog.speed * self.dt
+            jog.traveled += jog.speed * self.dt
+            return self._task(step), self._as_gaze(step), None
+        if self._drag is not None:
+            drag = self._drag
+            if self.cycle_index - drag.last_update > self.limits.drag_timeout / self.dt:
+                self._end_motion()
+                return None, zero, "drag stopped: no gizmo update arrived"
+            error = pose_displacement(self.gaze_pose(), drag.target)
+            masked = np.zeros(6)
+            dofs = list(MODE_DOFS[self.mode])
+            masked[dofs] = error[dofs]
+            top = self._mode_speed() * self.limits.gizmo_speed_factor * self.dt
+            part = masked[:3] if self.mode in (Mode.TRANSLATE_GAZE, Mode.ZOOM_GAZE) else masked[3:]
+            size = np.linalg.norm(part)
+            if size > top:
+                masked *= top / size
+            command = -masked if self.mode is Mode.ZOOM_GAZE else masked  # zoom: camera frame
+            return self._task(command), masked, None
+        if self._goal is not None:
+            goal = self._goal
+            q = self.sim.plant.q
+            distance = float(np.max(np.abs(goal.q_goal - q)))
+            if distance < self.limits.joint_goal_tolerance:
+                self._end_motion()
+                return None, zero, None
+            if distance < goal.best_distance - 1e-6:
+                goal.best_distance, goal.best_cycle = distance, self.cycle_index
+            elif self.cycle_index - goal.best_cycle > 2.0 / self.dt:
+                self._end_motion()
+                return None, zero, f"{goal.name} not reachable from here (stuck {np.rad2deg(distance):.1f}° away)"
+            step = np.clip(
+                goal.q_goal - q, -self.limits.joint_goal_speed * self.dt, self.limits.joint_goal_speed * self.dt
+            )
+            return joint_goal(step, smoothing=TELEOP_SMOOTHING), zero, None
+        return None, zero, None
+
+    def _task(self, increment: NDArray[np.float64]) -> ViewTask:
+        return build_task(self.mode, increment, horizon=self.horizon, smoothing=TELEOP_SMOOTHING)
+
+    def _as_gaze(self, increment: NDArray[np.float64]) -> NDArray[np.float64]:
+        """A mode-frame increment as the gaze frame's commanded displacement (zoom: Appendix I)."""
+        return -increment if self.mode is Mode.ZOOM_GAZE else increment
+
+    def cycle(self) -> TeleopReport:
+        task, commanded, refusal = self._increment()
+        if task is None:
+            # Holding still is a task too (the horizon may still act). Without the smoothing
+            # term, so that Stop and the dead-man stops halt within this cycle.
+            task = build_task(self.mode, np.zeros(6), horizon=self.horizon, smoothing=0.0)
+        before = self.gaze_pose()
+        report = self.sim.step(task)
+        after = report.kinematics_after.poses["g"]
+        actual = pose_displacement(before, after)
+        if self.motion != "idle":
+            self._tracking_error += actual - commanded
+        if not report.qp.ok:
+            refusal = f"QP {report.qp.status}: {report.qp.detail}"
+        elif report.plant.status != "ok":
+            refusal = f"plant refused: {report.plant.status} ({report.plant.detail})"
+        if self._pending_refusal and refusal is None:
+            refusal = self._pending_refusal
+        self._pending_refusal = None
+        blocked = self._blocked_by(commanded, actual) if self.motion not in ("idle",) else ()
+        out = TeleopReport(
+            cycle=self.cycle_index,
+            mode=self.mode,
+            motion=self.motion,
+            delta_g_x_d=commanded,
+            delta_g_x=actual,
+            tracking_error=self._tracking_error.copy(),
+            fulcrum_motion=fulcrum_point_motion(report),
+            singularity_distance=abs(eq9_measure(report.q, self.sim.geometry)),
+            blocked_by=blocked,
+            refusal=refusal,
+            cycle_report=report,
+        )
+        self.cycle_index += 1
+        return out
+
+    def _blocked_by(self, commanded: NDArray[np.float64], actual: NDArray[np.float64]) -> tuple[str, ...]:
+        """Limits the arm sits on while the commanded motion makes little headway."""
+        wanted = float(commanded @ commanded)
+        if wanted == 0 or float(actual @ commanded) > 0.5 * wanted:
+            return ()
+        g = self.sim.geometry
+        q = self.sim.plant.q
+        names = []
+        for i, name in enumerate(JOINT_NAMES):
+            margin = PASSIVE_LIMIT_MARGIN if i in PASSIVE_JOINTS else 0.0
+            if q[i] <= g.q_min[i] + margin + 1e-3 or q[i] >= g.q_max[i] - margin - 1e-3:
+                names.append(f"θ{i + 1} {name}{' (passive)' if i in PASSIVE_JOINTS else ''} limit")
+        lo, hi = g.lambda_range
+        lam = self.sim.estimator.lambda_hat
+        if lam <= lo + 1e-4:
+            names.append("scope fully inserted")
+        elif lam >= hi - 1e-4:
+            names.append("scope fully withdrawn")
+        return tuple(names)

@@ -1,0 +1,150 @@
+"""The real server with a real browser: Debian's chromium driven by playwright.
+
+Each test clicks what a person would click and checks the effect where it happens: the arm's motion
+in the server's loop, the text in the page. Under CI a missing browser fails the run (CI installs
+it); on a developer's machine without chromium these tests are skipped.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.server import DemoConfig, DemoServer
+from hisar.tasks import Mode
+from hisar.transforms import pose_displacement
+
+pytestmark = pytest.mark.browser
+
+CHROMIUM = os.environ.get("HISAR_CHROMIUM", "/usr/bin/chromium")
+ARTIFACTS = Path(os.environ.get("HISAR_TEST_ARTIFACTS", "out/test-artifacts"))
+SURGEON = "Surgeon's view (through the scope)"
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[object]:
+    if not Path(CHROMIUM).exists() and not shutil.which("chromium"):
+        message = f"chromium not found at {CHROMIUM}"
+        if os.environ.get("CI"):
+            pytest.fail(message + " (CI must install it: see .ci/run)")
+        pytest.skip(message)
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        # Software WebGL: there is no GPU here.
+        browser = p.chromium.launch(
+            executable_path=CHROMIUM if Path(CHROMIUM).exists() else shutil.which("chromium"),
+            args=["--use-angle=swiftshader", "--enable-unsafe-swiftshader"],
+        )
+        yield browser
+        browser.close()
+
+
+@pytest.fixture(scope="module")
+def demo() -> Iterator[DemoServer]:
+    server = DemoServer(DemoConfig(port=0))
+    server.start()
+    yield server
+    server.stop()
+
+
+@pytest.fixture(scope="module")
+def page(browser, demo: DemoServer):  # type: ignore[no-untyped-def]
+    page = browser.new_page(viewport={"width": 1400, "height": 850})
+    page.goto(f"http://127.0.0.1:{demo.port}/")
+    page.wait_for_selector("svg.tabler-icon-cloud-check", timeout=30_000)  # connected
+    page.get_by_text("motion idle").first.wait_for(timeout=15_000)  # the status panel is live
+    toast = page.locator(".mantine-Notification-closeButton")  # "software WebGL" warning
+    if toast.count():
+        toast.first.dispatch_event("click")
+    yield page
+    page.close()
+
+
+def gaze(demo: DemoServer) -> np.ndarray:
+    return demo.loop.latest.cycle_report.kinematics_after.poses["g"]
+
+
+def wait_idle(demo: DemoServer, timeout: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout
+    while demo.loop.latest.motion != "idle":
+        assert time.monotonic() < deadline, "the arm did not come to rest"
+        time.sleep(0.02)
+
+
+def press(page, name: str, seconds: float) -> None:  # type: ignore[no-untyped-def]
+    """Hold a button down with the mouse, like a person: on_hold fires while it is down."""
+    button = page.get_by_role("button", name=name, exact=True)
+    button.hover()
+    page.mouse.down()
+    time.sleep(seconds)
+    page.mouse.up()
+
+
+# One jog button per mode and the DOF it must move, with the sign (gaze frame, before the jog).
+JOGS = [
+    ("Pan", Mode.TRANSLATE_GAZE, "→ Right", 0, +1),
+    ("Zoom", Mode.ZOOM_GAZE, "Zoom in", 2, -1),  # the gaze frame's z points back at the camera
+    ("Rotate", Mode.ROTATE_VIEW, "↺ Rotate left", 5, +1),
+    ("Pivot", Mode.PIVOT_GAZE, "Pivot →", 4, +1),
+]
+
+
+@pytest.mark.parametrize(("label", "mode", "button", "dof", "sign"), JOGS, ids=[j[0] for j in JOGS])
+def test_mode_and_jog_move_the_arm_and_update_the_status(page, demo, label, mode, button, dof, sign) -> None:  # type: ignore[no-untyped-def]
+    page.get_by_role("button", name=label, exact=True).click()
+    deadline = time.monotonic() + 5
+    while demo.loop.teleop.mode is not mode:
+        assert time.monotonic() < deadline, f"mode {label} never reached the loop"
+        time.sleep(0.02)
+    page.get_by_text(f"Mode {label}").first.wait_for(timeout=5_000)  # the page's status changed
+    wait_idle(demo)
+    before = gaze(demo)
+    press(page, button, 0.8)
+    wait_idle(demo)
+    moved = pose_displacement(before, gaze(demo))
+    threshold = 0.002 if dof < 3 else np.deg2rad(0.5)
+    assert sign * moved[dof] > threshold, f"{button} moved the gaze by {moved}"
+
+
+def test_surgeons_view_follows_the_scope_and_restores_the_camera(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
+    session = next(iter(demo.sessions.values()))
+    client = session.client
+    overview = np.array(client.camera.position)
+    page.get_by_role("checkbox", name=SURGEON).check()
+    deadline = time.monotonic() + 5
+    c = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
+    while np.linalg.norm(np.array(client.camera.position) - c[:3, 3]) > 1e-3:
+        assert time.monotonic() < deadline, "the browser's camera never reached the laparoscope"
+        time.sleep(0.05)
+        c = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
+    assert session.surgeon_view
+    np.testing.assert_allclose(client.camera.fov, demo.loop.teleop.sim.geometry.angle_of_view, rtol=1e-6)
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    time.sleep(1.0)
+    page.screenshot(path=str(ARTIFACTS / "surgeons-view.png"))
+    page.get_by_role("checkbox", name=SURGEON).uncheck()
+    deadline = time.monotonic() + 5
+    while np.linalg.norm(np.array(client.camera.position) - overview) > 1e-3:
+        assert time.monotonic() < deadline, "the overview camera was not restored"
+        time.sleep(0.05)
+    assert not session.surgeon_view
+
+
+def test_the_page_renders_the_scene(page) -> None:  # type: ignore[no-untyped-def]
+    from PIL import Image
+
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    time.sleep(1.5)
+    path = ARTIFACTS / "overview.png"
+    page.screenshot(path=str(path))
+    image = np.asarray(Image.open(path).convert("RGB"), dtype=float)
+    scene = image[:, : int(image.shape[1] * 0.65)]  # left of the control panel
+    assert scene.std() > 20, "the 3D view looks blank"
+    assert len(np.unique(scene.reshape(-1, 3) // 16, axis=0)) > 50, "the 3D view has almost no colours"

@@ -1,0 +1,182 @@
+"""The real demo server without a browser: commands go through the queue the GUI uses.
+
+The server runs its loop thread at its real rate on a free port; each test drives it like a browser
+would (hold messages at the GUI's rate, then a release) and checks, from the loop's own reports,
+that the arm moved the right way and that the invariants held throughout.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from app.loop import ControlLoop
+from app.server import DemoConfig, DemoServer
+from hisar import commands as cmd
+from hisar.tasks import Mode
+from hisar.teleop import TeleopReport
+from hisar.transforms import pose_displacement
+
+HOLD_PERIOD = 0.1  # s, as the browser's on_hold at app.panel.HOLD_HZ
+
+
+class Watcher:
+    """Collects every cycle's report (on the loop thread) to check invariants afterwards."""
+
+    def __init__(self) -> None:
+        self.reports: list[TeleopReport] = []
+
+    def __call__(self, report: TeleopReport) -> None:
+        self.reports.append(report)
+
+
+@pytest.fixture(scope="module")
+def demo() -> Iterator[DemoServer]:
+    server = DemoServer(DemoConfig(port=0))
+    watcher = Watcher()
+    server.loop.on_cycle = watcher
+    server.start()
+    server.watcher = watcher  # type: ignore[attr-defined]
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+def wait_idle(loop: ControlLoop, timeout: float = 5.0) -> TeleopReport:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        report = loop.latest
+        if report is not None and report.motion == "idle":
+            time.sleep(0.02)  # a few cycles at rest
+            return loop.latest
+        time.sleep(0.01)
+    raise AssertionError(f"still moving after {timeout} s: {loop.latest.motion if loop.latest else None}")
+
+
+def hold(loop: ControlLoop, direction: tuple[float, ...], seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        loop.submit(cmd.Jog(direction, "hold"))
+        time.sleep(HOLD_PERIOD)
+    loop.submit(cmd.Jog(direction, "release"))
+
+
+def jog_and_measure(demo: DemoServer, mode: Mode, direction: tuple[float, ...], seconds: float = 0.5):
+    """Gaze displacement (in the gaze frame before the jog) and camera motion from one held jog."""
+    loop = demo.loop
+    loop.submit(cmd.SetMode(mode))
+    before = wait_idle(loop).cycle_report.kinematics_after.poses
+    hold(loop, direction, seconds)
+    after = wait_idle(loop).cycle_report.kinematics_after.poses
+    assert loop.teleop.mode is mode
+    gaze = pose_displacement(before["g"], after["g"])
+    camera_move = before["c"][:3, :3].T @ (after["c"][:3, 3] - before["c"][:3, 3])  # in {c} before
+    return gaze, camera_move
+
+
+def test_pan_moves_the_gaze_across_the_image(demo: DemoServer) -> None:
+    right, _ = jog_and_measure(demo, Mode.TRANSLATE_GAZE, (1, 0))
+    up, _ = jog_and_measure(demo, Mode.TRANSLATE_GAZE, (0, 1))
+    left, _ = jog_and_measure(demo, Mode.TRANSLATE_GAZE, (-1, 0))
+    # Gaze x is image right, y image up; a 0.5 s hold at half speed moves about 10 mm.
+    assert right[0] > 0.004 and abs(right[1]) < 0.2 * right[0]
+    assert up[1] > 0.004 and abs(up[0]) < 0.2 * up[1]
+    assert left[0] < -0.004
+    for d in (right, up, left):
+        assert abs(d[2]) < 0.25 * np.linalg.norm(d[:2])  # pan stays (mostly) in the image plane
+
+
+def test_zoom_in_moves_the_camera_forward_along_its_line_of_sight(demo: DemoServer) -> None:
+    _, forward = jog_and_measure(demo, Mode.ZOOM_GAZE, (1,))
+    _, back = jog_and_measure(demo, Mode.ZOOM_GAZE, (-1,))
+    assert forward[2] > 0.004 and np.linalg.norm(forward[:2]) < 0.2 * forward[2]  # {c} z is the line of sight
+    assert back[2] < -0.004
+
+
+def test_rotate_view_turns_the_image_about_the_line_of_sight(demo: DemoServer) -> None:
+    left, _ = jog_and_measure(demo, Mode.ROTATE_VIEW, (1,))
+    right, _ = jog_and_measure(demo, Mode.ROTATE_VIEW, (-1,))
+    # The gaze position is L-weighted in rotate-view: held loosely, but it must not wander visibly.
+    assert left[5] > np.deg2rad(5) and np.linalg.norm(left[:3]) < 2e-3
+    assert right[5] < -np.deg2rad(5)
+
+
+def test_pivot_swings_the_camera_about_the_gaze_point(demo: DemoServer) -> None:
+    up, _ = jog_and_measure(demo, Mode.PIVOT_GAZE, (-1, 0), seconds=1.0)
+    rightwards, _ = jog_and_measure(demo, Mode.PIVOT_GAZE, (0, 1), seconds=1.0)
+    # Pivot-gaze is tracked least well (Section 4): the weights of Appendix I trade the rotation
+    # against the L-weighted gaze position, so expect about a quarter of the commanded ~9°.
+    assert up[3] < -np.deg2rad(1) and abs(up[4]) < 0.2 * abs(up[3])
+    assert rightwards[4] > np.deg2rad(1) and abs(rightwards[3]) < 0.2 * abs(rightwards[4])
+    # The gaze point gives way (it is L-weighted), no more than tilting the scope about the port by the
+    # same angle would move it (the gaze point is ~170 mm from the port).
+    for d in (up, rightwards):
+        assert np.linalg.norm(d[:3]) < 0.2 * np.linalg.norm(d[3:])
+
+
+def test_stop_halts_within_a_cycle(demo: DemoServer) -> None:
+    loop = demo.loop
+    loop.submit(cmd.SetMode(Mode.TRANSLATE_GAZE))
+    wait_idle(loop)
+    for _ in range(3):
+        loop.submit(cmd.Jog((0, -1), "hold"))
+        time.sleep(HOLD_PERIOD)
+    moving = loop.latest
+    assert moving.motion == "jog"
+    stop_at = loop.teleop.cycle_index
+    loop.submit(cmd.Stop())
+    time.sleep(0.05)
+    steps = [
+        np.max(np.abs(r.cycle_report.qp.dq))
+        for r in list(demo.watcher.reports)  # type: ignore[attr-defined]
+        if r.cycle > stop_at + 1
+    ]
+    assert steps and max(steps) < 1e-6, f"still moving after Stop: {max(steps)}"
+
+
+def test_home_returns_to_the_home_pose(demo: DemoServer) -> None:
+    loop = demo.loop
+    loop.submit(cmd.Home())
+    time.sleep(0.05)
+    report = wait_idle(loop, timeout=10.0)
+    assert report.refusal is None or "home" not in report.refusal
+    np.testing.assert_allclose(report.cycle_report.q, loop.teleop.home_q, atol=2e-4)
+
+
+def test_a_jog_without_holds_stops_by_itself(demo: DemoServer) -> None:
+    loop = demo.loop
+    loop.submit(cmd.SetMode(Mode.TRANSLATE_GAZE))
+    wait_idle(loop)
+    loop.submit(cmd.Jog((1, 0), "hold"))  # and then silence: the browser went away mid-hold
+    time.sleep(0.1)
+    assert loop.latest.motion == "jog"
+    started = loop.teleop.cycle_index
+    wait_idle(loop, timeout=2.0)
+    reasons = [r.refusal for r in list(demo.watcher.reports) if r.cycle >= started and r.refusal]  # type: ignore[attr-defined]
+    assert any("hold signal stopped arriving" in reason for reason in reasons)
+    stopped_after = (loop.teleop.cycle_index - started) * loop.period
+    assert stopped_after < 1.0
+
+
+def test_invariants_held_in_every_cycle(demo: DemoServer) -> None:
+    """Runs last in this module: every cycle of all the motions above."""
+    reports = list(demo.watcher.reports)  # type: ignore[attr-defined]
+    assert len(reports) > 1000
+    g = demo.loop.teleop.sim.geometry
+    q = np.array([r.cycle_report.q for r in reports])
+    dq = np.diff(q, axis=0)
+    port = np.array([r.cycle_report.plant.port_distance for r in reports])
+    status = {r.cycle_report.qp.status for r in reports}
+    assert np.all(q >= g.q_min - 1e-12) and np.all(q <= g.q_max + 1e-12)
+    assert np.all(np.abs(dq[:, [0, 1, 2, 5, 6]]) <= g.v_max[[0, 1, 2, 5, 6]] * demo.loop.period * (1 + 1e-9))
+    assert port.max() <= 1e-9
+    assert status == {"ok"}
+    assert demo.published_frames > 30  # the scene was published alongside
+
+
+def test_the_server_listens_on_localhost_only_by_default() -> None:
+    assert DemoConfig().host == "127.0.0.1"
