@@ -6,7 +6,6 @@ browser shows is the model the controller uses.
 
 from __future__ import annotations
 
-import itertools
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -109,14 +108,27 @@ def textured_disc(radii: tuple[float, float], texture: NDArray[np.uint8], segmen
     return trimesh.Trimesh(vertices, faces, visual=visual, process=False)
 
 
-def tube(points: NDArray[np.float64], radius: float, sections: int = 12) -> trimesh.Trimesh:
-    """A tube swept along a polyline (bowel loops, vessels)."""
-    pieces = []
-    for p0, p1 in itertools.pairwise(points):
-        segment = trimesh.creation.cylinder(radius=radius, segment=np.array([p0, p1]), sections=sections)
-        pieces.append(segment)
-        pieces.append(trimesh.creation.icosphere(subdivisions=1, radius=radius).apply_translation(p1))
-    return trimesh.util.concatenate(pieces)
+def tube(points: NDArray[np.float64], radius: float, sections: int = 16) -> trimesh.Trimesh:
+    """A smooth tube swept along a polyline (bowel loops, vessels): one ring of vertices per point."""
+    points = np.asarray(points, dtype=float)
+    tangents = np.gradient(points, axis=0)
+    tangents /= np.linalg.norm(tangents, axis=1, keepdims=True)
+    # A rotation-minimising frame: carry the normal along the path instead of recomputing it.
+    normal = np.cross(tangents[0], [0.0, 0.0, 1.0] if abs(tangents[0][2]) < 0.9 else [1.0, 0.0, 0.0])
+    angles = np.linspace(0, 2 * np.pi, sections, endpoint=False)
+    rings = []
+    for t in tangents:
+        normal = normal - (normal @ t) * t
+        normal /= np.linalg.norm(normal)
+        binormal = np.cross(t, normal)
+        rings.append(np.outer(np.cos(angles), normal) + np.outer(np.sin(angles), binormal))
+    vertices = (points[:, None, :] + radius * np.array(rings)).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(len(points) - 1), np.arange(sections), indexing="ij")
+    a, b = i * sections + j, i * sections + (j + 1) % sections
+    c, d = a + sections, b + sections
+    faces = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)])
+    ends = [trimesh.creation.icosphere(subdivisions=2, radius=radius).apply_translation(p) for p in points[[0, -1]]]
+    return trimesh.util.concatenate([trimesh.Trimesh(vertices, faces), *ends])
 
 
 def organs(center: NDArray[np.float64]) -> list[tuple[str, trimesh.Trimesh, Color]]:

@@ -242,7 +242,7 @@ def status_markdown(report: TeleopReport, stats: LoopStats, geometry: Geometry, 
     lines = [
         f"**Mode** {MODE_LABELS[report.mode]} · **motion** {report.motion}",
         "",
-        "| loop | |",
+        "| | |",
         "|---|---|",
         f"| rate | {stats.rate_hz:.0f} Hz of {nominal_hz:.0f}, {stats.overruns} overruns |",
         f"| cycle | {stats.cycle_median * 1e6:.0f} µs median, {stats.cycle_p99 * 1e6:.0f} µs p99 |",

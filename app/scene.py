@@ -108,7 +108,7 @@ class SceneView:
         scene.add_icosphere(
             "/patient/head", radius=0.11, color=(236, 190, 160), position=center + np.array([-0.52, 0, 0.0])
         )
-        scene.add_box("/patient/drape", (60, 130, 140), (0.85, 0.5, 0.14), position=center + np.array([0.62, 0, 0.07]))
+        scene.add_box("/patient/drape", (60, 130, 140), (0.85, 0.5, 0.09), position=center + np.array([0.62, 0, 0.045]))
         scene.add_box(
             "/patient/drape_chest", (60, 130, 140), (0.22, 0.5, 0.2), position=center + np.array([-0.3, 0, 0.05])
         )

@@ -76,8 +76,8 @@ class DemoServer:
         sim = self.loop.teleop.sim
         self.server = viser.ViserServer(host=self.config.host, port=self.config.port, label="HISAR", verbose=False)
         self.server.gui.configure_theme(control_width="large", show_share_button=False, brand_color=(40, 120, 200))
-        self.server.initial_camera.position = (1.0, -0.45, -0.3)
-        self.server.initial_camera.look_at = (0.0, 0.33, -0.72)
+        self.server.initial_camera.position = (0.15, 1.55, -0.3)
+        self.server.initial_camera.look_at = (-0.22, 0.3, -0.66)
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         self.scene = SceneView(self.server, sim.robot, sim.plant.port)
         self.status = StatusPanel(self.server, self.loop, sim.geometry)
