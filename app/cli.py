@@ -57,6 +57,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--duration", type=float, default=None, help="stop after this many seconds (default: run until Ctrl-C)"
     )
     parser.add_argument("--solver", default=DEFAULT_SOLVER, help=f"qpsolvers backend (default {DEFAULT_SOLVER})")
+    parser.add_argument(
+        "--control-token",
+        default=None,
+        help="a secret a browser must enter before it may drive (default: none; the first browser drives)",
+    )
     parser.add_argument("--verbose", action="store_true", help="log more")
     args = parser.parse_args(argv)
     if not 1 <= args.rate <= 5000:
@@ -65,6 +70,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         parser.error("--scene-hz must be between 1 and 120 Hz")
     if not 0 <= args.port <= 65535:
         parser.error("--port must be between 0 and 65535")
+    if args.control_token is not None and not args.control_token.strip():
+        parser.error("--control-token must not be empty")
     if args.duration is not None and not args.duration > 0:
         parser.error("--duration must be positive")
     return args
@@ -73,7 +80,14 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
-    config = DemoConfig(host=args.host, port=args.port, rate_hz=args.rate, scene_hz=args.scene_hz, solver=args.solver)
+    config = DemoConfig(
+        host=args.host,
+        port=args.port,
+        rate_hz=args.rate,
+        scene_hz=args.scene_hz,
+        solver=args.solver,
+        control_token=args.control_token,
+    )
     stop_requested = []
 
     def request_stop(signum: int, _frame: object) -> None:

@@ -22,6 +22,10 @@ from hisar import commands as cmd
 from hisar.teleop import Teleoperator, TeleopReport
 
 STATS_WINDOW = 2048  # cycles kept for the timing statistics
+# A flood of commands (a stuck key, a hostile client) must not stall a cycle: beyond this many in one
+# cycle, repeatable ones (holds, drag updates, speed) are dropped. Stops, releases and mode changes never are.
+MAX_COMMANDS_PER_CYCLE = 64
+DROPPABLE = (cmd.Jog, cmd.GizmoTarget, cmd.SetSpeed)
 HISTORY_SECONDS = 10.0  # of per-cycle traces kept for the plots
 
 
@@ -59,6 +63,14 @@ class LoopStats:
     cycle_p99: float
     qp_median: float
     qp_p99: float
+
+
+def _droppable(command: cmd.Command) -> bool:
+    if isinstance(command, cmd.Jog):
+        return command.phase == "hold"
+    if isinstance(command, cmd.GizmoTarget):
+        return command.phase == "update"
+    return isinstance(command, cmd.SetSpeed)
 
 
 class ControlLoop:
@@ -134,15 +146,25 @@ class ControlLoop:
         for _ in range(n):
             self._cycle()
 
-    def _cycle(self) -> TeleopReport:
-        while True:
+    def _take_commands(self) -> None:
+        taken = dropped = 0
+        for _ in range(self.commands.qsize()):  # what is queued now; later arrivals wait a cycle
             try:
                 command = self.commands.get_nowait()
             except queue.Empty:
                 break
+            if taken >= MAX_COMMANDS_PER_CYCLE and _droppable(command):
+                dropped += 1
+                continue
+            taken += 1
             refusal = self.teleop.submit(command)
             if refusal:
                 self.refusals.put((self.teleop.cycle_index, refusal))
+        if dropped:
+            self.refusals.put((self.teleop.cycle_index, f"too many commands: {dropped} dropped in one cycle"))
+
+    def _cycle(self) -> TeleopReport:
+        self._take_commands()
         report = self.teleop.cycle()
         if report.refusal and report.refusal != getattr(self.latest, "refusal", None):
             self.refusals.put((report.cycle, report.refusal))

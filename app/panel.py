@@ -6,6 +6,7 @@ Every control only submits a command to the loop's queue; nothing here touches r
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -13,6 +14,7 @@ import numpy as np
 import viser
 
 from app.loop import ControlLoop, LoopStats
+from app.ownership import ControlOwnership
 from hisar import commands as cmd
 from hisar.geometry import JOINT_NAMES, PASSIVE_JOINTS, Geometry
 from hisar.tasks import Mode
@@ -32,13 +34,16 @@ MODE_HELP: dict[Mode, str] = {
     Mode.PIVOT_GAZE: "Pivot (pivot-gaze): turn the line of sight about the gaze point. The port allows "
     "only part of it: the paper's least well tracked task.",
 }
-# Jog buttons per mode: label and direction in the mode's DOF (see hisar.tasks.MODE_DOFS).
-# Gaze frame: x = image right, y = image up, z = towards the camera.
+# Jog buttons per mode: label and direction (hisar.commands.JOG_DIRECTIONS names them).
+_JOG_LABELS: dict[Mode, dict[str, str]] = {
+    Mode.TRANSLATE_GAZE: {"left": "← Left", "right": "→ Right", "up": "↑ Up", "down": "↓ Down"},
+    Mode.ZOOM_GAZE: {"in": "Zoom in", "out": "Zoom out"},
+    Mode.ROTATE_VIEW: {"left": "↺ Rotate left", "right": "↻ Rotate right"},
+    Mode.PIVOT_GAZE: {"up": "Pivot ↑", "down": "Pivot ↓", "left": "Pivot ←", "right": "Pivot →"},
+}
 JOG_BUTTONS: dict[Mode, tuple[tuple[str, tuple[float, ...]], ...]] = {
-    Mode.TRANSLATE_GAZE: (("← Left", (-1, 0)), ("→ Right", (1, 0)), ("↑ Up", (0, 1)), ("↓ Down", (0, -1))),
-    Mode.ZOOM_GAZE: (("Zoom in", (1,)), ("Zoom out", (-1,))),
-    Mode.ROTATE_VIEW: (("↺ Rotate left", (1,)), ("↻ Rotate right", (-1,))),
-    Mode.PIVOT_GAZE: (("Pivot ↑", (-1, 0)), ("Pivot ↓", (1, 0)), ("Pivot ←", (0, -1)), ("Pivot →", (0, 1))),
+    mode: tuple((_JOG_LABELS[mode][name], direction) for name, direction in cmd.JOG_DIRECTIONS[mode].items())
+    for mode in Mode
 }
 # Which handles of the gizmo each mode offers: (translation axes, rotations enabled).
 GIZMO_AXES: dict[Mode, tuple[tuple[bool, bool, bool], bool]] = {
@@ -47,6 +52,7 @@ GIZMO_AXES: dict[Mode, tuple[tuple[bool, bool, bool], bool]] = {
     Mode.ROTATE_VIEW: ((False, False, True), True),
     Mode.PIVOT_GAZE: ((True, True, False), True),
 }
+SPEED_MIN = 10  # %
 HOLD_HZ = 10.0  # hold-to-move messages per second (the browser caps GUI messages at ~20 Hz)
 
 
@@ -101,18 +107,37 @@ class ViewDecorations:
 
 
 class ClientSession:
-    """One browser: its controls, its gizmo at the gaze frame, and its surgeon's-view camera."""
+    """One browser: its controls, its gizmo at the gaze frame, and its surgeon's-view camera.
 
-    def __init__(self, client: viser.ClientHandle, loop: ControlLoop, on_mode: Callable[[Mode], None]) -> None:
+    Controls queue commands only if this browser drives (``ownership``); Stop works from every
+    browser, like an emergency stop anyone in the room may press.
+    """
+
+    def __init__(
+        self,
+        client: viser.ClientHandle,
+        loop: ControlLoop,
+        ownership: ControlOwnership,
+        on_mode: Callable[[Mode], None],
+    ) -> None:
         self.client = client
         self.loop = loop
+        self.ownership = ownership
         self._on_mode = on_mode
         self.dragging = False
         self.surgeon_view = False
         self._saved_camera: SavedCamera | None = None
         self._lock = threading.Lock()
+        self._last_watch_notice = 0.0
+        self._shown_driving: bool | None = None
+        self._shown_stopped: bool | None = None
         gui = client.gui
         self.mode = loop.teleop.mode
+        with gui.add_folder("Control", order=-1):
+            self.control_text = gui.add_markdown("")
+            self.token = gui.add_text("Control token", initial_value="", visible=ownership.token is not None)
+            self.take_control = gui.add_button("Take control", icon=viser.Icon.STEERING_WHEEL)
+            self.take_control.on_click(self._take_control)
         with gui.add_folder("View mode", order=0):
             self.mode_buttons = gui.add_button_group("Mode", [MODE_LABELS[m] for m in Mode])
             self.mode_help = gui.add_markdown(MODE_HELP[self.mode])
@@ -127,19 +152,23 @@ class ClientSession:
                     button.on_hold(self._hold(direction), callback_hz=HOLD_HZ)
                     button.on_click(self._release(direction))
                     self.jog[mode].append(button)
-            self.speed = gui.add_slider("Speed (%)", min=10, max=100, step=5, initial_value=50)
+            self.speed = gui.add_slider(
+                "Speed (%)", min=SPEED_MIN, max=100, step=5, initial_value=round(loop.teleop.speed_fraction * 100)
+            )
             self.speed.on_update(self._speed_changed)
         with gui.add_folder("Motion", order=1):
             stop = gui.add_button("Stop", color="red", icon=viser.Icon.PLAYER_STOP)
-            stop.on_click(lambda _: loop.submit(cmd.Stop()))
-            home = gui.add_button("Home", icon=viser.Icon.HOME)
-            home.on_click(lambda _: loop.submit(cmd.Home()))
-            self.horizon = gui.add_checkbox("Keep horizon upright (θ7)", initial_value=False)
-            self.horizon.on_update(lambda ev: ev.client and loop.submit(cmd.SetHorizon(self.horizon.value)))
+            stop.on_click(lambda ev: loop.submit(cmd.Stop(f"Stop pressed in browser #{self.client.client_id}")))
+            self.resume = gui.add_button("Resume", color="green", icon=viser.Icon.PLAYER_PLAY, disabled=True)
+            self.resume.on_click(lambda _: self._submit(cmd.Resume()))
+            self.home = gui.add_button("Home", icon=viser.Icon.HOME)
+            self.home.on_click(lambda _: self._submit(cmd.Home()))
+            self.horizon = gui.add_checkbox("Keep horizon upright (θ7)", initial_value=loop.teleop.horizon)
+            self.horizon.on_update(self._horizon_changed)
             store = gui.add_button_group("Store view", ["1", "2", "3"])
-            store.on_click(lambda ev: loop.submit(cmd.StoreView(int(ev.target.value))))
+            store.on_click(lambda ev: self._submit(cmd.StoreView(int(ev.target.value))))
             goto = gui.add_button_group("Go to view", ["1", "2", "3"])
-            goto.on_click(lambda ev: loop.submit(cmd.GoToView(int(ev.target.value))))
+            goto.on_click(lambda ev: self._submit(cmd.GoToView(int(ev.target.value))))
         with gui.add_folder("Camera", order=2):
             self.surgeon = gui.add_checkbox("Surgeon's view (through the scope)", initial_value=False)
             self.surgeon.on_update(self._surgeon_toggled)
@@ -153,15 +182,39 @@ class ClientSession:
             disable_rotations=not rotations,
             disable_sliders=True,
             depth_test=False,
+            visible=False,
         )
         self.gizmo.on_update(self._gizmo_moved)
 
+    @property
+    def driving(self) -> bool:
+        return self.ownership.may_drive(self.client.client_id)
+
+    def _submit(self, command: cmd.Command) -> bool:
+        """Queue a command if this browser drives; otherwise say why not (at most every 2 s)."""
+        if self.driving:
+            self.loop.submit(command)
+            return True
+        now = time.monotonic()
+        if now - self._last_watch_notice > 2.0:
+            self._last_watch_notice = now
+            self.client.add_notification(
+                "You are watching", "Another browser drives. Press Take control to drive.", auto_close_seconds=3.0
+            )
+        return False
+
     # -- callbacks (viser's thread pool) ----------------------------------------------------
+
+    def _take_control(self, _: viser.GuiEvent) -> None:
+        token = self.token.value if self.ownership.token is not None else None
+        refusal = self.ownership.request(self.client.client_id, token)
+        if refusal:
+            self.client.add_notification("Control refused", refusal, auto_close_seconds=4.0, color="red")
 
     def _mode_clicked(self, event: viser.GuiEvent) -> None:
         mode = next(m for m, label in MODE_LABELS.items() if label == event.target.value)
-        self.loop.submit(cmd.SetMode(mode))
-        self._on_mode(mode)
+        if self._submit(cmd.SetMode(mode)):
+            self._on_mode(mode)
 
     def show_mode(self, mode: Mode) -> None:
         """Show the jog buttons and gizmo handles of ``mode`` (called for every browser)."""
@@ -175,19 +228,59 @@ class ClientSession:
             self.gizmo.active_axes = axes
             self.gizmo.disable_rotations = not rotations
 
+    def show_control(self, driver: int | None) -> None:
+        """Who drives, and this browser's controls enabled or read-only (called for every browser)."""
+        driving = driver == self.client.client_id
+        with self._lock:
+            if driving:
+                text = "**You drive.** Other browsers watch."
+            elif driver is None:
+                text = "**Nobody drives.** " + (
+                    "Enter the control token, then Take control." if self.ownership.token else "Take control to drive."
+                )
+            else:
+                text = f"**Watching:** browser #{driver} drives."
+            self.control_text.content = text
+            self.take_control.disabled = driving
+            for buttons in self.jog.values():
+                for button in buttons:
+                    button.disabled = not driving
+            self.home.disabled = not driving
+            self.speed.disabled = not driving
+            self.horizon.disabled = not driving
+            self.gizmo.visible = driving and not self.surgeon_view
+            self._shown_driving = driving
+
     def _hold(self, direction: tuple[float, ...]) -> Callable[[viser.GuiEvent], None]:
-        return lambda _: self.loop.submit(cmd.Jog(direction, "hold"))
+        return lambda _: self._submit(cmd.Jog(direction, "hold"))
 
     def _release(self, direction: tuple[float, ...]) -> Callable[[viser.GuiEvent], None]:
-        return lambda _: self.loop.submit(cmd.Jog(direction, "release"))
+        return lambda _: self.loop.submit(cmd.Jog(direction, "release"))  # a release only ever ends motion
 
     def _speed_changed(self, event: viser.GuiEvent) -> None:
-        if event.client is not None:
-            self.loop.submit(cmd.SetSpeed(float(self.speed.value) / 100.0))
+        if event.client is None:
+            return
+        value = float(self.speed.value)
+        if not (np.isfinite(value) and SPEED_MIN <= value <= 100) or not self._submit(cmd.SetSpeed(value / 100.0)):
+            if not np.isfinite(value) or not SPEED_MIN <= value <= 100:
+                self.client.add_notification(
+                    "Speed refused", f"{value} is outside {SPEED_MIN}–100 %", auto_close_seconds=4.0, color="orange"
+                )
+            self.speed.value = round(self.loop.teleop.speed_fraction * 100)  # show what is in force
+
+    def _horizon_changed(self, event: viser.GuiEvent) -> None:
+        if event.client is None:
+            return
+        if not self._submit(cmd.SetHorizon(bool(self.horizon.value))):
+            self.horizon.value = self.loop.teleop.horizon
 
     def _gizmo_moved(self, event: viser.TransformControlsEvent) -> None:
         self.dragging = event.phase != "end"
-        self.loop.submit(cmd.GizmoTarget(tuple(self.gizmo.position), tuple(self.gizmo.wxyz), event.phase))
+        target = cmd.GizmoTarget(tuple(self.gizmo.position), tuple(self.gizmo.wxyz), event.phase)
+        if event.phase == "end":
+            self.loop.submit(target)  # an end only ever ends motion
+        else:
+            self._submit(target)
 
     def _surgeon_toggled(self, event: viser.GuiEvent) -> None:
         if event.client is None:
@@ -205,7 +298,7 @@ class ClientSession:
             elif not self.surgeon.value and self.surgeon_view:
                 self.surgeon_view = False
                 self.decorations.visible = True
-                self.gizmo.visible = True
+                self.gizmo.visible = self.driving
                 saved = self._saved_camera
                 if saved is not None:
                     with self.client.atomic():
@@ -219,6 +312,10 @@ class ClientSession:
     def update(self, report: TeleopReport, geometry: Geometry) -> None:
         poses = report.cycle_report.kinematics_after.poses
         with self._lock:
+            stopped = report.motion == "stopped"
+            if stopped != self._shown_stopped:
+                self.resume.disabled = not stopped
+                self._shown_stopped = stopped
             if not self.dragging:
                 self.gizmo.position = poses["g"][:3, 3]
                 self.gizmo.wxyz = quat_wxyz(poses["g"][:3, :3])
@@ -263,6 +360,8 @@ def status_markdown(report: TeleopReport, stats: LoopStats, geometry: Geometry, 
             f"| θ{i + 1} {name}{tag} | {np.rad2deg(q[i]):6.1f}° "
             f"| {lo:.0f}° {_bar(np.rad2deg(q[i]), lo, hi)} {hi:.0f}° |"
         )
+    if report.motion == "stopped":
+        lines += ["", f"**Stopped** ({report.stopped}): the driver must press Resume."]
     if report.blocked_by:
         lines += ["", f"**Blocked:** {', '.join(report.blocked_by)}"]
     return "\n".join(lines)

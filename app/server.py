@@ -17,8 +17,10 @@ from dataclasses import dataclass
 import viser
 
 from app.loop import ControlLoop
+from app.ownership import ControlOwnership
 from app.panel import ClientSession, StatusPanel
 from app.scene import SceneView
+from hisar import commands as cmd
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.simulation import Simulation
 from hisar.tasks import Mode
@@ -33,6 +35,7 @@ DEFAULT_SCENE_HZ = 30.0
 STATUS_HZ = 8.0
 PLOT_HZ = 4.0
 REFUSAL_SHOWN_S = 6.0  # how long the last refusal stays in the status panel
+NOTICE_REPEAT_S = 3.0  # the same notification is not shown again within this time
 
 
 @dataclass(frozen=True)
@@ -42,6 +45,7 @@ class DemoConfig:
     rate_hz: float = DEFAULT_RATE_HZ
     scene_hz: float = DEFAULT_SCENE_HZ
     solver: str = DEFAULT_SOLVER
+    control_token: str | None = None  # if set, a browser must enter it before it may drive
 
 
 def build_loop(config: DemoConfig) -> ControlLoop:
@@ -64,6 +68,8 @@ class DemoServer:
         self.server: viser.ViserServer | None = None
         self.published_frames = 0
         self._refusal_shown_at = 0.0
+        self._recent_notices: dict[str, float] = {}
+        self.ownership = ControlOwnership(config.control_token, on_change=self._control_changed)
 
     @property
     def port(self) -> int:
@@ -72,7 +78,11 @@ class DemoServer:
 
     def start(self) -> None:
         if self.config.host not in ("127.0.0.1", "localhost", "::1"):
-            log.warning("listening on %s: anyone who can reach this address can drive the robot", self.config.host)
+            log.warning(
+                "listening on %s: anyone who can reach this address can %s",
+                self.config.host,
+                "watch (driving needs the control token)" if self.config.control_token else "drive the robot",
+            )
         sim = self.loop.teleop.sim
         self.server = viser.ViserServer(host=self.config.host, port=self.config.port, label="HISAR", verbose=False)
         self.server.gui.configure_theme(control_width="large", show_share_button=False, brand_color=(40, 120, 200))
@@ -97,13 +107,27 @@ class DemoServer:
     # -- clients ----------------------------------------------------------------------------
 
     def _client_connected(self, client: viser.ClientHandle) -> None:
-        session = ClientSession(client, self.loop, self._mode_changed)
+        session = ClientSession(client, self.loop, self.ownership, self._mode_changed)
         with self._sessions_lock:
             self.sessions[client.client_id] = session
+        session.show_control(self.ownership.driver)
+        self.ownership.connected(client.client_id)
 
     def _client_disconnected(self, client: viser.ClientHandle) -> None:
         with self._sessions_lock:
             self.sessions.pop(client.client_id, None)
+        self.ownership.disconnected(client.client_id)
+
+    def _control_changed(self, previous: int | None, new: int | None) -> None:
+        """Tell every browser who drives; a handover or the driver leaving stops the robot (dead-man)."""
+        if previous is not None:
+            why = "the driving browser left" if new is None else f"browser #{new} took control"
+            self.loop.submit(cmd.Stop(why))
+        with self._sessions_lock:
+            sessions = list(self.sessions.values())
+        for session in sessions:
+            session.show_control(new)
+        log.info("control: %s -> %s", previous, new)
 
     def _mode_changed(self, mode: Mode) -> None:
         with self._sessions_lock:
@@ -152,6 +176,11 @@ class DemoServer:
             except queue.Empty:
                 break
             assert self.server is not None
+            now = time.perf_counter()
+            if now - self._recent_notices.get(text, -1e9) < NOTICE_REPEAT_S:
+                continue  # the same message again: the status panel already shows it
+            self._recent_notices = {t: at for t, at in self._recent_notices.items() if now - at < NOTICE_REPEAT_S}
+            self._recent_notices[text] = now
             for client in list(self.server.get_clients().values()):
                 client.add_notification("Motion refused", text, auto_close_seconds=4.0, color="orange")
             self.status.show_refusal(text)

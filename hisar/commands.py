@@ -40,7 +40,14 @@ class GizmoTarget:
 
 @dataclass(frozen=True)
 class Stop:
-    """Halt now: end every motion."""
+    """Halt now: end every motion, and refuse new ones until :class:`Resume` (a latched stop)."""
+
+    reason: str = "Stop pressed"
+
+
+@dataclass(frozen=True)
+class Resume:
+    """The explicit action that ends a Stop or a protective stop."""
 
 
 @dataclass(frozen=True)
@@ -68,4 +75,13 @@ class GoToView:
     slot: int
 
 
-Command = SetMode | Jog | GizmoTarget | Stop | Home | SetSpeed | SetHorizon | StoreView | GoToView
+Command = SetMode | Jog | GizmoTarget | Stop | Resume | Home | SetSpeed | SetHorizon | StoreView | GoToView
+
+# Named jog directions per mode, one entry per DOF of MODE_DOFS (gaze frame: x image right, y image
+# up; zoom "in" moves the camera forward; rotate "left" is counter-clockwise about the line of sight).
+JOG_DIRECTIONS: dict[Mode, dict[str, tuple[float, ...]]] = {
+    Mode.TRANSLATE_GAZE: {"left": (-1, 0), "right": (1, 0), "up": (0, 1), "down": (0, -1)},
+    Mode.ZOOM_GAZE: {"in": (1,), "out": (-1,)},
+    Mode.ROTATE_VIEW: {"left": (1,), "right": (-1,)},
+    Mode.PIVOT_GAZE: {"up": (-1, 0), "down": (1, 0), "left": (0, -1), "right": (0, 1)},
+}

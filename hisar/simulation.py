@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from hisar.control.context import ControlContext
-from hisar.control.controller import DEFAULT_SOLVER, Controller, QPResult
-from hisar.estimator import EstimatorUpdate, FulcrumEstimator
+from hisar.control.controller import DEFAULT_SOLVER, QP_OK, Controller, QPResult
+from hisar.estimator import Axis, EstimatorUpdate, FulcrumEstimator
 from hisar.geometry import Geometry
 from hisar.plant import Plant, PlantStep
 from hisar.robot import Kinematics, Robot
@@ -68,15 +69,47 @@ class Simulation:
         """Kinematics of the current joint state (computed once per cycle)."""
         return self._kinematics
 
-    def step(self, task: ViewTask) -> CycleReport:
-        """Linearise at the current state, solve, move the plant, then update λ̂ for the new state."""
+    def step(self, task: ViewTask | None) -> CycleReport:
+        """Linearise at the current state, solve, move the plant, then update λ̂ for the new state.
+
+        ``task=None`` holds still: no QP, Δq = 0 exactly (a solver's tolerance would let it creep).
+        """
         kinematics = self._kinematics
         ctx = ControlContext(
             kinematics, self.estimator.lambda_hat, self.dt, self.geometry, previous_dq=self._previous_dq
         )
-        qp = self.controller.solve(ctx, task.objectives, task.constraints)
+        if task is None:
+            qp = QPResult(np.zeros(len(kinematics.q)), QP_OK, 0.0, 0.0, "holding still")
+        else:
+            qp = self.controller.solve(ctx, task.objectives, task.constraints)
         plant_step = self.plant.step(qp.dq)
         self._previous_dq = plant_step.applied_dq
         self._kinematics = self.robot.kinematics(self.plant.q)
         estimate = self.estimator.update(self._kinematics)
         return CycleReport(kinematics, ctx, qp, plant_step, estimate, self._kinematics)
+
+    def snapshot(self) -> dict[str, Any]:
+        """The state a replay must start from (JSON-ready): joints, λ̂ and the estimator's reference."""
+        est = self.estimator
+        return {
+            "q": self.plant.q.tolist(),
+            "lambda_hat": est.lambda_hat,
+            "reference_point": est._reference_axis.point.tolist(),
+            "reference_direction": est._reference_axis.direction.tolist(),
+            "reference_wrist": est._reference_wrist.tolist(),
+            "previous_dq": self._previous_dq.tolist(),
+        }
+
+    @classmethod
+    def from_snapshot(
+        cls, state: dict[str, Any], geometry: Geometry, dt: float, solver: str, port: NDArray[np.float64]
+    ) -> Simulation:
+        sim = cls(geometry, dt=dt, solver=solver, port=port, q0=np.array(state["q"], dtype=float))
+        if not np.array_equal(sim.plant.q, np.array(state["q"], dtype=float)):
+            raise ValueError("the recorded joint state is not one the plant reproduces (passive wrist)")
+        est = sim.estimator
+        est.lambda_hat = float(state["lambda_hat"])
+        est._reference_axis = Axis(np.array(state["reference_point"]), np.array(state["reference_direction"]))
+        est._reference_wrist = np.array(state["reference_wrist"], dtype=float)
+        sim._previous_dq = np.array(state["previous_dq"], dtype=float)
+        return sim

@@ -31,6 +31,7 @@ from hisar.control.constraints import (
     FulcrumConstraint,
     InsertionLimits,
     JointLimits,
+    SingularityDamper,
     VelocityLimits,
 )
 from hisar.control.objectives import (
@@ -82,7 +83,7 @@ def _common(mode: Mode | None, objectives: list[Objective], horizon: bool, smoot
         objectives.append(HorizonObjective(weight=M))
     if smoothing > 0:
         objectives.append(JointSmoothnessObjective(weight=smoothing))
-    constraints = (FulcrumConstraint(), InsertionLimits(), JointLimits(), VelocityLimits())
+    constraints = (FulcrumConstraint(), InsertionLimits(), SingularityDamper(), JointLimits(), VelocityLimits())
     return ViewTask(mode, tuple(objectives), constraints)
 
 

@@ -9,12 +9,13 @@ control cycles, never read from a clock, so a recorded command sequence replays 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from hisar import commands as cmd
-from hisar.control.constraints import PASSIVE_LIMIT_MARGIN
+from hisar.control.constraints import PASSIVE_LIMIT_MARGIN, SingularityDamper
 from hisar.geometry import JOINT_NAMES, PASSIVE_JOINTS
 from hisar.simulation import CycleReport, Simulation, fulcrum_point_motion
 from hisar.singularity import eq9_measure
@@ -22,6 +23,7 @@ from hisar.tasks import MODE_DOFS, TELEOP_SMOOTHING, Mode, ViewTask, build_task,
 from hisar.transforms import Mat, make_pose, pose_displacement, rotation_from_quat_wxyz, rotation_from_vector
 
 DEG = np.pi / 180
+GIZMO_WORLD = 10.0  # m: a gizmo pose further than this from {b} is garbage, not a far target
 
 
 @dataclass(frozen=True)
@@ -96,6 +98,7 @@ class TeleopReport:
     blocked_by: tuple[str, ...]  # limits the commanded motion is pressing against
     refusal: str | None  # why motion was refused or stopped this cycle, if it was
     cycle_report: CycleReport
+    stopped: str | None = None  # why motion is latched off until Resume, if it is
 
 
 class Teleoperator:
@@ -116,6 +119,32 @@ class Teleoperator:
         self._goal: _JointGoal | None = None
         self._tracking_error = np.zeros(6)
         self._pending_refusal: str | None = None
+        self.stopped: str | None = None  # why motion is latched off until Resume, if it is
+        self._drag_cancelled: str | None = None  # why the current drag was ended before its release
+        self._near_singularity = False
+
+    def settings(self) -> dict[str, Any]:
+        """The operator settings a replay must start from (JSON-ready)."""
+        return {
+            "mode": self.mode.value,
+            "speed_fraction": self.speed_fraction,
+            "horizon": self.horizon,
+            "home_q": self.home_q.tolist(),
+            "views": {str(k): v.tolist() for k, v in self.views.items()},
+            "stopped": self.stopped,
+        }
+
+    def apply_settings(self, settings: dict[str, Any]) -> None:
+        self.mode = Mode(settings["mode"])
+        self.speed_fraction = float(settings["speed_fraction"])
+        self.horizon = bool(settings["horizon"])
+        self.home_q = np.array(settings["home_q"], dtype=float)
+        self.views = {int(k): np.array(v, dtype=float) for k, v in settings["views"].items()}
+        self.stopped = settings["stopped"]
+
+    def end_motion(self) -> None:
+        """End any motion now (no latch): a recording starts from rest."""
+        self._end_motion()
 
     # -- commands ---------------------------------------------------------------------------
 
@@ -127,23 +156,31 @@ class Teleoperator:
             return "gizmo"
         if self._goal:
             return self._goal.name
-        return "idle"
+        return "stopped" if self.stopped else "idle"
 
     def submit(self, command: cmd.Command) -> str | None:
-        """Apply a command now; returns why it was refused, or None."""
-        refusal = self._apply(command)
+        """Apply a command now; returns why it was refused, or None. Never raises on bad input."""
+        try:
+            refusal = self._apply(command)
+        except (TypeError, ValueError, AttributeError, KeyError, OverflowError) as error:
+            # Malformed values (a mode that does not exist, a direction of strings): refuse, change nothing.
+            refusal = f"malformed {type(command).__name__}: {error}"
         if refusal:
             self._pending_refusal = refusal
         return refusal
 
     def _apply(self, command: cmd.Command) -> str | None:
         if isinstance(command, cmd.Stop):
-            self._end_motion()
+            self._end_motion("stopped")
+            self.stopped = command.reason
+            return None
+        if isinstance(command, cmd.Resume):
+            self.stopped = None
             return None
         if isinstance(command, cmd.SetMode):
             mode = Mode(command.mode)
             if mode is not self.mode:
-                self._end_motion()
+                self._end_motion("the mode changed")
                 self.mode = mode
             return None
         if isinstance(command, cmd.SetSpeed):
@@ -158,12 +195,14 @@ class Teleoperator:
             return self._jog_command(command)
         if isinstance(command, cmd.GizmoTarget):
             return self._gizmo_command(command)
+        if self.stopped and isinstance(command, (cmd.Home, cmd.GoToView)):
+            return self._stopped_refusal()
         if isinstance(command, cmd.Home):
             self._end_motion()
             self._goal = _JointGoal("home", self.home_q.copy())
             return None
         if isinstance(command, cmd.StoreView):
-            if not 1 <= command.slot <= self.limits.view_slots:
+            if not isinstance(command.slot, int) or not 1 <= command.slot <= self.limits.view_slots:
                 return f"no view slot {command.slot}"
             self.views[command.slot] = self.sim.plant.q
             return None
@@ -184,6 +223,8 @@ class Teleoperator:
             if self._jog is not None:
                 self._jog.released = True
             return None
+        if self.stopped:
+            return self._stopped_refusal()
         six = np.zeros(6)
         six[list(dofs)] = np.clip(direction, -1.0, 1.0)
         six /= np.linalg.norm(six)
@@ -204,15 +245,24 @@ class Teleoperator:
             or not (np.all(np.isfinite(position)) and np.all(np.isfinite(wxyz)))
         ):
             return "gizmo pose must be finite"
+        if np.any(np.abs(position) > GIZMO_WORLD) or np.any(np.abs(wxyz) > GIZMO_WORLD):
+            return f"gizmo pose is not within {GIZMO_WORLD:.0f} m of the robot"
         if command.phase == "end":
             if self._drag is not None:
                 self._end_motion()
+            self._drag_cancelled = None
             return None
+        if self.stopped:
+            return self._stopped_refusal()
         norm = np.linalg.norm(wxyz)
-        if norm < 1e-9:
+        if not np.isfinite(norm) or norm < 1e-9:
             return "gizmo orientation is not a rotation"
+        if command.phase != "start" and self._drag is None and self._drag_cancelled:
+            # The drag was ended under the operator's hand: only a new drag may move again.
+            return f"drag ended ({self._drag_cancelled}): release the gizmo and drag again"
         if command.phase == "start" or self._drag is None:
             self._end_motion()
+            self._drag_cancelled = None
             self._drag = _Drag(self.gaze_pose(), self.gaze_pose(), self.cycle_index)
         target = make_pose(rotation_from_quat_wxyz(wxyz / norm), position)
         self._drag.target = self._project_target(self._drag.start, target)
@@ -232,9 +282,19 @@ class Teleoperator:
             masked[3:] *= self.limits.gizmo_turn / ang
         return start @ make_pose(rotation_from_vector(masked[3:]), masked[:3])
 
-    def _end_motion(self) -> None:
+    def _end_motion(self, why: str | None = None) -> None:
+        if self._drag is not None and why:
+            self._drag_cancelled = why
         self._jog = self._drag = self._goal = None
         self._tracking_error = np.zeros(6)
+
+    def _stopped_refusal(self) -> str:
+        return f"motion is stopped ({self.stopped}): press Resume first"
+
+    def protective_stop(self, reason: str) -> None:
+        """Latch a stop for a fault: motion ends now and waits for an explicit Resume."""
+        self._end_motion("protective stop")
+        self.stopped = f"protective stop: {reason}"
 
     # -- the cycle --------------------------------------------------------------------------
 
@@ -250,7 +310,7 @@ class Teleoperator:
         if self._jog is not None:
             jog = self._jog
             if self.cycle_index - jog.last_hold > self.limits.hold_timeout / self.dt and not jog.released:
-                self._end_motion()
+                self._end_motion("no hold signal")
                 return None, zero, "jog stopped: the hold signal stopped arriving"
             top = self._mode_speed()
             accel = top * self.dt / self.limits.ramp_time
@@ -267,7 +327,7 @@ class Teleoperator:
         if self._drag is not None:
             drag = self._drag
             if self.cycle_index - drag.last_update > self.limits.drag_timeout / self.dt:
-                self._end_motion()
+                self._end_motion("no gizmo update arrived")
                 return None, zero, "drag stopped: no gizmo update arrived"
             error = pose_displacement(self.gaze_pose(), drag.target)
             masked = np.zeros(6)
@@ -307,10 +367,10 @@ class Teleoperator:
 
     def cycle(self) -> TeleopReport:
         task, commanded, refusal = self._increment()
-        if task is None:
-            # Holding still is a task too (the horizon may still act). Without the smoothing
-            # term, so that Stop and the dead-man stops halt within this cycle.
-            task = build_task(self.mode, np.zeros(6), horizon=self.horizon, smoothing=0.0)
+        if task is None and self.horizon and not self.stopped:
+            # At rest the horizon still acts. Without the smoothing term, so that Stop and the
+            # dead-man stops halt within this cycle.
+            task = build_task(self.mode, np.zeros(6), horizon=True, smoothing=0.0)
         before = self.gaze_pose()
         report = self.sim.step(task)
         after = report.kinematics_after.poses["g"]
@@ -318,13 +378,22 @@ class Teleoperator:
         if self.motion != "idle":
             self._tracking_error += actual - commanded
         if not report.qp.ok:
-            refusal = f"QP {report.qp.status}: {report.qp.detail}"
+            refusal = f"holding still, QP {report.qp.status}: {report.qp.detail}"
         elif report.plant.status != "ok":
-            refusal = f"plant refused: {report.plant.status} ({report.plant.detail})"
+            # The passive wrist cannot follow: stop, and let the operator decide when to go on.
+            self.protective_stop(f"passive wrist {report.plant.status} ({report.plant.detail})")
+            refusal = self.stopped
+        singularity_distance = abs(eq9_measure(report.q, self.sim.geometry))
+        near = singularity_distance < SingularityDamper.influence
+        if near and not self._near_singularity and refusal is None:
+            refusal = "approaching the torso-axis singularity (Eq. 9): motion slowed"
+        self._near_singularity = near
         if self._pending_refusal and refusal is None:
             refusal = self._pending_refusal
         self._pending_refusal = None
-        blocked = self._blocked_by(commanded, actual) if self.motion not in ("idle",) else ()
+        blocked = self._blocked_by(commanded, actual) if self.motion not in ("idle", "stopped") else ()
+        if near:
+            blocked = (*blocked, f"slowed: wrist {singularity_distance * 1e3:.0f} mm from the torso axis")
         out = TeleopReport(
             cycle=self.cycle_index,
             mode=self.mode,
@@ -333,10 +402,11 @@ class Teleoperator:
             delta_g_x=actual,
             tracking_error=self._tracking_error.copy(),
             fulcrum_motion=fulcrum_point_motion(report),
-            singularity_distance=abs(eq9_measure(report.q, self.sim.geometry)),
+            singularity_distance=singularity_distance,
             blocked_by=blocked,
             refusal=refusal,
             cycle_report=report,
+            stopped=self.stopped,
         )
         self.cycle_index += 1
         return out

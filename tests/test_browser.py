@@ -148,3 +148,42 @@ def test_the_page_renders_the_scene(page) -> None:  # type: ignore[no-untyped-de
     scene = image[:, : int(image.shape[1] * 0.65)]  # left of the control panel
     assert scene.std() > 20, "the 3D view looks blank"
     assert len(np.unique(scene.reshape(-1, 3) // 16, axis=0)) > 50, "the 3D view has almost no colours"
+
+
+def test_one_browser_drives_the_others_watch_and_may_take_control(browser, page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
+    """Runs last: a second browser joins, is refused, takes control, resumes, drives, hands back."""
+    page.get_by_text("You drive.").first.wait_for(timeout=5_000)
+    other = browser.new_context(viewport={"width": 1400, "height": 850}).new_page()
+    try:
+        other.goto(f"http://127.0.0.1:{demo.port}/")
+        other.wait_for_selector("svg.tabler-icon-cloud-check", timeout=30_000)
+        other.get_by_text("drives.").first.wait_for(timeout=15_000)
+        assert other.get_by_text("Watching:").count() >= 1
+        page.get_by_role("button", name="Pan", exact=True).click()
+        wait_idle(demo)
+        before = gaze(demo)
+        right = other.get_by_role("button", name="→ Right", exact=True)
+        right.wait_for(timeout=30_000)
+        assert right.is_disabled()  # read-only controls
+        other.get_by_role("button", name="Take control", exact=True).click()
+        other.get_by_text("You drive.").first.wait_for(timeout=5_000)
+        page.get_by_text("Watching:").first.wait_for(timeout=5_000)
+        deadline = time.monotonic() + 5
+        while demo.loop.latest.motion != "stopped":  # a handover stops the robot
+            assert time.monotonic() < deadline, "taking control did not stop the robot"
+            time.sleep(0.02)
+        np.testing.assert_allclose(gaze(demo), before, atol=1e-9)
+        other.get_by_role("button", name="Resume", exact=True).click()
+        wait_idle(demo)
+        press(other, "→ Right", 0.8)
+        wait_idle(demo)
+        assert pose_displacement(before, gaze(demo))[0] > 0.002  # the new driver drives
+    finally:
+        other.context.close()
+    deadline = time.monotonic() + 10
+    while "left" not in (demo.loop.latest.stopped or ""):  # the driver's disconnect stops the robot
+        assert time.monotonic() < deadline, f"no stop when the driver left: {demo.loop.latest.stopped}"
+        time.sleep(0.05)
+    page.get_by_text("Nobody drives.").first.wait_for(timeout=5_000)
+    page.get_by_role("button", name="Take control", exact=True).click()
+    page.get_by_text("You drive.").first.wait_for(timeout=5_000)

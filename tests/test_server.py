@@ -7,6 +7,7 @@ that the arm moved the right way and that the invariants held throughout.
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Iterator
 
@@ -136,6 +137,12 @@ def test_stop_halts_within_a_cycle(demo: DemoServer) -> None:
         if r.cycle > stop_at + 1
     ]
     assert steps and max(steps) < 1e-6, f"still moving after Stop: {max(steps)}"
+    # The stop is latched: holding a jog button again does nothing until Resume.
+    loop.submit(cmd.Jog((0, -1), "hold"))
+    time.sleep(0.05)
+    assert loop.latest.motion == "stopped" and loop.latest.stopped
+    loop.submit(cmd.Resume())
+    wait_idle(loop)
 
 
 def test_home_returns_to_the_home_pose(demo: DemoServer) -> None:
@@ -178,5 +185,10 @@ def test_invariants_held_in_every_cycle(demo: DemoServer) -> None:
     assert demo.published_frames > 30  # the scene was published alongside
 
 
-def test_the_server_listens_on_localhost_only_by_default() -> None:
+def test_the_server_listens_on_localhost_only_by_default(caplog) -> None:  # type: ignore[no-untyped-def]
     assert DemoConfig().host == "127.0.0.1"
+    exposed = DemoServer(DemoConfig(host="0.0.0.0", port=0))
+    with caplog.at_level(logging.WARNING, logger="hisar.demo"):
+        exposed.start()
+    exposed.stop()
+    assert any("0.0.0.0" in r.getMessage() and r.levelno == logging.WARNING for r in caplog.records)

@@ -10,6 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hisar.control.context import ControlContext
 from hisar.geometry import N_JOINTS, PASSIVE_JOINTS
+from hisar.singularity import eq9_gradient, eq9_measure
 
 Rows = tuple[NDArray[np.float64], NDArray[np.float64]]
 
@@ -103,3 +104,30 @@ class VelocityLimits:
     def bounds(self, ctx: ControlContext) -> Rows:
         step = ctx.geometry.v_max * ctx.dt
         return -step, step
+
+
+@dataclass(frozen=True)
+class SingularityDamper:
+    """Keep the wrist off the torso axis (Eq. 9) by slowing its approach, never by a jump.
+
+    A velocity damper on the signed distance ρ = a·sin θ2 + l·cos β: inside ``influence`` the wrist
+    may approach the axis at most at ``approach_speed`` · (|ρ| − stop) / (influence − stop), a speed that
+    falls smoothly to zero at ``stop``; moving away is always free. Found inside ``stop``, it may not
+    get closer, and is asked to back away by at most ``recovery`` per cycle.
+    """
+
+    stop: float = 0.06  # m
+    influence: float = 0.16  # m
+    approach_speed: float = 0.05  # m/s at the edge of the influence zone
+    recovery: float = 1e-6  # m per cycle
+
+    def constraint_rows(self, ctx: ControlContext) -> Rows:
+        rho = eq9_measure(ctx.q, ctx.geometry)
+        s = 1.0 / ctx.length_scale
+        sign = 1.0 if rho >= 0 else -1.0
+        distance = abs(rho)
+        if distance >= self.influence:
+            return np.zeros((0, N_JOINTS)), np.zeros(0)
+        allowed = self.approach_speed * ctx.dt * (distance - self.stop) / (self.influence - self.stop)
+        # d|ρ| ≥ −allowed; inside the stop distance −allowed > 0 asks for recovery, capped.
+        return s * sign * eq9_gradient(ctx.q, ctx.geometry)[None, :], s * np.array([min(-allowed, self.recovery)])
