@@ -9,7 +9,9 @@ import signal
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
+from app import sessions
 from app.server import (
     DEFAULT_HOST,
     DEFAULT_PORT,
@@ -17,10 +19,12 @@ from app.server import (
     DEFAULT_SCENE_HZ,
     DemoConfig,
     DemoServer,
-    build_loop,
     print_ready,
 )
 from hisar.control.controller import DEFAULT_SOLVER
+from hisar.monitor import InvariantMonitor
+from hisar.script import ScriptError
+from hisar.session import SessionFormatError
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -62,6 +66,18 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         default=None,
         help="a secret a browser must enter before it may drive (default: none; the first browser drives)",
     )
+    sessions = parser.add_argument_group("sessions (see README: record, replay, scripts, exports)")
+    sessions.add_argument("--record", metavar="FILE", help="record the session (JSON Lines) from the first cycle")
+    sessions.add_argument(
+        "--replay", metavar="FILE", help="replay a recorded session: in the browser (with a timeline) or --headless"
+    )
+    sessions.add_argument("--script", metavar="FILE", help="drive the robot from a script (format: hisar.script)")
+    sessions.add_argument("--summary", metavar="OUT.json", help="with --headless: write the run's summary as JSON")
+    sessions.add_argument(
+        "--export-viser", metavar="OUT.viser", help="turn --replay or --script into a .viser recording, then exit"
+    )
+    sessions.add_argument("--export-csv", metavar="OUT.csv", help="write --replay or --script as CSV, then exit")
+    sessions.add_argument("--plot", metavar="OUT.png", help="with --export-csv: also plot it")
     parser.add_argument("--verbose", action="store_true", help="log more")
     args = parser.parse_args(argv)
     if not 1 <= args.rate <= 5000:
@@ -72,6 +88,14 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         parser.error("--port must be between 0 and 65535")
     if args.control_token is not None and not args.control_token.strip():
         parser.error("--control-token must not be empty")
+    if args.replay and args.script:
+        parser.error("--replay and --script are exclusive")
+    if (args.export_viser or args.export_csv) and not (args.replay or args.script):
+        parser.error("exports need a session: --replay FILE or --script FILE")
+    if args.plot and not args.export_csv:
+        parser.error("--plot needs --export-csv")
+    if args.summary and not args.headless:
+        parser.error("--summary needs --headless")
     if args.duration is not None and not args.duration > 0:
         parser.error("--duration must be positive")
     return args
@@ -80,6 +104,18 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
+    try:
+        if args.export_viser or args.export_csv:
+            return sessions.export(args)
+        if args.replay and args.headless:
+            return sessions.replay_headless_command(args)
+        return run(args)
+    except (SessionFormatError, ScriptError) as error:
+        print(f"hisar-demo: {error}", file=sys.stderr)
+        return 2
+
+
+def run(args: argparse.Namespace) -> int:
     config = DemoConfig(
         host=args.host,
         port=args.port,
@@ -100,30 +136,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     def keep_running(loop_alive: bool) -> bool:
         return not stop_requested and loop_alive and time.monotonic() < deadline
 
+    loop = sessions.loop_for(args, config)
     if args.headless:
-        loop = build_loop(config)
+        monitor = InvariantMonitor()
+        loop.on_cycle = monitor
         loop.start()
         while keep_running(loop.running):
             time.sleep(0.05)
         loop.stop()
-        stats = loop.stats()
-        print(
-            json.dumps(
-                {
-                    "cycles": stats.cycles,
-                    "rate_hz": round(stats.rate_hz, 1),
-                    "overruns": stats.overruns,
-                    "cycle_us_median": round(stats.cycle_median * 1e6, 1),
-                    "cycle_us_p99": round(stats.cycle_p99 * 1e6, 1),
-                }
-            )
-        )
-        return 1 if loop.error else 0
+        summary = sessions.summary(loop, monitor)
+        text = json.dumps(summary, indent=2)
+        print(text)
+        if args.summary:
+            Path(args.summary).write_text(text + "\n", encoding="utf-8")
+        for problem in monitor.broken:
+            print(f"hisar-demo: invariant broken: {problem}", file=sys.stderr)
+        return 1 if loop.error or monitor.broken else 0
 
-    demo = DemoServer(config)
+    demo = DemoServer(config, loop=loop, replay=args.replay is not None)
     demo.start()
     print_ready(f"http://{'localhost' if args.host == '127.0.0.1' else args.host}:{demo.port}")
-    while keep_running(demo.loop.running):
+    while keep_running(demo.loop.running or demo.replaying):
         time.sleep(0.05)
     demo.stop()
     if demo.loop.error is not None:

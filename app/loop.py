@@ -14,11 +14,14 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from hisar import commands as cmd
+from hisar.replay import CommandSource
+from hisar.session import SessionHeader, SessionWriter
 from hisar.teleop import Teleoperator, TeleopReport
 
 STATS_WINDOW = 2048  # cycles kept for the timing statistics
@@ -97,6 +100,15 @@ class ControlLoop:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="hisar-control-loop", daemon=True)
         self.error: BaseException | None = None
+        # A script or a recorded session feeds commands too (applied before the queue's).
+        self.source: CommandSource | None = None
+        self.stop_when_source_ends = False
+        # Replay pacing: cycles per period (2.0 = twice real time) and pause.
+        self.speed = 1.0
+        self.paused = False
+        self.recorder: SessionWriter | None = None
+        self._record_start = 0
+        self._recording_request: tuple[str, Path | None] | None = None
 
     # -- interface for other threads --------------------------------------------------------
 
@@ -111,6 +123,14 @@ class ControlLoop:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout)
+        if self.recorder is not None:
+            self.recorder.close(self.teleop.cycle_index - self._record_start - 1)  # the last cycle run
+            self.recorder = None
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until the loop stops (e.g. its source ended); True if it did."""
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
 
     @property
     def running(self) -> bool:
@@ -146,7 +166,55 @@ class ControlLoop:
         for _ in range(n):
             self._cycle()
 
+    def record(self, path: Path | str) -> None:
+        """Start recording at the next cycle (from rest: the motion in progress ends)."""
+        self._recording_request = ("start", Path(path))
+
+    def stop_recording(self) -> None:
+        self._recording_request = ("stop", None)
+
+    @property
+    def recording(self) -> Path | None:
+        return self.recorder.path if self.recorder is not None else None
+
+    def _handle_recording_request(self) -> None:
+        request, self._recording_request = self._recording_request, None
+        if request is None:
+            return
+        action, path = request
+        if self.recorder is not None:
+            self.recorder.close(self.teleop.cycle_index - self._record_start - 1)  # the last cycle run
+            self.recorder = None
+        if action == "start" and path is not None:
+            teleop = self.teleop
+            teleop.end_motion()
+            sim = teleop.sim
+            header = SessionHeader(
+                rate_hz=self.rate_hz,
+                solver=sim.controller.solver,
+                geometry=sim.geometry,
+                port=sim.plant.port,
+                state=sim.snapshot(),
+                settings=teleop.settings(),
+            )
+            self.recorder = SessionWriter(path, header)
+            self._record_start = teleop.cycle_index
+
+    def _apply(self, command: cmd.Command) -> None:
+        if self.recorder is not None:
+            self.recorder.command(self.teleop.cycle_index - self._record_start, command)
+        refusal = self.teleop.submit(command)
+        if refusal:
+            self.refusals.put((self.teleop.cycle_index, refusal))
+
     def _take_commands(self) -> None:
+        if self._recording_request is not None:
+            self._handle_recording_request()
+        if self.source is not None:
+            for command in self.source.commands(self.teleop.cycle_index, self.teleop):
+                self._apply(command)
+            if self.source.finished and self.stop_when_source_ends:
+                self._stop.set()
         taken = dropped = 0
         for _ in range(self.commands.qsize()):  # what is queued now; later arrivals wait a cycle
             try:
@@ -157,9 +225,7 @@ class ControlLoop:
                 dropped += 1
                 continue
             taken += 1
-            refusal = self.teleop.submit(command)
-            if refusal:
-                self.refusals.put((self.teleop.cycle_index, refusal))
+            self._apply(command)
         if dropped:
             self.refusals.put((self.teleop.cycle_index, f"too many commands: {dropped} dropped in one cycle"))
 
@@ -170,12 +236,24 @@ class ControlLoop:
             self.refusals.put((report.cycle, report.refusal))
         self.latest = report
         self.cycles += 1
+        if self.recorder is not None:
+            cycle = report.cycle_report
+            self.recorder.cycle_done(report.cycle - self._record_start, cycle.q, cycle.estimator.lambda_hat)
         self._qp_times.push(report.cycle_report.qp.solve_time)
         self.tracking_history.push(report.tracking_error)
         self.fulcrum_history.push(report.fulcrum_motion)
         if self.on_cycle is not None:
             self.on_cycle(report)
         return report
+
+    def _paced_cycles(self) -> None:
+        """One cycle per period, or as many as the replay speed asks for (none while paused)."""
+        if self.paused:
+            return
+        self._budget = getattr(self, "_budget", 0.0) + self.speed
+        while self._budget >= 1.0 and not self._stop.is_set():
+            self._budget -= 1.0
+            self._cycle()
 
     def _run(self) -> None:
         clock = time.perf_counter  # monotonic, highest resolution
@@ -191,7 +269,7 @@ class ControlLoop:
                 if last_start is not None:
                     self._periods.push(began - last_start)
                 last_start = began
-                self._cycle()
+                self._paced_cycles()
                 ended = clock()
                 self._cycle_times.push(ended - began)
                 deadline += self.period

@@ -9,6 +9,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import viser
@@ -17,6 +18,7 @@ from app.loop import ControlLoop, LoopStats
 from app.ownership import ControlOwnership
 from hisar import commands as cmd
 from hisar.geometry import JOINT_NAMES, PASSIVE_JOINTS, Geometry
+from hisar.replay import SessionPlayer
 from hisar.tasks import Mode
 from hisar.teleop import TeleopReport
 from hisar.transforms import quat_wxyz
@@ -431,3 +433,62 @@ class StatusPanel:
         self.position_plot.data = (t, tr[:, 0], tr[:, 1], tr[:, 2])
         self.rotation_plot.data = (t, tr[:, 3], tr[:, 4], tr[:, 5])
         self.fulcrum_plot.data = (t, fu[:, 0], fu[:, 1])
+
+
+REPLAY_SPEEDS = {"0.25×": 0.25, "0.5×": 0.5, "1×": 1.0, "2×": 2.0, "4×": 4.0}
+
+
+class SessionPanel:
+    """Shared session controls: Record / Stop recording, or during a replay its timeline."""
+
+    def __init__(
+        self, server: viser.ViserServer, loop: ControlLoop, ownership: ControlOwnership, record_dir: Path | None
+    ) -> None:
+        self.loop = loop
+        self.ownership = ownership
+        self.record_dir = record_dir
+        gui = server.gui
+        player = loop.source if isinstance(loop.source, SessionPlayer) else None
+        self.player = player
+        with gui.add_folder("Session", order=5):
+            self.text = gui.add_markdown("")
+            if player is not None:
+                self.play = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
+                self.play.on_click(self._toggle_play)
+                self.speed = gui.add_dropdown("Replay speed", list(REPLAY_SPEEDS), initial_value="1×")
+                self.speed.on_update(lambda _: setattr(loop, "speed", REPLAY_SPEEDS[self.speed.value]))
+                self.progress = gui.add_progress_bar(0.0)
+            else:
+                self.record = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD, color="red")
+                self.record.on_click(self._toggle_record)
+
+    def _toggle_play(self, _: viser.GuiEvent) -> None:
+        self.loop.paused = not self.loop.paused
+        self.play.label = "Play" if self.loop.paused else "Pause"
+        self.play.icon = viser.Icon.PLAYER_PLAY if self.loop.paused else viser.Icon.PLAYER_PAUSE
+
+    def _toggle_record(self, event: viser.GuiEvent) -> None:
+        if event.client is None or not self.ownership.may_drive(event.client.client_id):
+            if event.client is not None:
+                event.client.add_notification("Recording refused", "Only the driving browser may record.")
+            return
+        if self.loop.recording is not None or self.record_dir is None:
+            self.loop.stop_recording()
+            self.record.label = "Record"
+        else:
+            from app.sessions import default_recording_path
+
+            self.loop.record(default_recording_path(self.record_dir))
+            self.record.label = "Stop recording"
+
+    def update(self, report: TeleopReport) -> None:
+        if self.player is not None:
+            last = max(1, self.player.last_cycle)
+            self.progress.value = min(100.0, 100.0 * report.cycle / last)
+            state = "finished" if self.player.finished else ("paused" if self.loop.paused else "playing")
+            self.text.content = (
+                f"**Replay** {state}: {report.cycle / self.loop.rate_hz:.1f} s of {last / self.loop.rate_hz:.1f} s"
+            )
+        else:
+            path = self.loop.recording
+            self.text.content = f"**Recording** to `{path}`" if path else "Not recording."

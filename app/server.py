@@ -9,16 +9,18 @@ from __future__ import annotations
 
 import logging
 import queue
+import secrets
 import sys
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import viser
 
 from app.loop import ControlLoop
 from app.ownership import ControlOwnership
-from app.panel import ClientSession, StatusPanel
+from app.panel import ClientSession, SessionPanel, StatusPanel
 from app.scene import SceneView
 from hisar import commands as cmd
 from hisar.control.controller import DEFAULT_SOLVER
@@ -46,6 +48,7 @@ class DemoConfig:
     scene_hz: float = DEFAULT_SCENE_HZ
     solver: str = DEFAULT_SOLVER
     control_token: str | None = None  # if set, a browser must enter it before it may drive
+    record_dir: Path | None = Path("recordings")  # where the GUI's Record button writes sessions
 
 
 def build_loop(config: DemoConfig) -> ControlLoop:
@@ -56,7 +59,7 @@ def build_loop(config: DemoConfig) -> ControlLoop:
 class DemoServer:
     """Starts everything in :meth:`start`; :meth:`stop` shuts it down cleanly."""
 
-    def __init__(self, config: DemoConfig, loop: ControlLoop | None = None) -> None:
+    def __init__(self, config: DemoConfig, loop: ControlLoop | None = None, replay: bool = False) -> None:
         if not 1 <= config.scene_hz <= 120:
             raise ValueError(f"scene rate must be between 1 and 120 Hz, got {config.scene_hz}")
         self.config = config
@@ -69,7 +72,10 @@ class DemoServer:
         self.published_frames = 0
         self._refusal_shown_at = 0.0
         self._recent_notices: dict[str, float] = {}
-        self.ownership = ControlOwnership(config.control_token, on_change=self._control_changed)
+        # A replay is watched, never driven: a token nobody knows.
+        token = secrets.token_hex(16) if replay else config.control_token
+        self.replay = replay
+        self.ownership = ControlOwnership(token, on_change=self._control_changed)
 
     @property
     def port(self) -> int:
@@ -91,6 +97,7 @@ class DemoServer:
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         self.scene = SceneView(self.server, sim.robot, sim.plant.port)
         self.status = StatusPanel(self.server, self.loop, sim.geometry)
+        self.session_panel = SessionPanel(self.server, self.loop, self.ownership, self.config.record_dir)
         self.server.on_client_connect(self._client_connected)
         self.server.on_client_disconnect(self._client_disconnected)
         self.loop.start()
@@ -152,6 +159,7 @@ class DemoServer:
                 now = time.perf_counter()
                 if now - last_status >= 1.0 / STATUS_HZ:
                     self.status.update_text(report)
+                    self.session_panel.update(report)
                     self._show_refusals()
                     last_status = now
                 if now - last_plot >= 1.0 / PLOT_HZ:
@@ -188,6 +196,11 @@ class DemoServer:
         if self._refusal_shown_at and time.perf_counter() - self._refusal_shown_at > REFUSAL_SHOWN_S:
             self.status.show_refusal("")
             self._refusal_shown_at = 0.0
+
+    @property
+    def replaying(self) -> bool:
+        """A replay in the browser stays up after its last cycle (the loop may have stopped)."""
+        return self.replay and not self._stop.is_set()
 
     def wait(self) -> None:
         """Block until stopped (by :meth:`stop`, a signal handler, or a dead control loop)."""

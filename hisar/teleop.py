@@ -143,8 +143,9 @@ class Teleoperator:
         self.stopped = settings["stopped"]
 
     def end_motion(self) -> None:
-        """End any motion now (no latch): a recording starts from rest."""
+        """End any motion now (no latch) and forget how the last one ended: a recording starts here."""
         self._end_motion()
+        self._drag_cancelled = None
 
     # -- commands ---------------------------------------------------------------------------
 

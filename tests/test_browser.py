@@ -8,7 +8,6 @@ it); on a developer's machine without chromium these tests are skipped.
 from __future__ import annotations
 
 import os
-import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -22,28 +21,8 @@ from hisar.transforms import pose_displacement
 
 pytestmark = pytest.mark.browser
 
-CHROMIUM = os.environ.get("HISAR_CHROMIUM", "/usr/bin/chromium")
 ARTIFACTS = Path(os.environ.get("HISAR_TEST_ARTIFACTS", "out/test-artifacts"))
 SURGEON = "Surgeon's view (through the scope)"
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[object]:
-    if not Path(CHROMIUM).exists() and not shutil.which("chromium"):
-        message = f"chromium not found at {CHROMIUM}"
-        if os.environ.get("CI"):
-            pytest.fail(message + " (CI must install it: see .ci/run)")
-        pytest.skip(message)
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        # Software WebGL: there is no GPU here.
-        browser = p.chromium.launch(
-            executable_path=CHROMIUM if Path(CHROMIUM).exists() else shutil.which("chromium"),
-            args=["--use-angle=swiftshader", "--enable-unsafe-swiftshader"],
-        )
-        yield browser
-        browser.close()
 
 
 @pytest.fixture(scope="module")

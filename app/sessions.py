@@ -1,0 +1,157 @@
+"""hisar-demo's session commands: record, replay, scripts, summaries and exports."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from app.loop import ControlLoop
+from app.server import DemoConfig, build_loop
+from hisar.monitor import InvariantMonitor
+from hisar.replay import CommandSource, SessionPlayer, replay_headless, run_offline, teleop_for
+from hisar.script import ScriptRunner, load_script
+from hisar.session import read_session
+from hisar.simulation import Simulation
+from hisar.teleop import Teleoperator
+
+EXPORT_TAIL_S = 1.0  # a script's export runs this long after its last step, to show the arm at rest
+
+
+def loop_for(args: argparse.Namespace, config: DemoConfig) -> ControlLoop:
+    """The control loop for a run: fresh, or rebuilt from a session to replay, with its command source."""
+    if args.replay:
+        session = read_session(args.replay)
+        loop = ControlLoop(teleop_for(session.header), session.header.rate_hz)
+        loop.source = SessionPlayer(session)
+    else:
+        loop = build_loop(config)
+        if args.script:
+            loop.source = ScriptRunner(load_script(args.script), config.rate_hz)
+    if args.headless and loop.source is not None and args.duration is None:
+        loop.stop_when_source_ends = True
+    if args.record:
+        loop.record(args.record)
+    return loop
+
+
+def summary(loop: ControlLoop, monitor: InvariantMonitor) -> dict[str, Any]:
+    stats = loop.stats()
+    return {
+        "steps": monitor.steps,
+        "rate_hz": round(stats.rate_hz, 2),
+        "overruns": stats.overruns,
+        "cycle_us_median": round(stats.cycle_median * 1e6, 1),
+        "cycle_us_p99": round(stats.cycle_p99 * 1e6, 1),
+        "qp_failures": monitor.qp_failures,
+        "max_port_distance_m": monitor.max_port_distance_m,
+        "max_fulcrum_xy_step_m": monitor.max_fulcrum_xy_step_m,
+        "max_fulcrum_xy_commanded_m": monitor.max_fulcrum_xy_commanded_m,
+        "max_joint_limit_excess_rad": monitor.max_joint_limit_excess_rad,
+        "final_lambda_error_m": monitor.final_lambda_error_m(),
+        "invariants_broken": monitor.broken,
+    }
+
+
+class _Progress:
+    """A terminal progress bar (tqdm) fed by (done, total) calls."""
+
+    def __init__(self, description: str, total_known: bool = True) -> None:
+        self.bar: tqdm | None = None
+        self.description = description
+        self.total_known = total_known  # a script's length is only known once it has run
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.bar is None:
+            self.bar = tqdm(
+                total=total if self.total_known else None,
+                desc=self.description,
+                unit="cycle",
+                unit_scale=True,
+                file=sys.stderr,
+            )
+        if done % 100 == 0 or done == total:
+            self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def replay_headless_command(args: argparse.Namespace) -> int:
+    session = read_session(args.replay)
+    if session.end_cycle is None:
+        print(f"hisar-demo: {args.replay} was cut short; replaying what it holds", file=sys.stderr)
+    progress = _Progress("replay")
+    monitor = InvariantMonitor()
+    result = replay_headless(session, on_cycle=monitor, progress=progress)
+    progress.close()
+    print(f"replayed {result.cycles} cycles; {result.checkpoints_compared} checkpoints compared", end="")
+    if result.identical:
+        print(": identical, bit for bit")
+    else:
+        print()
+        for mismatch in result.mismatches[:10]:
+            print(f"  mismatch at {mismatch}", file=sys.stderr)
+    return 0 if result.identical and not monitor.broken else 1
+
+
+def export(args: argparse.Namespace) -> int:
+    """Run a session or a script offline, as fast as possible, into the requested exports."""
+    from app.export import CsvExporter, ViserExporter, plot_csv
+
+    teleop: Teleoperator
+    source: CommandSource
+    if args.replay:
+        session = read_session(args.replay)
+        teleop, rate_hz = teleop_for(session.header), session.header.rate_hz
+        source = SessionPlayer(session)
+        max_cycles = session.last_cycle + 1
+    else:
+        rate_hz = args.rate
+        teleop = Teleoperator(Simulation(dt=1.0 / rate_hz, solver=args.solver))
+        source = ScriptRunner(load_script(args.script), rate_hz)
+        max_cycles = round((args.duration or 600.0) * rate_hz)
+    sinks: list[Any] = []
+    if args.export_csv:
+        sinks.append(CsvExporter(args.export_csv, rate_hz))
+    if args.export_viser:
+        sinks.append(ViserExporter(teleop, rate_hz))
+
+    def on_cycle(report: Any) -> None:
+        for sink in sinks:
+            sink(report)
+
+    progress = _Progress("export", total_known=bool(args.replay or args.duration))
+    cycles = run_offline(teleop, source, max_cycles, on_cycle, progress)
+    if args.script:  # the arm coming to rest after the last step
+        run_offline(teleop, _Idle(), round(EXPORT_TAIL_S * rate_hz), on_cycle)
+    progress.close()
+    for sink in sinks:
+        if isinstance(sink, CsvExporter):
+            sink.close()
+            print(f"wrote {args.export_csv} ({cycles} cycles)")
+        else:
+            size = sink.write(args.export_viser)
+            print(f"wrote {args.export_viser} ({size / 1e6:.1f} MB)")
+    if args.plot:
+        plot_csv(args.export_csv, args.plot)
+        print(f"wrote {args.plot}")
+    return 0
+
+
+class _Idle:
+    finished = False
+
+    def commands(self, cycle: int, teleop: Teleoperator) -> list:  # type: ignore[type-arg]
+        return []
+
+
+def default_recording_path(directory: Path) -> Path:
+    import time
+
+    directory.mkdir(parents=True, exist_ok=True)
+    return directory / time.strftime("session-%Y%m%d-%H%M%S.jsonl")

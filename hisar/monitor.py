@@ -1,0 +1,71 @@
+"""Invariant checks over a run: the figures of a headless smoke run's summary.
+
+Checked every cycle: joints within limits, the true port on the instrument axis (≤ 1e-9 m), the
+commanded step's fulcrum x, y motion within ε_f (Eq. 6, the linear bound the QP enforces), nothing
+non-finite. The fulcrum point's measured motion is reported too: it adds the linearisation's
+second-order error (up to ~2e-7 m per cycle when pivoting at full speed), which Eq. 6 does not bound.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hisar.control.constraints import FULCRUM_EPSILON
+from hisar.teleop import TeleopReport
+
+PORT_DISTANCE_BOUND = 1e-9  # m, the plant's passive solution
+FULCRUM_STEP_BOUND = FULCRUM_EPSILON * (1 + 1e-6)  # m, Eq. (6) on the commanded step, to solver accuracy
+
+
+@dataclass
+class InvariantMonitor:
+    """Feed it every cycle's report (``on_cycle``); read the maxima and :attr:`broken` afterwards."""
+
+    steps: int = 0
+    qp_failures: int = 0
+    max_port_distance_m: float = 0.0
+    max_fulcrum_xy_step_m: float = 0.0  # measured motion of the fulcrum point
+    max_fulcrum_xy_commanded_m: float = 0.0  # ‖ᶠJ_xy Δq‖ of the QP's answer: what Eq. (6) bounds
+    max_joint_limit_excess_rad: float = 0.0
+    non_finite: int = 0
+    last: TeleopReport | None = None
+
+    def __call__(self, report: TeleopReport) -> None:
+        cycle = report.cycle_report
+        q = cycle.q
+        g = cycle.context.geometry
+        self.steps += 1
+        self.qp_failures += not cycle.qp.ok
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(report.fulcrum_motion))):
+            self.non_finite += 1
+            return
+        self.max_port_distance_m = max(self.max_port_distance_m, cycle.plant.port_distance)
+        self.max_fulcrum_xy_step_m = max(self.max_fulcrum_xy_step_m, float(np.linalg.norm(report.fulcrum_motion[:2])))
+        J_xy = cycle.kinematics.fulcrum_jacobian(cycle.context.lambda_hat)[:2]
+        commanded = float(np.linalg.norm(J_xy @ cycle.qp.dq))
+        self.max_fulcrum_xy_commanded_m = max(self.max_fulcrum_xy_commanded_m, commanded)
+        excess = np.maximum(g.q_min - q, q - g.q_max).max()
+        self.max_joint_limit_excess_rad = max(self.max_joint_limit_excess_rad, float(max(excess, 0.0)))
+        self.last = report
+
+    @property
+    def broken(self) -> list[str]:
+        """The invariants that did not hold, in words (empty when all held)."""
+        problems = []
+        if self.non_finite:
+            problems.append(f"{self.non_finite} cycles with non-finite state")
+        if self.max_port_distance_m > PORT_DISTANCE_BOUND:
+            problems.append(f"port distance {self.max_port_distance_m:.3g} m > {PORT_DISTANCE_BOUND:g} m")
+        if self.max_fulcrum_xy_commanded_m > FULCRUM_STEP_BOUND:
+            problems.append(f"Eq. 6: fulcrum x, y step {self.max_fulcrum_xy_commanded_m:.3g} m > ε_f")
+        if self.max_joint_limit_excess_rad > 0:
+            problems.append(f"joint limit exceeded by {self.max_joint_limit_excess_rad:.3g} rad")
+        return problems
+
+    def final_lambda_error_m(self) -> float:
+        if self.last is None:
+            return float("nan")
+        cycle = self.last.cycle_report
+        return abs(cycle.estimator.lambda_hat - cycle.plant.lambda_true)

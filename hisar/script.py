@@ -1,0 +1,201 @@
+"""Scripted sessions: a small text format that drives the teleoperator like an operator would.
+
+One step per line; ``#`` starts a comment; times in seconds, lengths in mm, angles in degrees::
+
+    mode pan                      # pan | zoom | rotate | pivot
+    speed 60                      # % of the mode's full speed
+    horizon on                    # keep the image upright with θ7 (on | off)
+    jog right 1.5                 # hold a jog button for 1.5 s (names: hisar.commands.JOG_DIRECTIONS)
+    wait 0.5                      # do nothing
+    gizmo 10 0 0 0 0 0 1.0        # drag the gizmo by (x y z mm, rx ry rz deg) in the gaze frame over 1 s
+    stop                          # latched stop ...
+    resume                        # ... and the explicit resume
+    home                          # go home and wait until there (at most 20 s)
+    store 1                       # store view 1; "goto 1" goes back to it and waits
+
+The runner turns steps into the same commands the browser sends (hold messages at the browser's
+10 Hz, gizmo updates at 30 Hz), counted in control cycles, so a script runs identically every time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hisar import commands as cmd
+from hisar.tasks import Mode
+from hisar.transforms import make_pose, quat_wxyz, rotation_from_vector
+
+MODE_NAMES = {"pan": Mode.TRANSLATE_GAZE, "zoom": Mode.ZOOM_GAZE, "rotate": Mode.ROTATE_VIEW, "pivot": Mode.PIVOT_GAZE}
+HOLD_PERIOD = 0.1  # s, as the browser's hold-to-move messages
+GIZMO_PERIOD = 1 / 30  # s, as the browser's drag updates
+ARRIVAL_TIMEOUT = 20.0  # s, for home and goto
+
+
+class ScriptError(ValueError):
+    """A script line that cannot be run; the message names the file and line."""
+
+
+@dataclass(frozen=True)
+class Step:
+    line: int
+    verb: str
+    args: tuple[str, ...]
+
+
+def parse_script(text: str, name: str = "<script>") -> list[Step]:
+    steps = []
+    mode = Mode.TRANSLATE_GAZE
+    for number, raw in enumerate(text.splitlines(), start=1):
+        words = raw.split("#", 1)[0].split()
+        if not words:
+            continue
+        step = Step(number, words[0].lower(), tuple(words[1:]))
+        try:
+            mode = _check(step, mode)
+        except ValueError as error:
+            raise ScriptError(f"{name}:{number}: {error}") from None
+        steps.append(step)
+    return steps
+
+
+def load_script(path: Path | str) -> list[Step]:
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise ScriptError(f"{path}: cannot read: {error}") from None
+    return parse_script(text, str(path))
+
+
+def _numbers(step: Step, count: int) -> list[float]:
+    if len(step.args) != count:
+        raise ValueError(f"{step.verb} takes {count} number(s), got {len(step.args)}")
+    values = [float(a) for a in step.args]
+    if not all(np.isfinite(values)):
+        raise ValueError(f"{step.verb}: numbers must be finite")
+    return values
+
+
+def _check(step: Step, mode: Mode) -> Mode:
+    """Validate one step (given the mode in force); returns the mode after it."""
+    verb, args = step.verb, step.args
+    if verb == "mode":
+        if len(args) != 1 or args[0] not in MODE_NAMES:
+            raise ValueError(f"mode takes one of {', '.join(MODE_NAMES)}")
+        return MODE_NAMES[args[0]]
+    if verb == "jog":
+        names = cmd.JOG_DIRECTIONS[mode]
+        if len(args) != 2 or args[0] not in names:
+            raise ValueError(f"in {mode.value}, jog takes a direction ({', '.join(names)}) and seconds")
+        if not float(args[1]) > 0:
+            raise ValueError("jog needs a positive duration")
+    elif verb == "speed":
+        (value,) = _numbers(step, 1)
+        if not 0 < value <= 100:
+            raise ValueError("speed is a percentage in (0, 100]")
+    elif verb == "horizon":
+        if args not in (("on",), ("off",)):
+            raise ValueError("horizon takes on or off")
+    elif verb == "wait":
+        if _numbers(step, 1)[0] < 0:
+            raise ValueError("wait needs a duration ≥ 0")
+    elif verb == "gizmo":
+        if _numbers(step, 7)[6] <= 0:
+            raise ValueError("gizmo needs a positive duration")
+    elif verb in ("store", "goto"):
+        if len(args) != 1 or args[0] not in ("1", "2", "3"):
+            raise ValueError(f"{verb} takes a view slot 1, 2 or 3")
+    elif verb in ("stop", "resume", "home"):
+        if args:
+            raise ValueError(f"{verb} takes no arguments")
+    else:
+        raise ValueError(f"unknown step {verb!r}")
+    return mode
+
+
+class ScriptRunner:
+    """A command source for the control loop: :meth:`commands` is called at the start of each cycle."""
+
+    def __init__(self, steps: list[Step], rate_hz: float) -> None:
+        self.rate_hz = rate_hz
+        self._plan = self._run(steps)
+        self._due: list[cmd.Command] = []
+        self._teleop = None
+        self.finished = False
+        self.current_line = 0
+
+    def commands(self, cycle: int, teleop) -> list[cmd.Command]:  # type: ignore[no-untyped-def]
+        """The commands to apply at the start of this cycle."""
+        self._teleop = teleop
+        if self.finished:
+            return []
+        try:
+            return next(self._plan)
+        except StopIteration:
+            self.finished = True
+            return []
+
+    def _cycles(self, seconds: float) -> int:
+        return max(1, round(seconds * self.rate_hz))
+
+    def _run(self, steps: list[Step]) -> Iterator[list[cmd.Command]]:
+        """One list of commands per cycle, step after step."""
+        mode = Mode.TRANSLATE_GAZE
+        for step in steps:
+            self.current_line = step.line
+            verb, args = step.verb, step.args
+            if verb == "mode":
+                mode = MODE_NAMES[args[0]]
+                yield [cmd.SetMode(mode)]
+            elif verb == "speed":
+                yield [cmd.SetSpeed(float(args[0]) / 100)]
+            elif verb == "horizon":
+                yield [cmd.SetHorizon(args[0] == "on")]
+            elif verb == "stop":
+                yield [cmd.Stop("script")]
+            elif verb == "resume":
+                yield [cmd.Resume()]
+            elif verb == "store":
+                yield [cmd.StoreView(int(args[0]))]
+            elif verb == "wait":
+                for _ in range(self._cycles(float(args[0])) if float(args[0]) > 0 else 0):
+                    yield []
+            elif verb == "jog":
+                direction = cmd.JOG_DIRECTIONS[mode][args[0]]
+                total, every = self._cycles(float(args[1])), self._cycles(HOLD_PERIOD)
+                for k in range(total):
+                    yield [cmd.Jog(direction, "hold")] if k % every == 0 else []
+                yield [cmd.Jog(direction, "release")]
+                yield from self._until_idle(2.0)
+            elif verb == "gizmo":
+                yield from self._drag([float(a) for a in args[:6]], float(args[6]))
+            elif verb in ("home", "goto"):
+                yield [cmd.Home() if verb == "home" else cmd.GoToView(int(args[0]))]
+                yield from self._until_idle(ARRIVAL_TIMEOUT)
+
+    def _until_idle(self, timeout: float) -> Iterator[list[cmd.Command]]:
+        for _ in range(self._cycles(timeout)):
+            if self._teleop is None or self._teleop.motion in ("idle", "stopped"):
+                return
+            yield []
+
+    def _drag(self, displacement: list[float], seconds: float) -> Iterator[list[cmd.Command]]:
+        start = self._teleop.gaze_pose()
+        d = np.array(displacement[:3]) * 1e-3
+        r = np.deg2rad(displacement[3:])
+        total, every = self._cycles(seconds), self._cycles(GIZMO_PERIOD)
+
+        def target(fraction: float, phase: str) -> cmd.GizmoTarget:
+            T = start @ make_pose(rotation_from_vector(fraction * r), fraction * d)
+            return cmd.GizmoTarget(tuple(T[:3, 3]), tuple(quat_wxyz(T[:3, :3])), phase)  # type: ignore[arg-type]
+
+        yield [target(0.0, "start")]
+        for k in range(1, total + 1):
+            yield [target(k / total, "update")] if k % every == 0 or k == total else []
+        for k in range(self._cycles(2.0)):  # hold the final target until the arm gets there
+            yield [target(1.0, "update")] if k % every == 0 else []
+        yield [target(1.0, "end")]

@@ -1,0 +1,215 @@
+"""Recorded sessions, replay, scripts and exports."""
+
+from __future__ import annotations
+
+import csv
+import functools
+import http.server
+import json
+import shutil
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app import cli
+from app.loop import ControlLoop
+from hisar import commands as cmd
+from hisar.assets import assets_dir
+from hisar.replay import replay_headless
+from hisar.script import ScriptError, ScriptRunner, load_script, parse_script
+from hisar.session import SessionFormatError, read_session
+from hisar.simulation import Simulation
+from hisar.tasks import Mode
+from hisar.teleop import Teleoperator
+
+RATE = 500.0
+SCRIPTS = sorted((assets_dir() / "scripts").glob("*.script"))
+
+
+def record_script(path: Path, script: str, cycles: int, warmup: int = 0) -> ControlLoop:
+    """Run a script on a loop (without its thread) and record it, starting after ``warmup`` cycles."""
+    loop = ControlLoop(Teleoperator(Simulation(dt=1 / RATE)), RATE)
+    if warmup:  # some motion before the recording starts: its state must be captured in the header
+        for _ in range(warmup // 50):
+            loop.submit(cmd.Jog((1, 1)))
+            loop.run_cycles(50)
+    loop.source = ScriptRunner(parse_script(script), RATE)
+    loop.record(path)
+    loop.run_cycles(cycles)
+    loop.stop()
+    return loop
+
+
+SCRIPT = """
+mode pan
+jog right 0.8
+gizmo 0 8 0 0 0 0 0.5
+mode pivot
+jog up 0.6
+mode zoom
+jog in 0.5
+"""
+
+
+def test_a_replay_reproduces_the_recorded_states_bit_for_bit(tmp_path: Path) -> None:
+    path = tmp_path / "session.jsonl"
+    record_script(path, SCRIPT, 2500)
+    session = read_session(path)
+    assert session.end_cycle == 2499 and len(session.checkpoints) == 5 and len(session.commands) > 20
+    result = replay_headless(session)
+    assert result.identical, result.mismatches
+    assert result.checkpoints_compared == 5
+
+
+def test_a_recording_started_mid_session_replays_exactly(tmp_path: Path) -> None:
+    path = tmp_path / "late.jsonl"
+    record_script(path, SCRIPT, 2000, warmup=400)
+    result = replay_headless(read_session(path))
+    assert result.identical, result.mismatches
+
+
+def test_a_different_command_changes_the_replay(tmp_path: Path) -> None:
+    """The comparison can fail: tamper with one command and the states differ."""
+    path = tmp_path / "session.jsonl"
+    record_script(path, SCRIPT, 1500)
+    lines = path.read_text().splitlines()
+    index = next(i for i, line in enumerate(lines) if '"Jog"' in line and '"hold"' in line)
+    lines[index] = lines[index].replace("[1, 0]", "[0, 1]")
+    path.write_text("\n".join(lines) + "\n")
+    result = replay_headless(read_session(path))
+    assert not result.identical and result.mismatches
+
+
+def test_a_truncated_file_is_still_readable(tmp_path: Path) -> None:
+    path = tmp_path / "crash.jsonl"
+    record_script(path, SCRIPT, 1500)
+    text = path.read_text()
+    path.write_text(text[: text.rindex("checkpoint") + 20])  # cut mid-line, as a crash would
+    session = read_session(path)
+    assert session.end_cycle is None and session.checkpoints
+    assert replay_headless(session).identical
+
+
+@pytest.mark.parametrize(
+    ("damage", "message"),
+    [
+        (lambda lines: lines.__setitem__(3, "{not json"), ":4: not valid JSON"),
+        (lambda lines: lines.__setitem__(0, lines[0].replace('"version": 1', '"version": 7')), ":1: session format"),
+        (
+            lambda lines: lines.__setitem__(2, '{"type": "command", "cycle": 3, "command": {"kind": "Fly"}}'),
+            ":3: unknown",
+        ),
+        (lambda lines: lines.__setitem__(0, '{"type": "command"}'), ":1: the first line must be the header"),
+    ],
+    ids=["corrupt-line", "other-version", "unknown-command", "no-header"],
+)
+def test_a_damaged_file_gets_a_message_naming_the_line(tmp_path: Path, damage, message: str, capsys) -> None:  # type: ignore[no-untyped-def]
+    path = tmp_path / "damaged.jsonl"
+    record_script(path, SCRIPT, 1000)
+    lines = path.read_text().splitlines()
+    damage(lines)
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(SessionFormatError, match=message.replace("(", r"\(")):
+        read_session(path)
+    assert cli.main(["--headless", "--replay", str(path)]) == 2  # a message, not a traceback
+    err = capsys.readouterr().err
+    assert str(path) in err and "Traceback" not in err
+
+
+def test_script_errors_name_the_line() -> None:
+    with pytest.raises(ScriptError, match=r"<script>:3: in translate-gaze, jog takes a direction"):
+        parse_script("mode pan\n\njog sideways 1\n")
+    with pytest.raises(ScriptError, match=r":1: unknown step 'fly'"):
+        parse_script("fly 3")
+    with pytest.raises(ScriptError, match=r":2: speed is a percentage"):
+        parse_script("# comment\nspeed 300")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("script", SCRIPTS, ids=[s.stem for s in SCRIPTS])
+def test_every_shipped_script_passes_as_a_headless_smoke_run(script: Path, tmp_path: Path) -> None:
+    summary_path = tmp_path / "summary.json"
+    code = cli.main(["--headless", "--script", str(script), "--summary", str(summary_path)])
+    summary = json.loads(summary_path.read_text())
+    assert code == 0, summary["invariants_broken"]
+    for key in (
+        "steps",
+        "rate_hz",
+        "overruns",
+        "cycle_us_median",
+        "cycle_us_p99",
+        "qp_failures",
+        "max_port_distance_m",
+        "max_fulcrum_xy_step_m",
+        "max_joint_limit_excess_rad",
+        "final_lambda_error_m",
+    ):
+        assert key in summary
+    assert summary["steps"] > 500 and summary["qp_failures"] == 0
+    assert summary["max_port_distance_m"] <= 1e-9 and summary["max_joint_limit_excess_rad"] == 0
+
+
+def test_every_shipped_script_parses() -> None:
+    assert len(SCRIPTS) >= 4
+    for script in SCRIPTS:
+        assert load_script(script)
+
+
+def test_a_script_exports_to_csv_and_a_plot(tmp_path: Path) -> None:
+    script = tmp_path / "short.script"
+    script.write_text("mode pan\njog right 0.5\nmode zoom\njog in 0.3\n")
+    out, png = tmp_path / "run.csv", tmp_path / "run.png"
+    assert cli.main(["--script", str(script), "--export-csv", str(out), "--plot", str(png)]) == 0
+    with out.open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) > 40 and rows[0].keys() >= {"t", "q1", "gaze_x", "desired_x", "lambda_hat", "qp_status"}
+    x = np.array([float(r["gaze_x"]) for r in rows])
+    assert np.ptp(x) > 0.003  # the pan moved the gaze
+    assert {r["qp_status"] for r in rows} == {"ok"}
+    assert png.stat().st_size > 10_000
+
+
+def test_modes_in_a_script_reach_the_teleoperator() -> None:
+    teleop = Teleoperator(Simulation(dt=1 / RATE))
+    runner = ScriptRunner(parse_script("mode rotate\njog left 0.2\nmode pivot"), RATE)
+    seen = set()
+    for cycle in range(400):
+        for command in runner.commands(cycle, teleop):
+            teleop.submit(command)
+        teleop.cycle()
+        seen.add(teleop.mode)
+    assert runner.finished and seen >= {Mode.ROTATE_VIEW, Mode.PIVOT_GAZE}
+
+
+@pytest.mark.browser
+def test_a_viser_export_plays_back_from_a_static_server(tmp_path: Path, request) -> None:  # type: ignore[no-untyped-def]
+    """No Python behind the page: viser's own client plays the file from a plain HTTP server."""
+    import viser
+
+    browser = request.getfixturevalue("browser")
+    out = tmp_path / "recording.viser"
+    script = assets_dir() / "scripts" / "pan-square.script"
+    assert cli.main(["--script", str(script), "--export-viser", str(out)]) == 0
+    size = out.stat().st_size
+    assert 10_000 < size < 20_000_000
+    shutil.copy(Path(viser.__file__).parent / "client" / "build" / "index.html", tmp_path / "index.html")
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(tmp_path))
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    try:
+        page = browser.new_context(viewport={"width": 1000, "height": 700}).new_page()
+        page.goto(f"http://127.0.0.1:{httpd.server_address[1]}/index.html?playbackPath=recording.viser")
+        page.wait_for_selector("canvas", timeout=30_000)
+        time.sleep(4.0)
+        from PIL import Image
+
+        shot = tmp_path / "playback.png"
+        page.screenshot(path=str(shot))
+        image = np.asarray(Image.open(shot).convert("RGB"), dtype=float)
+        assert image.std() > 20 and len(np.unique(image.reshape(-1, 3) // 16, axis=0)) > 50
+        page.context.close()
+    finally:
+        httpd.shutdown()
