@@ -103,6 +103,7 @@ class ControlLoop:
         # A script or a recorded session feeds commands too (applied before the queue's).
         self.source: CommandSource | None = None
         self.stop_when_source_ends = False
+        self.pause_when_source_ends = False  # a replay in the browser holds its last state
         # Replay pacing: cycles per period (2.0 = twice real time) and pause.
         self.speed = 1.0
         self.paused = False
@@ -215,6 +216,8 @@ class ControlLoop:
                 self._apply(command)
             if self.source.finished and self.stop_when_source_ends:
                 self._stop.set()
+            if self.source.finished and self.pause_when_source_ends:
+                self.paused = True
         taken = dropped = 0
         for _ in range(self.commands.qsize()):  # what is queued now; later arrivals wait a cycle
             try:

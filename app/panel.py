@@ -453,7 +453,7 @@ class SessionPanel:
         with gui.add_folder("Session", order=5):
             self.text = gui.add_markdown("")
             if player is not None:
-                self.play = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
+                self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
                 self.play.on_click(self._toggle_play)
                 self.speed = gui.add_dropdown("Replay speed", list(REPLAY_SPEEDS), initial_value="1×")
                 self.speed.on_update(lambda _: setattr(loop, "speed", REPLAY_SPEEDS[self.speed.value]))
@@ -463,6 +463,8 @@ class SessionPanel:
                 self.record.on_click(self._toggle_record)
 
     def _toggle_play(self, _: viser.GuiEvent) -> None:
+        if self.player is not None and self.player.finished:
+            return  # at the end; restart the server to watch again
         self.loop.paused = not self.loop.paused
         self.play.label = "Play" if self.loop.paused else "Pause"
         self.play.icon = viser.Icon.PLAYER_PLAY if self.loop.paused else viser.Icon.PLAYER_PAUSE

@@ -75,6 +75,10 @@ class DemoServer:
         # A replay is watched, never driven: a token nobody knows.
         token = secrets.token_hex(16) if replay else config.control_token
         self.replay = replay
+        if replay:  # the first browser sees the session from its beginning: it starts paused
+            self.loop.run_cycles(1)  # (the loop thread has not started: still one writer)
+            self.loop.paused = True
+            self.loop.pause_when_source_ends = True
         self.ownership = ControlOwnership(token, on_change=self._control_changed)
 
     @property

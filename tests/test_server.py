@@ -192,3 +192,63 @@ def test_the_server_listens_on_localhost_only_by_default(caplog) -> None:  # typ
         exposed.start()
     exposed.stop()
     assert any("0.0.0.0" in r.getMessage() and r.levelno == logging.WARNING for r in caplog.records)
+
+
+def test_a_gizmo_drag_over_the_websocket_moves_the_gaze_and_the_gizmo_snaps_back() -> None:
+    """viser's own transform-controls messages, from a raw client (bench.wsclient): the GUI's path."""
+    import asyncio
+    import concurrent.futures
+
+    from bench.wsclient import RawClient
+
+    server = DemoServer(DemoConfig(port=0))
+    server.start()
+    try:
+
+        async def drag() -> tuple[np.ndarray, np.ndarray, RawClient]:
+            client = RawClient(f"ws://127.0.0.1:{server.port}", "driver")
+            await client.connect()
+            receiver = asyncio.create_task(client.receive())
+            assert await client.wait_until_still(quiet=0.3, timeout=10.0)
+            before = server.loop.latest.cycle_report.kinematics_after.poses["g"]
+            await client.drag((0.01, 0.0, 0.0), hold=1.0)  # 10 mm along the gaze x (pan)
+            await asyncio.sleep(0.5)
+            after = server.loop.latest.cycle_report.kinematics_after.poses["g"]
+            receiver.cancel()
+            await client.close()
+            return before, after, client
+
+        with concurrent.futures.ThreadPoolExecutor(1) as pool:
+            before, after, client = pool.submit(asyncio.run, drag()).result()
+        moved = pose_displacement(before, after)
+        assert 0.008 < moved[0] < 0.0105 and abs(moved[1]) < 0.001  # tracked the target, at its speed limit
+        # On release the gizmo returns to the actual gaze pose.
+        np.testing.assert_allclose(client.gizmo_position, after[:3, 3], atol=1e-4)
+    finally:
+        server.stop()
+
+
+@pytest.mark.parametrize("signal_name", ["SIGTERM", "SIGINT"])
+def test_hisar_demo_starts_on_its_defaults_and_stops_cleanly(signal_name: str) -> None:
+    import signal
+    import subprocess
+    import sys
+    import urllib.request
+
+    started = time.monotonic()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        for line in process.stdout:  # type: ignore[union-attr]  # (viser prints its own banner first)
+            if "ready at" in line:
+                break
+        assert "ready at http://localhost:" in line, line
+        url = line.split("ready at ")[1].strip()
+        assert urllib.request.urlopen(url, timeout=5).status == 200
+        startup = time.monotonic() - started
+        process.send_signal(getattr(signal, signal_name))
+        assert process.wait(timeout=10) == 0
+    finally:
+        process.kill()
+    print(f"startup to a served page: {startup:.2f} s")
