@@ -4,7 +4,7 @@ PYTHON ?= python3
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test lint format demo fig4 screenshots clean
+.PHONY: setup test lint format demo fig4 screenshots bench bench-quick soak clean
 
 setup: $(STAMP)
 
@@ -30,6 +30,19 @@ demo: setup
 
 fig4: setup
 	$(VENV)/bin/hisar-fig4 --out out/fig4
+
+# Benchmarks (not part of the test suite): prints the table with targets, writes bench/results.json.
+bench: setup
+	$(PY) -m pip install --quiet -e ".[bench]"
+	$(PY) -m bench.run --wait-quiet 600
+
+bench-quick: setup
+	$(PY) -m pip install --quiet -e ".[bench]"
+	$(PY) -m bench.run --quick --wait-quiet 300
+
+# Ten minutes of random driving with the invariants checked every cycle (bench/safety_soak.json).
+soak: setup
+	$(PY) -m bench.safety_soak --minutes 10
 
 # Regenerate docs/overview.png and docs/surgeons-view.png (needs chromium).
 screenshots: setup
