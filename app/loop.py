@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from hisar import commands as cmd
 from hisar.replay import CommandSource
 from hisar.session import SessionHeader, SessionWriter
+from hisar.simulation import HOLDING_STILL
 from hisar.teleop import Teleoperator, TeleopReport
 
 STATS_WINDOW = 2048  # cycles kept for the timing statistics
@@ -242,7 +243,8 @@ class ControlLoop:
         if self.recorder is not None:
             cycle = report.cycle_report
             self.recorder.cycle_done(report.cycle - self._record_start, cycle.q, cycle.estimator.lambda_hat)
-        self._qp_times.push(report.cycle_report.qp.solve_time)
+        qp = report.cycle_report.qp
+        self._qp_times.push(qp.solve_time if qp.detail != HOLDING_STILL else np.nan)  # only cycles that solved
         self.tracking_history.push(report.tracking_error)
         self.fulcrum_history.push(report.fulcrum_motion)
         if self.on_cycle is not None:

@@ -330,6 +330,10 @@ class ClientSession:
                     camera.fov = geometry.angle_of_view
 
 
+def _us(seconds: float) -> str:
+    return f"{seconds * 1e6:.0f} µs" if np.isfinite(seconds) else "–"  # no QP solved lately: at rest
+
+
 def _bar(value: float, low: float, high: float, width: int = 12) -> str:
     filled = round(float(np.clip((value - low) / (high - low), 0, 1) * (width - 1)))
     return "".join("●" if i == filled else "·" for i in range(width))
@@ -345,7 +349,7 @@ def status_markdown(report: TeleopReport, stats: LoopStats, geometry: Geometry, 
         "|---|---|",
         f"| rate | {stats.rate_hz:.0f} Hz of {nominal_hz:.0f}, {stats.overruns} overruns |",
         f"| cycle | {stats.cycle_median * 1e6:.0f} µs median, {stats.cycle_p99 * 1e6:.0f} µs p99 |",
-        f"| QP solve | {stats.qp_median * 1e6:.0f} µs median, {stats.qp_p99 * 1e6:.0f} µs p99 |",
+        f"| QP solve | {_us(stats.qp_median)} median, {_us(stats.qp_p99)} p99 |",
         f"| QP status | {cycle.qp.status} |",
         f"| port ↔ axis | {cycle.plant.port_distance * 1e9:.2f} nm |",
         f"| λ̂ / λ | {lam_hat * 1e3:.1f} / {lam_true * 1e3:.1f} mm (error {abs(lam_hat - lam_true) * 1e3:.2f} mm) |",
@@ -369,6 +373,22 @@ def status_markdown(report: TeleopReport, stats: LoopStats, geometry: Geometry, 
     return "\n".join(lines)
 
 
+AXIS_COLORS = ("#d33", "#2a2", "#36f")  # x, y, z
+
+
+def _time_plot(gui: viser.GuiApi, title: str, labels: tuple[str, ...]) -> viser.GuiUplotHandle:
+    """A uPlot of series against time (s), one colour per axis."""
+    colored = [{"label": label, "stroke": color} for label, color in zip(labels, AXIS_COLORS, strict=False)]
+    series = ({"label": "s"}, *colored)
+    return gui.add_uplot(
+        (np.zeros(1),) * len(series),
+        series,
+        title=title,
+        scales={"x": {"time": False}, "y": {"auto": True}},
+        aspect=2.0,
+    )
+
+
 class StatusPanel:
     """Shared readouts: the status table, tracking-error and fulcrum plots."""
 
@@ -380,39 +400,11 @@ class StatusPanel:
             self.refusal = gui.add_markdown("")
             self.text = gui.add_markdown("starting…")
         with gui.add_folder("Plots", order=11, expand_by_default=True):
-            empty = (np.zeros(1),) * 4
-            axis_style = {"x": {"time": False}, "y": {"auto": True}}
-            self.position_plot = gui.add_uplot(
-                empty,
-                (
-                    {"label": "s"},
-                    {"label": "x mm", "stroke": "#d33"},
-                    {"label": "y mm", "stroke": "#2a2"},
-                    {"label": "z mm", "stroke": "#36f"},
-                ),
-                title="Gaze tracking error, translation (mm)",
-                scales=axis_style,
-                aspect=2.0,
+            self.position_plot = _time_plot(gui, "Gaze tracking error, translation (mm)", ("x mm", "y mm", "z mm"))
+            self.rotation_plot = _time_plot(
+                gui, "Gaze tracking error, rotation (mrad)", ("rx mrad", "ry mrad", "rz mrad")
             )
-            self.rotation_plot = gui.add_uplot(
-                empty,
-                (
-                    {"label": "s"},
-                    {"label": "rx mrad", "stroke": "#d33"},
-                    {"label": "ry mrad", "stroke": "#2a2"},
-                    {"label": "rz mrad", "stroke": "#36f"},
-                ),
-                title="Gaze tracking error, rotation (mrad)",
-                scales=axis_style,
-                aspect=2.0,
-            )
-            self.fulcrum_plot = gui.add_uplot(
-                (np.zeros(1),) * 3,
-                ({"label": "s"}, {"label": "x µm", "stroke": "#d33"}, {"label": "y µm", "stroke": "#2a2"}),
-                title="Fulcrum x, y motion per cycle (µm)",
-                scales=axis_style,
-                aspect=2.0,
-            )
+            self.fulcrum_plot = _time_plot(gui, "Fulcrum x, y motion per cycle (µm)", ("x µm", "y µm"))
 
     def show_refusal(self, text: str) -> None:
         self.refusal.content = f"⚠ **{text}**" if text else ""
@@ -420,16 +412,17 @@ class StatusPanel:
     def update_text(self, report: TeleopReport) -> None:
         self.text.content = status_markdown(report, self.loop.stats(), self.geometry, self.loop.rate_hz)
 
-    def update_plots(self, points: int = 300) -> None:
+    def update_plots(self, points: int = 150) -> None:
+        """The last seconds of the traces, thinned to ``points`` and sent as float32 (bandwidth: bench/)."""
         tracking = self.loop.tracking_history.latest()
         fulcrum = self.loop.fulcrum_history.latest()
         n = len(tracking)
         if n < 2:
             return
         step = max(1, n // points)
-        t = (np.arange(n)[::step] - n) / self.loop.rate_hz
-        tr = tracking[::step] * 1e3
-        fu = fulcrum[::step] * 1e6
+        t = ((np.arange(n)[::step] - n) / self.loop.rate_hz).astype(np.float32)
+        tr = (tracking[::step] * 1e3).astype(np.float32)
+        fu = (fulcrum[::step] * 1e6).astype(np.float32)
         self.position_plot.data = (t, tr[:, 0], tr[:, 1], tr[:, 2])
         self.rotation_plot.data = (t, tr[:, 3], tr[:, 4], tr[:, 5])
         self.fulcrum_plot.data = (t, fu[:, 0], fu[:, 1])

@@ -160,6 +160,9 @@ class DemoServer:
                     sessions = list(self.sessions.values())
                 for session in sessions:
                     session.update(report, self.loop.teleop.sim.geometry)
+                # Send the frame now rather than after viser's 1/60 s batching window: the gizmo-to-scene
+                # latency p95 falls from 55 to 28 ms (bench/).
+                self.server.flush()
                 now = time.perf_counter()
                 if now - last_status >= 1.0 / STATUS_HZ:
                     self.status.update_text(report)

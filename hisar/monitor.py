@@ -16,7 +16,7 @@ from hisar.control.constraints import FULCRUM_EPSILON
 from hisar.teleop import TeleopReport
 
 PORT_DISTANCE_BOUND = 1e-9  # m, the plant's passive solution
-FULCRUM_STEP_BOUND = FULCRUM_EPSILON * (1 + 1e-6)  # m, Eq. (6) on the commanded step, to solver accuracy
+FULCRUM_STEP_BOUND = FULCRUM_EPSILON  # m, Eq. (6) on the commanded step
 
 
 @dataclass

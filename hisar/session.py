@@ -4,7 +4,7 @@ A session file is JSON Lines (one JSON object per line, UTF-8), written and flus
 that a crash loses at most the line being written and a partial file is still readable:
 
     {"type": "header", "format": "hisar-session", "version": 1, "software": "0.1.0", "rate_hz": 500.0,
-     "solver": "piqp", "seed": 0, "geometry": {...}, "port": [x, y, z],
+     "solver": "daqp", "seed": 0, "geometry": {...}, "port": [x, y, z],
      "state": {"q": [7 angles], "lambda_hat": ..., ...}, "settings": {"mode": "translate-gaze", ...}}
     {"type": "command", "cycle": 1234, "command": {"kind": "Jog", "direction": [1, 0], "phase": "hold"}}
     {"type": "checkpoint", "cycle": 1500, "q": [7 angles], "lambda_hat": 0.2015}

@@ -31,6 +31,9 @@ class CycleReport:
         return self.plant.q
 
 
+HOLDING_STILL = "holding still"  # the QPResult detail of a cycle that solved nothing
+
+
 def fulcrum_point_motion(report: CycleReport) -> NDArray[np.float64]:
     """This cycle's motion of the instrument's point at the fulcrum, in the cycle's {f} (Fig. 4's dashes).
 
@@ -79,7 +82,7 @@ class Simulation:
             kinematics, self.estimator.lambda_hat, self.dt, self.geometry, previous_dq=self._previous_dq
         )
         if task is None:
-            qp = QPResult(np.zeros(len(kinematics.q)), QP_OK, 0.0, 0.0, "holding still")
+            qp = QPResult(np.zeros(len(kinematics.q)), QP_OK, 0.0, 0.0, HOLDING_STILL)
         else:
             qp = self.controller.solve(ctx, task.objectives, task.constraints)
         plant_step = self.plant.step(qp.dq)

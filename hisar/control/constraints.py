@@ -15,6 +15,7 @@ from hisar.singularity import eq9_gradient, eq9_measure
 Rows = tuple[NDArray[np.float64], NDArray[np.float64]]
 
 FULCRUM_EPSILON = 1e-7  # m: ε_f = 0.0001 mm (Section 3.2)
+SOLVER_MARGIN = 1e-9  # in the QP's scaled units (mm): 1e-12 m, above the backends' primal tolerances
 
 
 class Constraint(Protocol):
@@ -42,7 +43,9 @@ class FulcrumConstraint:
     def constraint_rows(self, ctx: ControlContext) -> Rows:
         s = 1.0 / ctx.length_scale
         J_xy = s * ctx.jacobian("f")[:2]
-        bound = s * self.epsilon / np.sqrt(2.0)
+        # Inside by the solver's tolerance, so that an answer on the active bound still meets Eq. 6
+        # strictly (daqp's primal tolerance is 1e-10 in these scaled units).
+        bound = s * self.epsilon / np.sqrt(2.0) - SOLVER_MARGIN
         return np.vstack([J_xy, -J_xy]), np.full(4, -bound)
 
 

@@ -28,11 +28,17 @@ QP_SOLVER_ERROR = "solver_error"  # the solver raised
 QP_NON_FINITE = "non_finite"  # NaN or inf in the problem or the answer
 QP_VIOLATION = "constraint_violation"  # the answer breaks a constraint beyond tolerance
 
-DEFAULT_SOLVER = "piqp"
-# The weights span 1e5 (H on mm rows against L on rad), so P = EᵀE has a condition number near 1e10:
-# at its default tolerances piqp stops ~1e-6 rad short of the optimum in the weakly weighted
-# directions. These settings make it agree with the active-set solvers to ~1e-9 rad.
-SOLVER_OPTIONS: dict[str, dict[str, float]] = {"piqp": {"eps_abs": 1e-12, "eps_rel": 1e-12}}
+# The fastest installed backend that meets the 1e-7 m fulcrum bound on every cycle (bench/solvers.py:
+# daqp ~30 µs per solve against piqp ~80 µs, quadprog ~55 µs; OSQP and proxqp at their defaults
+# return answers the feasibility check refuses).
+DEFAULT_SOLVER = "daqp"
+# The weights span 1e5 (H on mm rows against L on rad), so P = EᵀE has a condition number near 1e10.
+# daqp's default primal tolerance lets Eq. 6 overshoot ε_f by ~0.4 %; 1e-10 holds it. piqp at its
+# default tolerances stops ~1e-6 rad short of the optimum in the weakly weighted directions.
+SOLVER_OPTIONS: dict[str, dict[str, float]] = {
+    "daqp": {"primal_tol": 1e-10},
+    "piqp": {"eps_abs": 1e-12, "eps_rel": 1e-12},
+}
 # Accepted constraint residual, in the QP's scaled units (mm for positions): 1e-6 mm = 1 nm, far below
 # ε_f/√2 ≈ 7e-5 mm, so an accepted answer always meets Eq. (6).
 FEASIBILITY_TOLERANCE = 1e-6
@@ -98,7 +104,7 @@ def max_violation(problem: StackedProblem, dq: NDArray[np.float64]) -> float:
 
 
 class Controller:
-    """Solves the stacked problem with a qpsolvers backend (piqp by default)."""
+    """Solves the stacked problem with a qpsolvers backend (daqp by default, see DEFAULT_SOLVER)."""
 
     def __init__(self, solver: str = DEFAULT_SOLVER) -> None:
         if solver not in qpsolvers.available_solvers:
