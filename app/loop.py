@@ -108,6 +108,7 @@ class ControlLoop:
         # Replay pacing: cycles per period (2.0 = twice real time) and pause.
         self.speed = 1.0
         self.paused = False
+        self._budget = 0.0  # cycles owed at the replay speed
         self.recorder: SessionWriter | None = None
         self._record_start = 0
         self._recording_request: tuple[str, Path | None] | None = None
@@ -255,7 +256,7 @@ class ControlLoop:
         """One cycle per period, or as many as the replay speed asks for (none while paused)."""
         if self.paused:
             return
-        self._budget = getattr(self, "_budget", 0.0) + self.speed
+        self._budget += self.speed
         while self._budget >= 1.0 and not self._stop.is_set():
             self._budget -= 1.0
             self._cycle()

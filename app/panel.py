@@ -330,8 +330,10 @@ class ClientSession:
                     camera.fov = geometry.angle_of_view
 
 
-def _us(seconds: float) -> str:
-    return f"{seconds * 1e6:.0f} µs" if np.isfinite(seconds) else "–"  # no QP solved lately: at rest
+def _qp_times(stats: LoopStats) -> str:
+    if not np.isfinite(stats.qp_median):
+        return "none lately (at rest the arm holds without a QP)"
+    return f"{stats.qp_median * 1e6:.0f} µs median, {stats.qp_p99 * 1e6:.0f} µs p99"
 
 
 def _bar(value: float, low: float, high: float, width: int = 12) -> str:
@@ -349,7 +351,7 @@ def status_markdown(report: TeleopReport, stats: LoopStats, geometry: Geometry, 
         "|---|---|",
         f"| rate | {stats.rate_hz:.0f} Hz of {nominal_hz:.0f}, {stats.overruns} overruns |",
         f"| cycle | {stats.cycle_median * 1e6:.0f} µs median, {stats.cycle_p99 * 1e6:.0f} µs p99 |",
-        f"| QP solve | {_us(stats.qp_median)} median, {_us(stats.qp_p99)} p99 |",
+        f"| QP solve | {_qp_times(stats)} |",
         f"| QP status | {cycle.qp.status} |",
         f"| port ↔ axis | {cycle.plant.port_distance * 1e9:.2f} nm |",
         f"| λ̂ / λ | {lam_hat * 1e3:.1f} / {lam_true * 1e3:.1f} mm (error {abs(lam_hat - lam_true) * 1e3:.2f} mm) |",
@@ -396,10 +398,10 @@ class StatusPanel:
         self.loop = loop
         self.geometry = geometry
         gui = server.gui
-        with gui.add_folder("Status", order=10):
+        with gui.add_folder("Status", order=3):
             self.refusal = gui.add_markdown("")
             self.text = gui.add_markdown("starting…")
-        with gui.add_folder("Plots", order=11, expand_by_default=True):
+        with gui.add_folder("Plots", order=4, expand_by_default=True):
             self.position_plot = _time_plot(gui, "Gaze tracking error, translation (mm)", ("x mm", "y mm", "z mm"))
             self.rotation_plot = _time_plot(
                 gui, "Gaze tracking error, rotation (mrad)", ("rx mrad", "ry mrad", "rz mrad")
@@ -443,7 +445,7 @@ class SessionPanel:
         gui = server.gui
         player = loop.source if isinstance(loop.source, SessionPlayer) else None
         self.player = player
-        with gui.add_folder("Session", order=5):
+        with gui.add_folder("Session", order=12, expand_by_default=player is not None):
             self.text = gui.add_markdown("")
             if player is not None:
                 self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -151,7 +152,5 @@ class _Idle:
 
 
 def default_recording_path(directory: Path) -> Path:
-    import time
-
     directory.mkdir(parents=True, exist_ok=True)
     return directory / time.strftime("session-%Y%m%d-%H%M%S.jsonl")

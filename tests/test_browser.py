@@ -129,6 +129,33 @@ def test_the_page_renders_the_scene(page) -> None:  # type: ignore[no-untyped-de
     assert len(np.unique(scene.reshape(-1, 3) // 16, axis=0)) > 50, "the 3D view has almost no colours"
 
 
+def test_a_session_recorded_in_the_browser_replays_identically(page, demo: DemoServer, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    from hisar.replay import replay_headless
+    from hisar.session import read_session
+
+    demo.session_panel.record_dir = tmp_path
+    page.get_by_text("Session").first.click()  # the folder starts collapsed
+    page.get_by_role("button", name="Record", exact=True).click()
+    deadline = time.monotonic() + 10
+    while demo.loop.recording is None:
+        assert time.monotonic() < deadline, "Record did not start a recording"
+        time.sleep(0.05)
+    page.get_by_role("button", name="Pan", exact=True).click()
+    press(page, "↑ Up", 0.8)
+    wait_idle(demo)
+    time.sleep(1.2)  # at least one checkpoint after the motion
+    page.get_by_role("button", name="Stop recording", exact=True).click()
+    deadline = time.monotonic() + 10
+    while demo.loop.recording is not None:
+        assert time.monotonic() < deadline, "Stop recording did not close the file"
+        time.sleep(0.05)
+    (path,) = tmp_path.glob("session-*.jsonl")
+    session = read_session(path)
+    assert session.end_cycle is not None and any(type(c).__name__ == "Jog" for _, c in session.commands)
+    result = replay_headless(session)
+    assert result.identical and result.checkpoints_compared >= 2, result.mismatches
+
+
 def test_one_browser_drives_the_others_watch_and_may_take_control(browser, page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
     """Runs last: a second browser joins, is refused, takes control, resumes, drives, hands back."""
     page.get_by_text("You drive.").first.wait_for(timeout=5_000)
