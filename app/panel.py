@@ -133,6 +133,8 @@ class ClientSession:
         self._last_watch_notice = 0.0
         self._shown_driving: bool | None = None
         self._shown_stopped: bool | None = None
+        self._last_q: bytes | None = None
+        self._snap_gizmo = True  # put the gizmo back on the gaze frame at the next publish
         gui = client.gui
         self.mode = loop.teleop.mode
         with gui.add_folder("Control", order=-1):
@@ -278,6 +280,8 @@ class ClientSession:
 
     def _gizmo_moved(self, event: viser.TransformControlsEvent) -> None:
         self.dragging = event.phase != "end"
+        if not self.dragging:
+            self._snap_gizmo = True  # released: back to the actual gaze pose, moved or not
         target = cmd.GizmoTarget(tuple(self.gizmo.position), tuple(self.gizmo.wxyz), event.phase)
         if event.phase == "end":
             self.loop.submit(target)  # an end only ever ends motion
@@ -289,6 +293,7 @@ class ClientSession:
             return
         camera = self.client.camera
         with self._lock:
+            self._last_q = None  # the next publish sends the camera and the decorations, at rest too
             if self.surgeon.value and not self.surgeon_view:
                 self._saved_camera = SavedCamera(
                     np.array(camera.position), np.array(camera.look_at), np.array(camera.up_direction), camera.fov
@@ -313,14 +318,20 @@ class ClientSession:
 
     def update(self, report: TeleopReport, geometry: Geometry) -> None:
         poses = report.cycle_report.kinematics_after.poses
+        q = report.cycle_report.q.tobytes()
         with self._lock:
+            moved = q != self._last_q or self.dragging
+            self._last_q = q
             stopped = report.motion == "stopped"
             if stopped != self._shown_stopped:
                 self.resume.disabled = not stopped
                 self._shown_stopped = stopped
+            if not moved and not self._snap_gizmo:
+                return  # at rest: the scene already shows this state
             if not self.dragging:
                 self.gizmo.position = poses["g"][:3, 3]
                 self.gizmo.wxyz = quat_wxyz(poses["g"][:3, :3])
+                self._snap_gizmo = False
             self.decorations.update(poses["c"], poses["g"])
             if self.surgeon_view:
                 camera = self.client.camera

@@ -44,6 +44,7 @@ class SceneView:
         self.geometry = robot.geometry
         self.port = np.asarray(port, dtype=float)
         self._link_frames: dict[str, tuple[int, viser.FrameHandle]] = {}
+        self._last_state: tuple[bytes, float] | None = None
         with server.atomic():
             self._add_room()
             self._add_patient()
@@ -154,6 +155,10 @@ class SceneView:
     def update(self, report: TeleopReport) -> None:
         cycle = report.cycle_report
         q = cycle.q
+        state = (q.tobytes(), cycle.estimator.lambda_hat)
+        if state == self._last_state:
+            return  # at rest: nothing to send (and no GIL time taken from the control loop)
+        self._last_state = state
         model, data = self.robot.model, self.robot.data
         pin.framesForwardKinematics(model, data, q)
         poses = cycle.kinematics_after.poses
