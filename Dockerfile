@@ -23,6 +23,7 @@ COPY app ./app
 COPY assets ./assets
 RUN pip install --no-deps . && python -c "import hisar.robot, app.server; hisar.robot.Robot()"
 
+RUN mkdir -p /opt/hisar/recordings && chown hisar /opt/hisar/recordings  # the Record button writes here
 USER hisar
 EXPOSE 8080
 HEALTHCHECK --interval=30s --timeout=5s --start-period=20s \

@@ -200,7 +200,11 @@ class ControlLoop:
                 state=sim.snapshot(),
                 settings=teleop.settings(),
             )
-            self.recorder = SessionWriter(path, header)
+            try:
+                self.recorder = SessionWriter(path, header)
+            except OSError as error:  # an unwritable place must not stop the robot's loop
+                self.refusals.put((teleop.cycle_index, f"cannot record to {path}: {error.strerror or error}"))
+                return
             self._record_start = teleop.cycle_index
 
     def _apply(self, command: cmd.Command) -> None:

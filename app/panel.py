@@ -486,7 +486,12 @@ class SessionPanel:
         else:
             from app.sessions import default_recording_path
 
-            self.loop.record(default_recording_path(self.record_dir))
+            try:
+                path = default_recording_path(self.record_dir)
+            except OSError as error:
+                event.client.add_notification("Recording refused", f"{self.record_dir}: {error}", color="red")
+                return
+            self.loop.record(path)
             self.record.label = "Stop recording"
 
     def update(self, report: TeleopReport) -> None:

@@ -253,3 +253,16 @@ def test_a_replay_in_the_browser_has_a_timeline(tmp_path: Path, request) -> None
         page.context.close()
     finally:
         demo.stop()
+
+
+def test_recording_to_an_unwritable_place_is_refused_and_the_loop_goes_on(tmp_path: Path) -> None:
+    loop = ControlLoop(Teleoperator(Simulation(dt=1 / RATE)), RATE)
+    loop.record(tmp_path / "no-such-dir" / "session.jsonl")
+    loop.submit(cmd.Jog((1, 0)))
+    loop.run_cycles(50)
+    assert loop.recording is None and loop.cycles == 50
+    reasons = []
+    while not loop.refusals.empty():
+        reasons.append(loop.refusals.get_nowait()[1])
+    assert any("cannot record" in r for r in reasons)
+    assert np.any(loop.teleop.sim.plant.q != loop.teleop.home_q)  # still driving
