@@ -126,9 +126,7 @@ class ControlLoop:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout)
-        if self.recorder is not None:
-            self.recorder.close(self.teleop.cycle_index - self._record_start - 1)  # the last cycle run
-            self.recorder = None
+        self._close_recording()
 
     def wait(self, timeout: float | None = None) -> bool:
         """Block until the loop stops (e.g. its source ended); True if it did."""
@@ -180,14 +178,17 @@ class ControlLoop:
     def recording(self) -> Path | None:
         return self.recorder.path if self.recorder is not None else None
 
+    def _close_recording(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close(self.teleop.cycle_index - self._record_start - 1)  # the last cycle run
+            self.recorder = None
+
     def _handle_recording_request(self) -> None:
         request, self._recording_request = self._recording_request, None
         if request is None:
             return
         action, path = request
-        if self.recorder is not None:
-            self.recorder.close(self.teleop.cycle_index - self._record_start - 1)  # the last cycle run
-            self.recorder = None
+        self._close_recording()
         if action == "start" and path is not None:
             teleop = self.teleop
             teleop.end_motion()

@@ -16,6 +16,7 @@ import viser
 
 from app.loop import ControlLoop, LoopStats
 from app.ownership import ControlOwnership
+from app.scene import set_pose
 from hisar import commands as cmd
 from hisar.geometry import JOINT_NAMES, PASSIVE_JOINTS, Geometry
 from hisar.replay import SessionPlayer
@@ -103,8 +104,8 @@ class ViewDecorations:
     def update(self, c: np.ndarray, g: np.ndarray) -> None:
         if not self._visible:
             return
-        self.cone.position, self.cone.wxyz = c[:3, 3], quat_wxyz(c[:3, :3])
-        self.gaze.position, self.gaze.wxyz = g[:3, 3], quat_wxyz(g[:3, :3])
+        set_pose(self.cone, c)
+        set_pose(self.gaze, g)
         self.axis.points = np.array([[c[:3, 3], g[:3, 3]]])
 
 
@@ -265,12 +266,14 @@ class ClientSession:
         if event.client is None:
             return
         value = float(self.speed.value)
-        if not (np.isfinite(value) and SPEED_MIN <= value <= 100) or not self._submit(cmd.SetSpeed(value / 100.0)):
-            if not np.isfinite(value) or not SPEED_MIN <= value <= 100:
-                self.client.add_notification(
-                    "Speed refused", f"{value} is outside {SPEED_MIN}–100 %", auto_close_seconds=4.0, color="orange"
-                )
-            self.speed.value = round(self.loop.teleop.speed_fraction * 100)  # show what is in force
+        in_range = bool(np.isfinite(value)) and SPEED_MIN <= value <= 100
+        if in_range and self._submit(cmd.SetSpeed(value / 100.0)):
+            return
+        if not in_range:
+            self.client.add_notification(
+                "Speed refused", f"{value} is outside {SPEED_MIN}–100 %", auto_close_seconds=4.0, color="orange"
+            )
+        self.speed.value = round(self.loop.teleop.speed_fraction * 100)  # show what is in force
 
     def _horizon_changed(self, event: viser.GuiEvent) -> None:
         if event.client is None:
@@ -329,8 +332,7 @@ class ClientSession:
             if not moved and not self._snap_gizmo:
                 return  # at rest: the scene already shows this state
             if not self.dragging:
-                self.gizmo.position = poses["g"][:3, 3]
-                self.gizmo.wxyz = quat_wxyz(poses["g"][:3, :3])
+                set_pose(self.gizmo, poses["g"])
                 self._snap_gizmo = False
             self.decorations.update(poses["c"], poses["g"])
             if self.surgeon_view:

@@ -29,7 +29,8 @@ GAZE_COLOR = (60, 140, 255)
 SINGULARITY_COLOR = (220, 50, 50)
 
 
-def _pose(handle: viser.SceneNodeHandle, T: Mat) -> None:
+def set_pose(handle: viser.SceneNodeHandle, T: Mat) -> None:
+    """Place a scene node at the 4x4 pose T."""
     handle.position = T[:3, 3]
     handle.wxyz = quat_wxyz(T[:3, :3])
 
@@ -165,14 +166,14 @@ class SceneView:
         lambda_hat = cycle.estimator.lambda_hat
         r = poses["r"]
         axis = r[:3, 2]
-        fulcrum = r[:3, 3] - lambda_hat * axis
+        fulcrum = cycle.kinematics_after.fulcrum_pose(lambda_hat)[:3, 3]
         distance = float(np.linalg.norm(fulcrum - self.port))
         with self.server.atomic():
             for frame_id, handle in self._link_frames.values():
-                _pose(handle, data.oMf[frame_id].homogeneous)
+                set_pose(handle, data.oMf[frame_id].homogeneous)
             self.fulcrum.position = fulcrum
             self.fulcrum_label.text = f"port ● ↔ fulcrum estimate ● {distance * 1e3:.2f} mm"
             tip = r[:3, 3] - (self.geometry.scope_length - 0.01) * axis  # stops short of the lens
             self.axis_line.points = np.array([[r[:3, 3] + 0.12 * axis, tip]])
-            _pose(self.trocar, meshes.pose_along(axis, self.port))
-            _pose(self.camera, poses["c"])
+            set_pose(self.trocar, meshes.pose_along(axis, self.port))
+            set_pose(self.camera, poses["c"])

@@ -52,6 +52,7 @@ def summary(loop: ControlLoop, monitor: InvariantMonitor) -> dict[str, Any]:
         "max_fulcrum_xy_step_m": monitor.max_fulcrum_xy_step_m,
         "max_fulcrum_xy_commanded_m": monitor.max_fulcrum_xy_commanded_m,
         "max_joint_limit_excess_rad": monitor.max_joint_limit_excess_rad,
+        "velocity_violations": monitor.velocity_violations,
         "final_lambda_error_m": monitor.final_lambda_error_m(),
         "invariants_broken": monitor.broken,
     }

@@ -28,7 +28,7 @@ from hisar import commands as cmd
 from hisar.monitor import InvariantMonitor
 from hisar.simulation import Simulation
 from hisar.tasks import MODE_DOFS, Mode
-from hisar.teleop import Teleoperator, TeleopReport
+from hisar.teleop import Teleoperator
 
 GARBAGE = [math.nan, math.inf, -math.inf, 1e300, -7.0, 0.0]
 
@@ -39,24 +39,6 @@ def rss_mb() -> float:
             if line.startswith("VmRSS:"):
                 return int(line.split()[1]) / 1024
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-
-
-class Checker:
-    """The loop's on_cycle: the summary monitor plus the per-cycle velocity bound."""
-
-    def __init__(self, period: float) -> None:
-        self.monitor = InvariantMonitor()
-        self.period = period
-        self.previous_q: np.ndarray | None = None
-        self.velocity_violations = 0
-
-    def __call__(self, report: TeleopReport) -> None:
-        self.monitor(report)
-        q = report.cycle_report.q
-        if self.previous_q is not None:
-            limit = report.cycle_report.context.geometry.v_max * self.period * (1 + 1e-9)
-            self.velocity_violations += bool(np.any(np.abs(q - self.previous_q) > limit))
-        self.previous_q = q.copy()
 
 
 def random_command(rng: random.Random, teleop: Teleoperator) -> list[cmd.Command]:
@@ -95,8 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     teleop = Teleoperator(Simulation(dt=1.0 / args.rate))
     loop = ControlLoop(teleop, args.rate)
-    checker = Checker(loop.period)
-    loop.on_cycle = checker
+    monitor = InvariantMonitor()
+    loop.on_cycle = monitor
     rng = random.Random(args.seed)
     counts = {"commands": 0}
     stop = threading.Event()
@@ -120,7 +102,6 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         stop.set()
         loop.stop()
-    monitor = checker.monitor
     stats = loop.stats()
     result = {
         "minutes": args.minutes,
@@ -131,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         "max_port_distance_m": monitor.max_port_distance_m,
         "max_fulcrum_xy_commanded_m": monitor.max_fulcrum_xy_commanded_m,
         "max_joint_limit_excess_rad": monitor.max_joint_limit_excess_rad,
-        "velocity_violations": checker.velocity_violations,
+        "velocity_violations": monitor.velocity_violations,
         "invariants_broken": monitor.broken,
         "loop_error": repr(loop.error) if loop.error else None,
         "rss_mb": rss,
@@ -139,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     Path(args.out).write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
     print(json.dumps({k: v for k, v in result.items() if k != "rss_mb"}, indent=1))
-    broken = monitor.broken or checker.velocity_violations or loop.error
+    broken = monitor.broken or loop.error
     return 1 if broken else 0
 
 

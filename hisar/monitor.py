@@ -1,9 +1,10 @@
 """Invariant checks over a run: the figures of a headless smoke run's summary.
 
-Checked every cycle: joints within limits, the true port on the instrument axis (≤ 1e-9 m), the
-commanded step's fulcrum x, y motion within ε_f (Eq. 6, the linear bound the QP enforces), nothing
-non-finite. The fulcrum point's measured motion is reported too: it adds the linearisation's
-second-order error (up to ~2e-7 m per cycle when pivoting at full speed), which Eq. 6 does not bound.
+Checked every cycle: joints within limits, |Δq| within the velocity limits of one period, the true
+port on the instrument axis (≤ 1e-9 m), the commanded step's fulcrum x, y motion within ε_f (Eq. 6,
+the linear bound the QP enforces), nothing non-finite. The fulcrum point's measured motion is
+reported too: it adds the linearisation's second-order error (up to ~2e-7 m per cycle when pivoting
+at full speed), which Eq. 6 does not bound.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ class InvariantMonitor:
     max_fulcrum_xy_step_m: float = 0.0  # measured motion of the fulcrum point
     max_fulcrum_xy_commanded_m: float = 0.0  # ‖ᶠJ_xy Δq‖ of the QP's answer: what Eq. (6) bounds
     max_joint_limit_excess_rad: float = 0.0
+    velocity_violations: int = 0  # cycles whose |Δq| exceeded the velocity limits of one period
     non_finite: int = 0
     last: TeleopReport | None = None
 
@@ -46,6 +48,8 @@ class InvariantMonitor:
         J_xy = cycle.kinematics.fulcrum_jacobian(cycle.context.lambda_hat)[:2]
         commanded = float(np.linalg.norm(J_xy @ cycle.qp.dq))
         self.max_fulcrum_xy_commanded_m = max(self.max_fulcrum_xy_commanded_m, commanded)
+        step = np.abs(q - cycle.kinematics.q)  # the cycle linearised at its starting joints
+        self.velocity_violations += bool(np.any(step > g.v_max * cycle.context.dt * (1 + 1e-9)))
         excess = np.maximum(g.q_min - q, q - g.q_max).max()
         self.max_joint_limit_excess_rad = max(self.max_joint_limit_excess_rad, float(max(excess, 0.0)))
         self.last = report
@@ -56,6 +60,8 @@ class InvariantMonitor:
         problems = []
         if self.non_finite:
             problems.append(f"{self.non_finite} cycles with non-finite state")
+        if self.velocity_violations:
+            problems.append(f"{self.velocity_violations} cycles moved faster than the velocity limits")
         if self.max_port_distance_m > PORT_DISTANCE_BOUND:
             problems.append(f"port distance {self.max_port_distance_m:.3g} m > {PORT_DISTANCE_BOUND:g} m")
         if self.max_fulcrum_xy_commanded_m > FULCRUM_STEP_BOUND:

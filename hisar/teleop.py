@@ -272,10 +272,7 @@ class Teleoperator:
 
     def _project_target(self, start: Mat, target: Mat) -> Mat:
         """Keep only the mode's DOF of the drag (in the gaze frame at drag start), within reach."""
-        d = pose_displacement(start, target)
-        masked = np.zeros(6)
-        dofs = list(MODE_DOFS[self.mode])
-        masked[dofs] = d[dofs]
+        masked = self._mode_part(pose_displacement(start, target))
         lin, ang = np.linalg.norm(masked[:3]), np.linalg.norm(masked[3:])
         if lin > self.limits.gizmo_reach:
             masked[:3] *= self.limits.gizmo_reach / lin
@@ -330,17 +327,13 @@ class Teleoperator:
             if self.cycle_index - drag.last_update > self.limits.drag_timeout / self.dt:
                 self._end_motion("no gizmo update arrived")
                 return None, zero, "drag stopped: no gizmo update arrived"
-            error = pose_displacement(self.gaze_pose(), drag.target)
-            masked = np.zeros(6)
-            dofs = list(MODE_DOFS[self.mode])
-            masked[dofs] = error[dofs]
+            masked = self._mode_part(pose_displacement(self.gaze_pose(), drag.target))
             top = self._mode_speed() * self.limits.gizmo_speed_factor * self.dt
             part = masked[:3] if self.mode in (Mode.TRANSLATE_GAZE, Mode.ZOOM_GAZE) else masked[3:]
             size = np.linalg.norm(part)
             if size > top:
                 masked *= top / size
-            command = -masked if self.mode is Mode.ZOOM_GAZE else masked  # zoom: camera frame
-            return self._task(command), masked, None
+            return self._task(self._as_gaze(masked)), masked, None  # the flip is its own inverse
         if self._goal is not None:
             goal = self._goal
             q = self.sim.plant.q
@@ -362,8 +355,15 @@ class Teleoperator:
     def _task(self, increment: NDArray[np.float64]) -> ViewTask:
         return build_task(self.mode, increment, horizon=self.horizon, smoothing=TELEOP_SMOOTHING)
 
+    def _mode_part(self, displacement: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Only the current mode's DOF (MODE_DOFS) of a gaze-frame 6-vector; the others zeroed."""
+        part = np.zeros(6)
+        dofs = list(MODE_DOFS[self.mode])
+        part[dofs] = displacement[dofs]
+        return part
+
     def _as_gaze(self, increment: NDArray[np.float64]) -> NDArray[np.float64]:
-        """A mode-frame increment as the gaze frame's commanded displacement (zoom: Appendix I)."""
+        """A mode-frame increment as the gaze frame's displacement, and back (zoom: Appendix I)."""
         return -increment if self.mode is Mode.ZOOM_GAZE else increment
 
     def cycle(self) -> TeleopReport:
