@@ -20,6 +20,7 @@ from app.server import (
     DemoConfig,
     DemoServer,
     print_ready,
+    serve_loop,
 )
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.monitor import InvariantMonitor
@@ -61,6 +62,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--duration", type=float, default=None, help="stop after this many seconds (default: run until Ctrl-C)"
     )
     parser.add_argument("--solver", default=DEFAULT_SOLVER, help=f"qpsolvers backend (default {DEFAULT_SOLVER})")
+    parser.add_argument(
+        "--loop",
+        choices=("process", "thread"),
+        default="process",
+        help="where the control loop runs: its own process, which keeps one core busy for steady timing "
+        "(default), or a thread of the server (no spare core needed; more jitter)",
+    )
     parser.add_argument(
         "--control-token",
         default=None,
@@ -123,6 +131,7 @@ def run(args: argparse.Namespace) -> int:
         scene_hz=args.scene_hz,
         solver=args.solver,
         control_token=args.control_token,
+        control_process=args.loop == "process",
     )
     stop_requested = []
 
@@ -136,8 +145,8 @@ def run(args: argparse.Namespace) -> int:
     def keep_running(loop_alive: bool) -> bool:
         return not stop_requested and loop_alive and time.monotonic() < deadline
 
-    loop = sessions.loop_for(args, config)
     if args.headless:
+        loop = sessions.loop_for(args, config)
         monitor = InvariantMonitor()
         loop.on_cycle = monitor
         loop.start()
@@ -153,6 +162,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"hisar-demo: invariant broken: {problem}", file=sys.stderr)
         return 1 if loop.error or monitor.broken else 0
 
+    loop = serve_loop(sessions.recipe_for(args, config), config)
     demo = DemoServer(config, loop=loop, replay=args.replay is not None)
     demo.start()
     print_ready(f"http://{'localhost' if args.host == '127.0.0.1' else args.host}:{demo.port}")

@@ -103,7 +103,7 @@ class ViserExporter:
         self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         self.server.scene.set_up_direction("+z")
         sim = teleop.sim
-        self.scene = SceneView(self.server, sim.robot, sim.plant.port)
+        self.scene = SceneView(self.server, sim.geometry, sim.plant.port)
         self.serializer = self.server.get_scene_serializer()
         self.every = max(1, round(rate_hz / fps))
         self.frame_time = self.every / rate_hz

@@ -15,12 +15,15 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from hisar import commands as cmd
-from hisar.replay import CommandSource
+from hisar.geometry import Geometry
+from hisar.monitor import InvariantMonitor
+from hisar.replay import CommandSource, SessionPlayer
 from hisar.session import SessionHeader, SessionWriter
 from hisar.simulation import HOLDING_STILL
 from hisar.teleop import Teleoperator, TeleopReport
@@ -31,6 +34,7 @@ STATS_WINDOW = 2048  # cycles kept for the timing statistics
 MAX_COMMANDS_PER_CYCLE = 64
 DROPPABLE = (cmd.Jog, cmd.GizmoTarget, cmd.SetSpeed)
 HISTORY_SECONDS = 10.0  # of per-cycle traces kept for the plots
+SPIN_AFTER_MOTION_S = 2.0  # a loop with busy_wait spins from the first cycle that moves until this long after the last
 
 
 class RingBuffer:
@@ -43,6 +47,10 @@ class RingBuffer:
     def push(self, values: float | NDArray[np.float64]) -> None:
         self.data[self.count % len(self.data)] = values
         self.count += 1
+
+    def extend(self, rows: NDArray[np.float64]) -> None:
+        for row in rows[-len(self.data) :]:
+            self.push(row)
 
     def latest(self, n: int | None = None) -> NDArray[np.float64]:
         """The last n rows (all held, by default), oldest first."""
@@ -69,6 +77,39 @@ class LoopStats:
     qp_p99: float
 
 
+class TimedLoop(Protocol):
+    cycles: int
+    overruns: int
+    _periods: RingBuffer
+    _cycle_times: RingBuffer
+    _qp_times: RingBuffer
+
+
+def timing_stats(loop: TimedLoop, nominal_period: float) -> LoopStats:
+    """LoopStats from a loop's timing rings (a ControlLoop's, or the copies a ControlProcess keeps)."""
+    periods = loop._periods.latest()[:, 0]
+    cycles = loop._cycle_times.latest()[:, 0]
+    qps = loop._qp_times.latest()[:, 0]
+
+    def pct(x: NDArray[np.float64], p: float) -> float:
+        x = x[np.isfinite(x)]
+        return float(np.percentile(x, p)) if x.size else float("nan")
+
+    median_period = pct(periods, 50)
+    return LoopStats(
+        cycles=loop.cycles,
+        overruns=loop.overruns,
+        rate_hz=1.0 / median_period if median_period > 0 else float("nan"),
+        period_median=median_period,
+        period_p99=pct(periods, 99),
+        jitter_p99=pct(np.abs(periods - nominal_period), 99),
+        cycle_median=pct(cycles, 50),
+        cycle_p99=pct(cycles, 99),
+        qp_median=pct(qps, 50),
+        qp_p99=pct(qps, 99),
+    )
+
+
 def _droppable(command: cmd.Command) -> bool:
     if isinstance(command, cmd.Jog):
         return command.phase == "hold"
@@ -80,13 +121,31 @@ def _droppable(command: cmd.Command) -> bool:
 class ControlLoop:
     """Runs ``teleop.cycle()`` every 1/rate_hz seconds on its own thread."""
 
-    def __init__(self, teleop: Teleoperator, rate_hz: float, on_cycle: Callable[[TeleopReport], None] | None = None):
+    def __init__(
+        self,
+        teleop: Teleoperator,
+        rate_hz: float,
+        on_cycle: Callable[[TeleopReport], None] | None = None,
+        busy_wait: float = 0.0,
+    ):
         if not 1 <= rate_hz <= 5000:
             raise ValueError(f"rate must be between 1 and 5000 Hz, got {rate_hz}")
+        if not busy_wait >= 0:
+            raise ValueError(f"busy_wait must be ≥ 0 s, got {busy_wait}")
         self.teleop = teleop
         self.rate_hz = float(rate_hz)
         self.period = 1.0 / rate_hz
         self.on_cycle = on_cycle
+        # While the arm moves, the last ``busy_wait`` seconds before each deadline are spun rather
+        # than slept: a vCPU that halted in a sleep wakes late and runs the next cycle slowly. Only
+        # for a loop with a core of its own (app.control_process); in a thread, spinning would hold
+        # the GIL from the server. At rest the loop sleeps: nothing needs precise timing then.
+        self.busy_wait = float(busy_wait)
+        self._spin_until = -np.inf  # perf_counter time until which the loop spins
+        # Called once per period after the cycles (the control process answers the server here).
+        self.service: Callable[[], None] | None = None
+        # The server's watchdog: the invariants checked on every cycle, shown in the status panel.
+        self.monitor: InvariantMonitor | None = None
         self.commands: queue.SimpleQueue[cmd.Command] = queue.SimpleQueue()
         self.latest: TeleopReport | None = None
         self.refusals: queue.SimpleQueue[tuple[int, str]] = queue.SimpleQueue()
@@ -126,7 +185,11 @@ class ControlLoop:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout)
-        self._close_recording()
+        self.close_recording()
+
+    def request_stop(self) -> None:
+        """Ask the loop to stop after the cycle in progress (from any thread)."""
+        self._stop.set()
 
     def wait(self, timeout: float | None = None) -> bool:
         """Block until the loop stops (e.g. its source ended); True if it did."""
@@ -137,28 +200,40 @@ class ControlLoop:
     def running(self) -> bool:
         return self._thread.is_alive()
 
+    # -- what the server reads (the same on a ControlProcess) -------------------------------
+
+    def refresh(self) -> None:
+        """Nothing to fetch: the loop thread's state is read directly (a ControlProcess fetches it)."""
+
+    @property
+    def geometry(self) -> Geometry:
+        return self.teleop.sim.geometry
+
+    @property
+    def port(self) -> NDArray[np.float64]:
+        return self.teleop.sim.plant.port
+
+    def settings(self) -> dict[str, Any]:
+        """The operator settings in force: mode, speed_fraction, horizon, ..."""
+        return self.teleop.settings()
+
+    @property
+    def replay_length(self) -> int | None:
+        """The last cycle of the session being replayed, if a session is."""
+        return self.source.last_cycle if isinstance(self.source, SessionPlayer) else None
+
+    @property
+    def source_finished(self) -> bool:
+        return self.source is not None and self.source.finished
+
+    def prepare_replay(self) -> None:
+        """A replay in the browser starts paused on its first cycle and holds its last state."""
+        self.run_cycles(1)
+        self.paused = True
+        self.pause_when_source_ends = True
+
     def stats(self) -> LoopStats:
-        periods = self._periods.latest()[:, 0]
-        cycles = self._cycle_times.latest()[:, 0]
-        qps = self._qp_times.latest()[:, 0]
-
-        def pct(x: NDArray[np.float64], p: float) -> float:
-            x = x[np.isfinite(x)]
-            return float(np.percentile(x, p)) if x.size else float("nan")
-
-        median_period = pct(periods, 50)
-        return LoopStats(
-            cycles=self.cycles,
-            overruns=self.overruns,
-            rate_hz=1.0 / median_period if median_period > 0 else float("nan"),
-            period_median=median_period,
-            period_p99=pct(periods, 99),
-            jitter_p99=pct(np.abs(periods - self.period), 99),
-            cycle_median=pct(cycles, 50),
-            cycle_p99=pct(cycles, 99),
-            qp_median=pct(qps, 50),
-            qp_p99=pct(qps, 99),
-        )
+        return timing_stats(self, self.period)
 
     # -- the loop ---------------------------------------------------------------------------
 
@@ -176,9 +251,14 @@ class ControlLoop:
 
     @property
     def recording(self) -> Path | None:
+        """The file recorded to (until it is closed, at the next cycle after a stop), or about to be."""
+        if self._recording_request is not None:
+            action, path = self._recording_request
+            if action == "start":
+                return path
         return self.recorder.path if self.recorder is not None else None
 
-    def _close_recording(self) -> None:
+    def close_recording(self) -> None:
         if self.recorder is not None:
             self.recorder.close(self.teleop.cycle_index - self._record_start - 1)  # the last cycle run
             self.recorder = None
@@ -188,7 +268,7 @@ class ControlLoop:
         if request is None:
             return
         action, path = request
-        self._close_recording()
+        self.close_recording()
         if action == "start" and path is not None:
             teleop = self.teleop
             teleop.end_motion()
@@ -251,10 +331,14 @@ class ControlLoop:
             self.recorder.cycle_done(report.cycle - self._record_start, cycle.q, cycle.estimator.lambda_hat)
         qp = report.cycle_report.qp
         self._qp_times.push(qp.solve_time if qp.detail != HOLDING_STILL else np.nan)  # only cycles that solved
+        if qp.detail != HOLDING_STILL:
+            self._spin_until = time.perf_counter() + SPIN_AFTER_MOTION_S
         self.tracking_history.push(report.tracking_error)
         self.fulcrum_history.push(report.fulcrum_motion)
         if self.on_cycle is not None:
             self.on_cycle(report)
+        if self.monitor is not None:
+            self.monitor(report)
         return report
 
     def _paced_cycles(self) -> None:
@@ -266,6 +350,19 @@ class ControlLoop:
             self._budget -= 1.0
             self._cycle()
 
+    def _wait_until(self, deadline: float) -> None:
+        clock = time.perf_counter
+        remaining = deadline - clock()
+        busy_wait = self.busy_wait if deadline < self._spin_until else 0.0
+        if remaining > busy_wait:
+            time.sleep(remaining - busy_wait)
+        while clock() < deadline:
+            pass
+
+    def run_here(self) -> None:
+        """Run the timed loop on the calling thread until stopped (the control process's main thread)."""
+        self._run()
+
     def _run(self) -> None:
         clock = time.perf_counter  # monotonic, highest resolution
         start = clock()
@@ -273,16 +370,16 @@ class ControlLoop:
         last_start = None
         try:
             while not self._stop.is_set():
-                now = clock()
-                if deadline > now:
-                    time.sleep(deadline - now)
+                self._wait_until(deadline)
                 began = clock()
                 if last_start is not None:
                     self._periods.push(began - last_start)
                 last_start = began
                 self._paced_cycles()
+                self._cycle_times.push(clock() - began)
+                if self.service is not None:
+                    self.service()
                 ended = clock()
-                self._cycle_times.push(ended - began)
                 deadline += self.period
                 if ended > deadline:
                     self.overruns += 1

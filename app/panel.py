@@ -14,12 +14,13 @@ from pathlib import Path
 import numpy as np
 import viser
 
-from app.loop import ControlLoop, LoopStats
+from app.control_process import ServedLoop
+from app.loop import LoopStats
 from app.ownership import ControlOwnership
 from app.scene import set_pose
 from hisar import commands as cmd
 from hisar.geometry import JOINT_NAMES, PASSIVE_JOINTS, Geometry
-from hisar.replay import SessionPlayer
+from hisar.monitor import InvariantMonitor
 from hisar.tasks import Mode
 from hisar.teleop import TeleopReport
 from hisar.transforms import quat_wxyz
@@ -119,7 +120,7 @@ class ClientSession:
     def __init__(
         self,
         client: viser.ClientHandle,
-        loop: ControlLoop,
+        loop: ServedLoop,
         ownership: ControlOwnership,
         on_mode: Callable[[Mode], None],
     ) -> None:
@@ -137,7 +138,8 @@ class ClientSession:
         self._last_q: bytes | None = None
         self._snap_gizmo = True  # put the gizmo back on the gaze frame at the next publish
         gui = client.gui
-        self.mode = loop.teleop.mode
+        settings = loop.settings()
+        self.mode = Mode(settings["mode"])
         with gui.add_folder("Control", order=-1):
             self.control_text = gui.add_markdown("")
             self.token = gui.add_text("Control token", initial_value="", visible=ownership.token is not None)
@@ -158,7 +160,7 @@ class ClientSession:
                     button.on_click(self._release(direction))
                     self.jog[mode].append(button)
             self.speed = gui.add_slider(
-                "Speed (%)", min=SPEED_MIN, max=100, step=5, initial_value=round(loop.teleop.speed_fraction * 100)
+                "Speed (%)", min=SPEED_MIN, max=100, step=5, initial_value=round(settings["speed_fraction"] * 100)
             )
             self.speed.on_update(self._speed_changed)
         with gui.add_folder("Motion", order=1):
@@ -168,7 +170,7 @@ class ClientSession:
             self.resume.on_click(lambda _: self._submit(cmd.Resume()))
             self.home = gui.add_button("Home", icon=viser.Icon.HOME)
             self.home.on_click(lambda _: self._submit(cmd.Home()))
-            self.horizon = gui.add_checkbox("Keep horizon upright (θ7)", initial_value=loop.teleop.horizon)
+            self.horizon = gui.add_checkbox("Keep horizon upright (θ7)", initial_value=settings["horizon"])
             self.horizon.on_update(self._horizon_changed)
             store = gui.add_button_group("Store view", ["1", "2", "3"])
             store.on_click(lambda ev: self._submit(cmd.StoreView(int(ev.target.value))))
@@ -177,7 +179,7 @@ class ClientSession:
         with gui.add_folder("Camera", order=2):
             self.surgeon = gui.add_checkbox("Surgeon's view (through the scope)", initial_value=False)
             self.surgeon.on_update(self._surgeon_toggled)
-        self.decorations = ViewDecorations(client, loop.teleop.sim.geometry)
+        self.decorations = ViewDecorations(client, loop.geometry)
         axes, rotations = GIZMO_AXES[self.mode]
         self.gizmo = client.scene.add_transform_controls(
             "/gizmo",
@@ -273,13 +275,13 @@ class ClientSession:
             self.client.add_notification(
                 "Speed refused", f"{value} is outside {SPEED_MIN}–100 %", auto_close_seconds=4.0, color="orange"
             )
-        self.speed.value = round(self.loop.teleop.speed_fraction * 100)  # show what is in force
+        self.speed.value = round(self.loop.settings()["speed_fraction"] * 100)  # show what is in force
 
     def _horizon_changed(self, event: viser.GuiEvent) -> None:
         if event.client is None:
             return
         if not self._submit(cmd.SetHorizon(bool(self.horizon.value))):
-            self.horizon.value = self.loop.teleop.horizon
+            self.horizon.value = self.loop.settings()["horizon"]
 
     def _gizmo_moved(self, event: viser.TransformControlsEvent) -> None:
         self.dragging = event.phase != "end"
@@ -354,7 +356,17 @@ def _bar(value: float, low: float, high: float, width: int = 12) -> str:
     return "".join("●" if i == filled else "·" for i in range(width))
 
 
-def status_markdown(report: TeleopReport, stats: LoopStats, geometry: Geometry, nominal_hz: float) -> str:
+def _invariants(monitor: InvariantMonitor | None) -> str:
+    if monitor is None:
+        return "not checked"
+    if monitor.broken:
+        return "⚠ " + "; ".join(monitor.broken)
+    return f"all held, {monitor.steps} cycles checked"
+
+
+def status_markdown(
+    report: TeleopReport, stats: LoopStats, geometry: Geometry, nominal_hz: float, monitor: InvariantMonitor | None
+) -> str:
     cycle = report.cycle_report
     lam_hat, lam_true = cycle.estimator.lambda_hat, cycle.plant.lambda_true
     lines = [
@@ -369,6 +381,7 @@ def status_markdown(report: TeleopReport, stats: LoopStats, geometry: Geometry, 
         f"| port ↔ axis | {cycle.plant.port_distance * 1e9:.2f} nm |",
         f"| λ̂ / λ | {lam_hat * 1e3:.1f} / {lam_true * 1e3:.1f} mm (error {abs(lam_hat - lam_true) * 1e3:.2f} mm) |",
         f"| singularity | wrist {report.singularity_distance * 1e3:.0f} mm from the torso axis |",
+        f"| invariants | {_invariants(monitor)} |",
         "",
         "| joint | angle | range |",
         "|---|---|---|",
@@ -407,7 +420,7 @@ def _time_plot(gui: viser.GuiApi, title: str, labels: tuple[str, ...]) -> viser.
 class StatusPanel:
     """Shared readouts: the status table, tracking-error and fulcrum plots."""
 
-    def __init__(self, server: viser.ViserServer, loop: ControlLoop, geometry: Geometry) -> None:
+    def __init__(self, server: viser.ViserServer, loop: ServedLoop, geometry: Geometry) -> None:
         self.loop = loop
         self.geometry = geometry
         gui = server.gui
@@ -425,7 +438,8 @@ class StatusPanel:
         self.refusal.content = f"⚠ **{text}**" if text else ""
 
     def update_text(self, report: TeleopReport) -> None:
-        self.text.content = status_markdown(report, self.loop.stats(), self.geometry, self.loop.rate_hz)
+        loop = self.loop
+        self.text.content = status_markdown(report, loop.stats(), self.geometry, loop.rate_hz, loop.monitor)
 
     def update_plots(self, points: int = 150) -> None:
         """The last seconds of the traces, thinned to ``points`` and sent as float32 (bandwidth: bench/)."""
@@ -450,17 +464,16 @@ class SessionPanel:
     """Shared session controls: Record / Stop recording, or during a replay its timeline."""
 
     def __init__(
-        self, server: viser.ViserServer, loop: ControlLoop, ownership: ControlOwnership, record_dir: Path | None
+        self, server: viser.ViserServer, loop: ServedLoop, ownership: ControlOwnership, record_dir: Path | None
     ) -> None:
         self.loop = loop
         self.ownership = ownership
         self.record_dir = record_dir
         gui = server.gui
-        player = loop.source if isinstance(loop.source, SessionPlayer) else None
-        self.player = player
-        with gui.add_folder("Session", order=12, expand_by_default=player is not None):
+        self.replay_length = loop.replay_length
+        with gui.add_folder("Session", order=12, expand_by_default=self.replay_length is not None):
             self.text = gui.add_markdown("")
-            if player is not None:
+            if self.replay_length is not None:
                 self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
                 self.play.on_click(self._toggle_play)
                 self.speed = gui.add_dropdown("Replay speed", list(REPLAY_SPEEDS), initial_value="1×")
@@ -471,7 +484,7 @@ class SessionPanel:
                 self.record.on_click(self._toggle_record)
 
     def _toggle_play(self, _: viser.GuiEvent) -> None:
-        if self.player is not None and self.player.finished:
+        if self.loop.source_finished:
             return  # at the end; restart the server to watch again
         self.loop.paused = not self.loop.paused
         self.play.label = "Play" if self.loop.paused else "Pause"
@@ -497,10 +510,10 @@ class SessionPanel:
             self.record.label = "Stop recording"
 
     def update(self, report: TeleopReport) -> None:
-        if self.player is not None:
-            last = max(1, self.player.last_cycle)
+        if self.replay_length is not None:
+            last = max(1, self.replay_length)
             self.progress.value = min(100.0, 100.0 * report.cycle / last)
-            state = "finished" if self.player.finished else ("paused" if self.loop.paused else "playing")
+            state = "finished" if self.loop.source_finished else ("paused" if self.loop.paused else "playing")
             self.text.content = (
                 f"**Replay** {state}: {report.cycle / self.loop.rate_hz:.1f} s of {last / self.loop.rate_hz:.1f} s"
             )

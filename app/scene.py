@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from app import meshes
 from hisar.assets import asset
+from hisar.geometry import Geometry
 from hisar.robot import Robot
 from hisar.teleop import TeleopReport
 from hisar.transforms import Mat, quat_wxyz
@@ -38,11 +39,11 @@ def set_pose(handle: viser.SceneNodeHandle, T: Mat) -> None:
 class SceneView:
     """Owns the scene nodes; only the publisher thread calls :meth:`update`."""
 
-    def __init__(self, server: viser.ViserServer, robot: Robot, port: NDArray[np.float64]) -> None:
+    def __init__(self, server: viser.ViserServer, geometry: Geometry, port: NDArray[np.float64]) -> None:
         self.server = server
         # The publisher's own model: pinocchio data must not be shared with the control loop.
-        self.robot = Robot(robot.geometry)
-        self.geometry = robot.geometry
+        self.robot = Robot(geometry)
+        self.geometry = geometry
         self.port = np.asarray(port, dtype=float)
         self._link_frames: dict[str, tuple[int, viser.FrameHandle]] = {}
         self._last_state: tuple[bytes, float] | None = None

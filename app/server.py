@@ -18,15 +18,15 @@ from pathlib import Path
 
 import viser
 
+from app.control_process import ControlProcess, LoopRecipe, ServedLoop
 from app.loop import ControlLoop
 from app.ownership import ControlOwnership
 from app.panel import ClientSession, SessionPanel, StatusPanel
 from app.scene import SceneView
 from hisar import commands as cmd
 from hisar.control.controller import DEFAULT_SOLVER
-from hisar.simulation import Simulation
+from hisar.monitor import InvariantMonitor
 from hisar.tasks import Mode
-from hisar.teleop import Teleoperator
 
 log = logging.getLogger("hisar.demo")
 
@@ -49,17 +49,23 @@ class DemoConfig:
     solver: str = DEFAULT_SOLVER
     control_token: str | None = None  # if set, a browser must enter it before it may drive
     record_dir: Path | None = Path("recordings")  # where the GUI's Record button writes sessions
+    # The control loop in a process of its own (app.control_process); False: a thread in the server's.
+    control_process: bool = True
 
 
-def build_loop(config: DemoConfig) -> ControlLoop:
-    sim = Simulation(dt=1.0 / config.rate_hz, solver=config.solver)
-    return ControlLoop(Teleoperator(sim), config.rate_hz)
+def serve_loop(recipe: LoopRecipe, config: DemoConfig) -> ServedLoop:
+    """The loop the server runs for ``recipe``: in its own process unless the config says otherwise."""
+    return ControlProcess(recipe) if config.control_process else recipe.build()
+
+
+def build_loop(config: DemoConfig) -> ServedLoop:
+    return serve_loop(LoopRecipe(config.rate_hz, config.solver), config)
 
 
 class DemoServer:
     """Starts everything in :meth:`start`; :meth:`stop` shuts it down cleanly."""
 
-    def __init__(self, config: DemoConfig, loop: ControlLoop | None = None, replay: bool = False) -> None:
+    def __init__(self, config: DemoConfig, loop: ServedLoop | None = None, replay: bool = False) -> None:
         if not 1 <= config.scene_hz <= 120:
             raise ValueError(f"scene rate must be between 1 and 120 Hz, got {config.scene_hz}")
         self.config = config
@@ -76,10 +82,10 @@ class DemoServer:
         token = secrets.token_hex(16) if replay else config.control_token
         self.replay = replay
         if replay:  # the first browser sees the session from its beginning: it starts paused
-            self.loop.run_cycles(1)  # (the loop thread has not started: still one writer)
-            self.loop.paused = True
-            self.loop.pause_when_source_ends = True
+            self.loop.prepare_replay()  # (before the loop starts: still one writer)
         self.ownership = ControlOwnership(token, on_change=self._control_changed)
+        if isinstance(self.loop, ControlLoop) and self.loop.monitor is None:
+            self.loop.monitor = InvariantMonitor()  # (a control process runs its own)
 
     @property
     def port(self) -> int:
@@ -93,18 +99,17 @@ class DemoServer:
                 self.config.host,
                 "watch (driving needs the control token)" if self.config.control_token else "drive the robot",
             )
-        sim = self.loop.teleop.sim
+        self.loop.start()  # first: a control process tells the scene its geometry and port
         self.server = viser.ViserServer(host=self.config.host, port=self.config.port, label="HISAR", verbose=False)
         self.server.gui.configure_theme(control_width="large", show_share_button=False, brand_color=(40, 120, 200))
         self.server.initial_camera.position = (0.15, 1.55, -0.3)
         self.server.initial_camera.look_at = (-0.22, 0.3, -0.66)
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
-        self.scene = SceneView(self.server, sim.robot, sim.plant.port)
-        self.status = StatusPanel(self.server, self.loop, sim.geometry)
+        self.scene = SceneView(self.server, self.loop.geometry, self.loop.port)
+        self.status = StatusPanel(self.server, self.loop, self.loop.geometry)
         self.session_panel = SessionPanel(self.server, self.loop, self.ownership, self.config.record_dir)
         self.server.on_client_connect(self._client_connected)
         self.server.on_client_disconnect(self._client_disconnected)
-        self.loop.start()
         self._publisher.start()
 
     def stop(self) -> None:
@@ -153,13 +158,14 @@ class DemoServer:
         next_frame = time.perf_counter()
         last_status = last_plot = 0.0
         while not self._stop.is_set():
+            self.loop.refresh()
             report = self.loop.latest
             if report is not None:
                 self.scene.update(report)
                 with self._sessions_lock:
                     sessions = list(self.sessions.values())
                 for session in sessions:
-                    session.update(report, self.loop.teleop.sim.geometry)
+                    session.update(report, self.loop.geometry)
                 # Send the frame now rather than after viser's 1/60 s batching window: the gizmo-to-scene
                 # latency p95 falls from 55 to 28 ms (bench/).
                 self.server.flush()

@@ -10,8 +10,9 @@ from typing import Any
 
 from tqdm import tqdm
 
+from app.control_process import LoopRecipe
 from app.loop import ControlLoop
-from app.server import DemoConfig, build_loop
+from app.server import DemoConfig
 from hisar.monitor import InvariantMonitor
 from hisar.replay import CommandSource, SessionPlayer, replay_headless, run_offline, teleop_for
 from hisar.script import ScriptRunner, load_script
@@ -22,21 +23,29 @@ from hisar.teleop import Teleoperator
 EXPORT_TAIL_S = 1.0  # a script's export runs this long after its last step, to show the arm at rest
 
 
-def loop_for(args: argparse.Namespace, config: DemoConfig) -> ControlLoop:
-    """The control loop for a run: fresh, or rebuilt from a session to replay, with its command source."""
+def recipe_for(args: argparse.Namespace, config: DemoConfig) -> LoopRecipe:
+    """The control loop for a run: fresh, or rebuilt from a session to replay, with its command source.
+
+    Session and script files are read here too, so that a damaged one is reported before anything
+    starts (a control process reads them again).
+    """
     if args.replay:
-        session = read_session(args.replay)
-        loop = ControlLoop(teleop_for(session.header), session.header.rate_hz)
-        loop.source = SessionPlayer(session)
-    else:
-        loop = build_loop(config)
-        if args.script:
-            loop.source = ScriptRunner(load_script(args.script), config.rate_hz)
-    if args.headless and loop.source is not None and args.duration is None:
-        loop.stop_when_source_ends = True
-    if args.record:
-        loop.record(args.record)
-    return loop
+        read_session(args.replay)
+    if args.script:
+        load_script(args.script)
+    return LoopRecipe(
+        rate_hz=config.rate_hz,
+        solver=config.solver,
+        replay=str(args.replay) if args.replay else None,
+        script=str(args.script) if args.script else None,
+        record=str(args.record) if args.record else None,
+        stop_when_source_ends=bool(args.headless and args.duration is None),
+    )
+
+
+def loop_for(args: argparse.Namespace, config: DemoConfig) -> ControlLoop:
+    """The run's control loop as a thread of this process (headless runs, tests)."""
+    return recipe_for(args, config).build()
 
 
 def summary(loop: ControlLoop, monitor: InvariantMonitor) -> dict[str, Any]:

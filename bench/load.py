@@ -55,6 +55,7 @@ class ServerProcess:
     port: int
     out: Path
     log: Path
+    control_pid: int | None  # the server's control process (None: the loop is a thread)
 
     @classmethod
     def start(
@@ -65,6 +66,7 @@ class ServerProcess:
         spin: bool = False,
         rate_hz: float = RATE_HZ,
         cpu_qos: bool = False,
+        thread_loop: bool = False,
     ) -> ServerProcess:
         folder = Path(tempfile.mkdtemp(prefix="hisar-bench-"))
         out, log = folder / "server.json", folder / "server.log"
@@ -80,6 +82,8 @@ class ServerProcess:
             command.append("--spin")
         if cpu_qos:
             command.append("--cpu-qos")
+        if thread_loop:
+            command.append("--thread-loop")
         with open(log, "w") as log_file:
             proc = subprocess.Popen(
                 command, stdin=subprocess.PIPE, stdout=log_file, stderr=subprocess.STDOUT, text=True
@@ -88,7 +92,8 @@ class ServerProcess:
         while time.monotonic() < deadline:
             for line in log.read_text().splitlines():
                 if line.startswith("BENCH-READY"):
-                    return cls(proc, int(line.split()[1]), out, log)
+                    _, port, control_pid = line.split()
+                    return cls(proc, int(port), out, log, int(control_pid) or None)
             if proc.poll() is not None:
                 break
             time.sleep(0.1)
@@ -246,11 +251,18 @@ def run_load(
     spin: bool = False,
     rate_hz: float = RATE_HZ,
     cpu_qos: bool = False,
+    thread_loop: bool = False,
+    baseline: bool = False,
 ) -> tuple[list[Row], str, dict[str, Any]]:
-    """The load section; the keyword arguments are server experiments (see bench.server_proc)."""
+    """The load section; the keyword arguments are server experiments (see bench.server_proc).
+
+    ``baseline``: then the same again with the loop as a thread of the server, for comparison.
+    """
     monitor = CpuMonitor()
-    server_proc = ServerProcess.start(True, switch_interval, flush, spin, rate_hz, cpu_qos)
+    server_proc = ServerProcess.start(True, switch_interval, flush, spin, rate_hz, cpu_qos, thread_loop)
     monitor.add(server_proc.proc.pid)
+    if server_proc.control_pid:
+        monitor.add(server_proc.control_pid)
     try:
         peers, start, end = asyncio.run(_session(server_proc.url, CLIENTS, seconds))
     finally:
@@ -278,6 +290,7 @@ def run_load(
     experiments += ["loop busy-waits"] if spin else []
     experiments += [f"loop at {rate_hz:g} Hz"] if rate_hz != RATE_HZ else []
     experiments += ["cpu_dma_latency 0"] if cpu_qos else []
+    experiments += ["loop as a thread of the server (the design before the control process)"] if thread_loop else []
     if experiments:
         note += "; EXPERIMENT: " + ", ".join(experiments)
     rows = [
@@ -325,6 +338,15 @@ def run_load(
             + f" kB/s; arm moving in {moving * 100:.0f} % of frames",
         ),
     ]
+    if baseline and not thread_loop:
+        _, _, base_data = run_load(seconds, switch_interval, flush, spin, rate_hz, cpu_qos, thread_loop=True)
+        data["thread_baseline"] = base_data
+        base = base_data["loop"]
+        rows += [
+            Row(LOAD, "baseline, loop thread: overrun fraction", base["overrun_fraction"] * 100, "%"),
+            Row(LOAD, "baseline, loop thread: period jitter p99", base["jitter_ms"].get("p99", float("nan")), "ms"),
+            Row(LOAD, "baseline, loop thread: cycle median", base["cycle_us"].get("median", float("nan")), "µs"),
+        ]
     return rows, text, data
 
 

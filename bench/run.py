@@ -59,6 +59,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--server-cpu-qos", action="store_true", help="experiment: hold /dev/cpu_dma_latency at 0 in the server"
     )
+    parser.add_argument(
+        "--no-thread-baseline",
+        action="store_true",
+        help="skip the load test's second run with the loop as a thread of the server (the baseline)",
+    )
     parser.add_argument("--out", type=Path, default=RESULTS, help=f"results file (default {RESULTS})")
     args = parser.parse_args(argv)
     for name in ("loop_seconds", "soak_minutes", "cycles"):
@@ -168,6 +173,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 args.server_spin,
                 args.loop_rate,
                 args.server_cpu_qos,
+                baseline=not args.no_thread_baseline,
             ),
         )
     if "soak" in only:

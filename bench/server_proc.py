@@ -1,19 +1,20 @@
 """The demo server, instrumented from outside, as a subprocess of the load and soak sections.
 
-``python -m bench.server_proc --out FILE [--rate HZ] [--scene-hz HZ] [--detail]`` starts
-``app.server.DemoServer(DemoConfig(port=0, ...))``, prints ``BENCH-READY <port>`` and runs until a
-line ``stop`` (or EOF) on stdin, then writes FILE (JSON). Nothing in ``app`` or ``hisar`` is changed:
-instance attributes are wrapped to timestamp what passes through them (all with the one monotonic
-``time.perf_counter`` clock that the clients compare against):
+``python -m bench.server_proc --out FILE [--rate HZ] [--scene-hz HZ] [--detail] [--thread-loop]``
+starts ``app.server.DemoServer(DemoConfig(port=0, ...))``, prints ``BENCH-READY <port> <control pid>``
+and runs until a line ``stop`` (or EOF) on stdin, then writes FILE (JSON). Nothing in ``app`` or
+``hisar`` is changed: instance attributes are wrapped to timestamp what passes through them (all with
+the one monotonic ``time.perf_counter`` clock that the clients compare against):
 
 * ``loop.submit``: when a gizmo command arrived from viser's callback pool;
-* ``teleop.submit``: when the loop thread took it off the queue;
-* ``teleop.cycle``: the start of every control cycle;
+* with ``--thread-loop`` (the loop as a thread of the server, the baseline) also ``teleop.submit``:
+  when the loop thread took it off the queue, and ``teleop.cycle``: the start of every cycle;
 * ``scene.update``, ``status.update_text/update_plots`` and ``ClientSession.update``: when the
-  publisher thread was busy (it shares the GIL with the loop);
+  publisher thread was busy (it shares the GIL with a loop thread);
 
-and a sampler thread reads the loop's period and cycle-time ring buffers, its cycle and overrun
-counters and the process RSS. All of that with ``--detail`` (the load test); without it (the soak)
+and a sampler thread reads the loop's period and cycle-time ring buffers (a control process sends
+their new rows with every answer), its cycle and overrun counters and the RSS of the server and of
+its control process. All of that with ``--detail`` (the load test); without it (the soak)
 only the counters and RSS, so that what the soak measures is the server's own memory.
 
 Experiments (off by default; each changes how the server runs, so results carry the flag):
@@ -38,6 +39,7 @@ import numpy as np
 
 from app import loop as app_loop
 from app import panel
+from app.control_process import ControlProcess
 from app.loop import ControlLoop, RingBuffer
 from app.server import DemoConfig, DemoServer
 from hisar import commands as cmd
@@ -46,11 +48,14 @@ SAMPLE_PERIOD = 0.25  # s; the loop's rings hold STATS_WINDOW cycles (2 s at 1 k
 LEAN_SAMPLE_PERIOD = 2.0  # s, without --detail: counters and RSS only
 
 
-def rss_bytes() -> int:
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) * 1024
+def rss_bytes(pid: int | str = "self") -> int:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
     return 0
 
 
@@ -115,8 +120,9 @@ class Instruments:
 
     def __init__(self, demo: DemoServer, detail: bool) -> None:
         self.demo = demo
-        loop: ControlLoop = demo.loop
+        loop = demo.loop
         self.loop = loop
+        self.control_pid = loop.pid if isinstance(loop, ControlProcess) else None
         self.detail = detail
         self.gizmo_arrived: list[tuple[float, str]] = []
         self.gizmo_taken: list[tuple[float, str]] = []
@@ -133,26 +139,16 @@ class Instruments:
 
     def _install(self) -> None:
         loop = self.loop
-        submit, teleop_submit, cycle = loop.submit, loop.teleop.submit, loop.teleop.cycle
-        starts = self.cycle_starts
+        submit = loop.submit
 
         def loop_submit(command: cmd.Command) -> None:
             if isinstance(command, cmd.GizmoTarget):
                 self.gizmo_arrived.append((time.perf_counter(), command.phase))
             submit(command)
 
-        def taken(command: cmd.Command) -> str | None:
-            if isinstance(command, cmd.GizmoTarget):
-                self.gizmo_taken.append((time.perf_counter(), command.phase))
-            return teleop_submit(command)
-
-        def traced() -> Any:
-            starts.append(time.perf_counter())
-            return cycle()
-
         loop.submit = loop_submit  # type: ignore[method-assign]
-        loop.teleop.submit = taken  # type: ignore[method-assign]
-        loop.teleop.cycle = traced  # type: ignore[method-assign]
+        if isinstance(loop, ControlLoop):
+            self._install_in_loop(loop)
         session_update = panel.ClientSession.update
         sessions_log = self.busy["sessions"]
 
@@ -164,6 +160,22 @@ class Instruments:
                 sessions_log.append((start, time.perf_counter()))
 
         panel.ClientSession.update = timed_session_update  # type: ignore[method-assign]
+
+    def _install_in_loop(self, loop: ControlLoop) -> None:
+        teleop_submit, cycle = loop.teleop.submit, loop.teleop.cycle
+        starts = self.cycle_starts
+
+        def taken(command: cmd.Command) -> str | None:
+            if isinstance(command, cmd.GizmoTarget):
+                self.gizmo_taken.append((time.perf_counter(), command.phase))
+            return teleop_submit(command)
+
+        def traced() -> Any:
+            starts.append(time.perf_counter())
+            return cycle()
+
+        loop.teleop.submit = taken  # type: ignore[method-assign]
+        loop.teleop.cycle = traced  # type: ignore[method-assign]
 
     def after_start(self, flush: bool = False) -> None:
         self.flushed = flush
@@ -192,7 +204,7 @@ class Instruments:
                     "cycles": self.loop.cycles,
                     "overruns": self.loop.overruns,
                     "periods_seen": self.periods.seen,
-                    "rss": rss_bytes(),
+                    "rss": rss_bytes() + (rss_bytes(self.control_pid) if self.control_pid else 0),
                     "published": self.demo.published_frames,
                 }
             )
@@ -224,6 +236,7 @@ class Instruments:
             "switch_interval": sys.getswitchinterval(),
             "flush": self.flushed,
             "spin": app_loop.time is SpinningTime,
+            "loop_kind": "process" if self.control_pid else "thread",
         }
 
 
@@ -243,7 +256,10 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="experiment: hold /dev/cpu_dma_latency at 0 (idle vCPUs poll instead of halting; needs root)",
     )
-    parser.add_argument("--spin", action="store_true", help="experiment: the loop busy-waits instead of sleeping")
+    parser.add_argument("--spin", action="store_true", help="experiment: a loop thread busy-waits instead of sleeping")
+    parser.add_argument(
+        "--thread-loop", action="store_true", help="baseline: the control loop as a thread of the server process"
+    )
     parser.add_argument(
         "--flush", action="store_true", help="experiment: server.flush() after each scene update (the app does not)"
     )
@@ -256,11 +272,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.cpu_qos:  # the kernel keeps the constraint while the file stays open
         qos_fd = os.open("/dev/cpu_dma_latency", os.O_WRONLY)
         os.write(qos_fd, struct.pack("i", 0))
-    demo = DemoServer(DemoConfig(port=0, rate_hz=args.rate, scene_hz=args.scene_hz))
+    demo = DemoServer(
+        DemoConfig(port=0, rate_hz=args.rate, scene_hz=args.scene_hz, control_process=not args.thread_loop)
+    )
     instruments = Instruments(demo, args.detail)
     demo.start()
     instruments.after_start(flush=args.flush)
-    print(f"BENCH-READY {demo.port}", flush=True)
+    print(f"BENCH-READY {demo.port} {instruments.control_pid or 0}", flush=True)
     stop = threading.Event()
 
     def wait_for_stop() -> None:

@@ -79,7 +79,7 @@ JOGS = [
 def test_mode_and_jog_move_the_arm_and_update_the_status(page, demo, label, mode, button, dof, sign) -> None:  # type: ignore[no-untyped-def]
     page.get_by_role("button", name=label, exact=True).click()
     deadline = time.monotonic() + 5
-    while demo.loop.teleop.mode is not mode:
+    while Mode(demo.loop.settings()["mode"]) is not mode:
         assert time.monotonic() < deadline, f"mode {label} never reached the loop"
         time.sleep(0.02)
     page.get_by_text(f"Mode {label}").first.wait_for(timeout=5_000)  # the page's status changed
@@ -104,7 +104,7 @@ def test_surgeons_view_follows_the_scope_and_restores_the_camera(page, demo: Dem
         time.sleep(0.05)
         c = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
     assert session.surgeon_view
-    np.testing.assert_allclose(client.camera.fov, demo.loop.teleop.sim.geometry.angle_of_view, rtol=1e-6)
+    np.testing.assert_allclose(client.camera.fov, demo.loop.geometry.angle_of_view, rtol=1e-6)
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     time.sleep(1.0)
     page.screenshot(path=str(ARTIFACTS / "surgeons-view.png"))

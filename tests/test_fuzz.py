@@ -21,7 +21,6 @@ import websockets
 
 from app.server import DemoConfig, DemoServer
 from bench.wsclient import GIZMO, RawClient
-from hisar.monitor import InvariantMonitor
 
 pytestmark = pytest.mark.slow
 
@@ -101,8 +100,6 @@ async def scenario(url: str, seconds: float, counts: dict[str, int]) -> RawClien
 
 def test_malformed_websocket_messages_do_not_disturb_the_server() -> None:
     demo = DemoServer(DemoConfig(port=0))
-    monitor = InvariantMonitor()
-    demo.loop.on_cycle = monitor
     demo.start()
     counts = {"sent": 0, "reconnects": 0, "connections": 0}
     try:
@@ -114,6 +111,9 @@ def test_malformed_websocket_messages_do_not_disturb_the_server() -> None:
         end = time.perf_counter()
         assert watcher.bytes_per_second(end - 3.0, end - 0.5) > 1000  # still served while fuzzed
         assert stats.rate_hz > 0.9 * demo.loop.rate_hz
+        demo.loop.refresh()
+        monitor = demo.loop.monitor  # the control process checks every cycle
+        assert monitor is not None and monitor.steps > 0.9 * demo.loop.rate_hz * 8.0
     finally:
         demo.stop()
     print(f"fuzz: {counts['sent']} messages, {counts['reconnects']} reconnects, {monitor.steps} cycles checked")

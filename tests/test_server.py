@@ -1,8 +1,9 @@
-"""The real demo server without a browser: commands go through the queue the GUI uses.
+"""The real demo server without a browser: commands go through the path the GUI uses.
 
-The server runs its loop thread at its real rate on a free port; each test drives it like a browser
-would (hold messages at the GUI's rate, then a release) and checks, from the loop's own reports,
-that the arm moved the right way and that the invariants held throughout.
+The server runs its control process at its real rate on a free port; each test drives it like a
+browser would (hold messages at the GUI's rate, then a release) and checks, from the reports the
+server receives, that the arm moved the right way, and from the control process's own watchdog
+that the invariants held in every cycle.
 """
 
 from __future__ import annotations
@@ -10,11 +11,12 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from app.loop import ControlLoop
+from app.control_process import ControlProcess, ServedLoop
 from app.server import DemoConfig, DemoServer
 from hisar import commands as cmd
 from hisar.tasks import Mode
@@ -24,30 +26,18 @@ from hisar.transforms import pose_displacement
 HOLD_PERIOD = 0.1  # s, as the browser's on_hold at app.panel.HOLD_HZ
 
 
-class Watcher:
-    """Collects every cycle's report (on the loop thread) to check invariants afterwards."""
-
-    def __init__(self) -> None:
-        self.reports: list[TeleopReport] = []
-
-    def __call__(self, report: TeleopReport) -> None:
-        self.reports.append(report)
-
-
 @pytest.fixture(scope="module")
 def demo() -> Iterator[DemoServer]:
     server = DemoServer(DemoConfig(port=0))
-    watcher = Watcher()
-    server.loop.on_cycle = watcher
+    assert isinstance(server.loop, ControlProcess)  # the default
     server.start()
-    server.watcher = watcher  # type: ignore[attr-defined]
     try:
         yield server
     finally:
         server.stop()
 
 
-def wait_idle(loop: ControlLoop, timeout: float = 5.0) -> TeleopReport:
+def wait_idle(loop: ServedLoop, timeout: float = 5.0) -> TeleopReport:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         report = loop.latest
@@ -58,7 +48,7 @@ def wait_idle(loop: ControlLoop, timeout: float = 5.0) -> TeleopReport:
     raise AssertionError(f"still moving after {timeout} s: {loop.latest.motion if loop.latest else None}")
 
 
-def hold(loop: ControlLoop, direction: tuple[float, ...], seconds: float) -> None:
+def hold(loop: ServedLoop, direction: tuple[float, ...], seconds: float) -> None:
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         loop.submit(cmd.Jog(direction, "hold"))
@@ -73,7 +63,7 @@ def jog_and_measure(demo: DemoServer, mode: Mode, direction: tuple[float, ...], 
     before = wait_idle(loop).cycle_report.kinematics_after.poses
     hold(loop, direction, seconds)
     after = wait_idle(loop).cycle_report.kinematics_after.poses
-    assert loop.teleop.mode is mode
+    assert Mode(loop.settings()["mode"]) is mode
     gaze = pose_displacement(before["g"], after["g"])
     camera_move = before["c"][:3, :3].T @ (after["c"][:3, 3] - before["c"][:3, 3])  # in {c} before
     return gaze, camera_move
@@ -128,15 +118,16 @@ def test_stop_halts_within_a_cycle(demo: DemoServer) -> None:
         time.sleep(HOLD_PERIOD)
     moving = loop.latest
     assert moving.motion == "jog"
-    stop_at = loop.teleop.cycle_index
     loop.submit(cmd.Stop())
-    time.sleep(0.05)
-    steps = [
-        np.max(np.abs(r.cycle_report.qp.dq))
-        for r in list(demo.watcher.reports)  # type: ignore[attr-defined]
-        if r.cycle > stop_at + 1
-    ]
-    assert steps and max(steps) < 1e-6, f"still moving after Stop: {max(steps)}"
+    deadline = time.monotonic() + 1.0
+    while loop.latest.motion != "stopped" and time.monotonic() < deadline:
+        time.sleep(0.005)  # the publisher fetches a report every 33 ms
+    first = loop.latest
+    assert first.motion == "stopped" and np.all(first.cycle_report.qp.dq == 0)
+    time.sleep(0.1)
+    later = loop.latest
+    assert later.cycle >= first.cycle + 25  # (time passed in the loop: 0.1 s is 50 cycles at 500 Hz)
+    np.testing.assert_array_equal(later.cycle_report.q, first.cycle_report.q)  # not a nanoradian of creep
     # The stop is latched: holding a jog button again does nothing until Resume.
     loop.submit(cmd.Jog((0, -1), "hold"))
     time.sleep(0.05)
@@ -151,7 +142,7 @@ def test_home_returns_to_the_home_pose(demo: DemoServer) -> None:
     time.sleep(0.05)
     report = wait_idle(loop, timeout=10.0)
     assert report.refusal is None or "home" not in report.refusal
-    np.testing.assert_allclose(report.cycle_report.q, loop.teleop.home_q, atol=2e-4)
+    np.testing.assert_allclose(report.cycle_report.q, loop.settings()["home_q"], atol=2e-4)
 
 
 def test_a_jog_without_holds_stops_by_itself(demo: DemoServer) -> None:
@@ -161,28 +152,28 @@ def test_a_jog_without_holds_stops_by_itself(demo: DemoServer) -> None:
     loop.submit(cmd.Jog((1, 0), "hold"))  # and then silence: the browser went away mid-hold
     time.sleep(0.1)
     assert loop.latest.motion == "jog"
-    started = loop.teleop.cycle_index
-    wait_idle(loop, timeout=2.0)
-    reasons = [r.refusal for r in list(demo.watcher.reports) if r.cycle >= started and r.refusal]  # type: ignore[attr-defined]
-    assert any("hold signal stopped arriving" in reason for reason in reasons)
-    stopped_after = (loop.teleop.cycle_index - started) * loop.period
+    started = loop.latest.cycle
+    stopped_after = (wait_idle(loop, timeout=2.0).cycle - started) * loop.period
     assert stopped_after < 1.0
+    # Why it stopped is in the status panel (and was a notification), at its next update (8 Hz).
+    deadline = time.monotonic() + 1.0
+    while "hold signal stopped arriving" not in demo.status.refusal.content:
+        assert time.monotonic() < deadline, f"no reason shown: {demo.status.refusal.content!r}"
+        time.sleep(0.02)
 
 
 def test_invariants_held_in_every_cycle(demo: DemoServer) -> None:
-    """Runs last in this module: every cycle of all the motions above."""
-    reports = list(demo.watcher.reports)  # type: ignore[attr-defined]
-    assert len(reports) > 1000
-    g = demo.loop.teleop.sim.geometry
-    q = np.array([r.cycle_report.q for r in reports])
-    dq = np.diff(q, axis=0)
-    port = np.array([r.cycle_report.plant.port_distance for r in reports])
-    status = {r.cycle_report.qp.status for r in reports}
-    assert np.all(q >= g.q_min - 1e-12) and np.all(q <= g.q_max + 1e-12)
-    assert np.all(np.abs(dq[:, [0, 1, 2, 5, 6]]) <= g.v_max[[0, 1, 2, 5, 6]] * demo.loop.period * (1 + 1e-9))
-    assert port.max() <= 1e-9
-    assert status == {"ok"}
+    """Runs last in this module: every cycle of all the motions above, checked in the control process."""
+    demo.loop.refresh()
+    monitor = demo.loop.monitor
+    assert monitor is not None and monitor.steps == demo.loop.latest.cycle + 1  # every cycle, none skipped
+    assert monitor.steps > 3000
+    assert monitor.broken == []  # joint limits, velocity limits, port on the axis, Eq. 6, all finite
+    assert monitor.qp_failures == 0
+    assert 0 < monitor.max_port_distance_m <= 1e-9
+    assert 0 < monitor.max_fulcrum_xy_commanded_m <= 1e-7
     assert demo.published_frames > 30  # the scene was published alongside
+    assert "all held" in demo.status.text.content
 
 
 def test_the_server_listens_on_localhost_only_by_default(caplog) -> None:  # type: ignore[no-untyped-def]
@@ -252,3 +243,37 @@ def test_hisar_demo_starts_on_its_defaults_and_stops_cleanly(signal_name: str) -
     finally:
         process.kill()
     print(f"startup to a served page: {startup:.2f} s")
+
+
+def test_the_control_process_stops_when_the_server_is_killed() -> None:
+    """No robot loop outlives its server: a killed server's control process notices and exits."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    process = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        for line in process.stdout:  # type: ignore[union-attr]
+            if "ready at" in line:
+                break
+        children = Path(f"/proc/{process.pid}/task/{process.pid}/children").read_text().split()
+        (child,) = [int(c) for c in children if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait(timeout=5)
+        deadline = time.monotonic() + 5.0
+        while os.path.exists(f"/proc/{child}") and "Z" not in _state(child):
+            assert time.monotonic() < deadline, "the control process outlived its server"
+            time.sleep(0.05)
+    finally:
+        process.kill()
+
+
+def _state(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0]
+    except OSError:
+        return "gone"

@@ -223,33 +223,35 @@ def test_a_viser_export_plays_back_from_a_static_server(tmp_path: Path, request)
 def test_a_replay_in_the_browser_has_a_timeline(tmp_path: Path, request) -> None:  # type: ignore[no-untyped-def]
     import argparse
 
-    from app.server import DemoConfig, DemoServer
-    from app.sessions import loop_for
+    from app.server import DemoConfig, DemoServer, serve_loop
+    from app.sessions import recipe_for
 
     browser = request.getfixturevalue("browser")
     path = tmp_path / "session.jsonl"
     record_script(path, SCRIPT + "wait 10\n", 7500)  # 15 s: long enough to still be playing on a slow machine
     args = argparse.Namespace(replay=str(path), script=None, record=None, headless=False, duration=None)
-    demo = DemoServer(DemoConfig(port=0), loop=loop_for(args, DemoConfig(port=0)), replay=True)
+    config = DemoConfig(port=0)
+    demo = DemoServer(config, loop=serve_loop(recipe_for(args, config), config), replay=True)  # as hisar-demo --replay
     demo.start()
     try:
         page = browser.new_context(viewport={"width": 1400, "height": 850}).new_page()
         page.goto(f"http://127.0.0.1:{demo.port}/")
         page.wait_for_selector("svg.tabler-icon-cloud-check", timeout=30_000)
         page.get_by_text("Replay paused").first.wait_for(timeout=30_000)  # it waits for the viewer
-        assert demo.loop.teleop.cycle_index == 1  # the first cycle, shown
+        assert demo.loop.latest.cycle == 0  # the first cycle, shown
         assert page.get_by_text("Nobody drives").count() >= 1  # a replay is watched, never driven
         page.get_by_role("button", name="Play", exact=True).click()
         page.get_by_text("Replay playing").first.wait_for(timeout=10_000)
         page.get_by_role("button", name="Pause", exact=True).click()
         page.get_by_text("Replay paused").first.wait_for(timeout=10_000)
-        paused_at = demo.loop.teleop.cycle_index
+        time.sleep(0.1)
+        paused_at = demo.loop.latest.cycle
         time.sleep(0.5)
-        assert demo.loop.paused and demo.loop.teleop.cycle_index == paused_at
+        assert demo.loop.paused and demo.loop.latest.cycle == paused_at
         page.get_by_role("button", name="Play", exact=True).click()
         demo.loop.speed = 4.0
         page.get_by_text("Replay finished").first.wait_for(timeout=60_000)
-        assert demo.loop.source.finished
+        assert demo.loop.source_finished
         page.context.close()
     finally:
         demo.stop()

@@ -1,0 +1,368 @@
+"""The control loop in a process of its own, so that nothing the server does can delay a cycle.
+
+In one process the loop thread shares the GIL with viser's event loop and the scene publisher: at
+1 kHz with three clients a fifth of the cycles overran and the period jitter p99 was 3 ms
+(bench/load.py). Here a child process runs the very same :class:`ControlLoop` on its main thread,
+spinning through its periods while the arm moves (see ``ControlLoop.busy_wait``), and the server
+talks to it through one pipe:
+
+* server → loop: commands (queued for the next cycle exactly as on the thread), replay pacing,
+  recording requests, stop, and "want": a request for the latest state;
+* loop → server: one answer per "want", after a cycle: the latest report, refusals and the trace
+  rows (traces and timings) since the last answer, the operator settings.
+
+The loop never waits for the server: it answers only what was asked, at most once per period, and
+it stops by itself when the server's end of the pipe goes away.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import math
+import multiprocessing as mp
+import os
+import queue
+import signal
+import threading
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from app.loop import HISTORY_SECONDS, STATS_WINDOW, ControlLoop, LoopStats, RingBuffer, timing_stats
+from hisar import commands as cmd
+from hisar.control.controller import DEFAULT_SOLVER
+from hisar.geometry import Geometry
+from hisar.monitor import InvariantMonitor
+from hisar.replay import SessionPlayer, teleop_for
+from hisar.script import ScriptRunner, load_script
+from hisar.session import read_session
+from hisar.simulation import Simulation
+from hisar.teleop import Teleoperator, TeleopReport
+
+log = logging.getLogger("hisar.demo")
+
+# On a virtual machine a vCPU that sleeps is halted, and the cycle after a sleep runs about twice as
+# slowly, with a long tail (measured at 1 kHz on the 2-core development VM, loop alone: sleeping
+# 0.7 % overruns, cycle median 335 µs; spinning 0.02 %, 142 µs). So while the arm moves the control
+# process spins through its periods and keeps one core busy, like any real-time loop (at rest it
+# sleeps). On a single core spinning would starve the server: it spins only the last part of a period.
+SINGLE_CORE_BUSY_WAIT_S = 3e-4
+
+
+def default_busy_wait() -> float:
+    """Seconds to spin before each deadline: the whole period, unless this process has one core."""
+    return math.inf if len(os.sched_getaffinity(0)) >= 2 else SINGLE_CORE_BUSY_WAIT_S
+
+
+START_TIMEOUT_S = 60.0  # the child imports pinocchio and builds its model
+ANSWER_TIMEOUT_S = 0.05  # a refresh waits at most this long for the loop's answer
+
+
+@dataclass(frozen=True)
+class LoopRecipe:
+    """What loop to run, in a form that crosses a process boundary (the child builds it)."""
+
+    rate_hz: float
+    solver: str = DEFAULT_SOLVER
+    replay: str | None = None  # a recorded session to replay
+    script: str | None = None  # a script to run
+    record: str | None = None  # record from the first cycle to this file
+    stop_when_source_ends: bool = False
+
+    def build(self, busy_wait: float = 0.0) -> ControlLoop:
+        if self.replay:
+            session = read_session(self.replay)
+            loop = ControlLoop(teleop_for(session.header), session.header.rate_hz, busy_wait=busy_wait)
+            loop.source = SessionPlayer(session)
+        else:
+            sim = Simulation(dt=1.0 / self.rate_hz, solver=self.solver)
+            loop = ControlLoop(Teleoperator(sim), self.rate_hz, busy_wait=busy_wait)
+            if self.script:
+                loop.source = ScriptRunner(load_script(self.script), self.rate_hz)
+        loop.stop_when_source_ends = self.stop_when_source_ends and loop.source is not None
+        if self.record:
+            loop.record(self.record)
+        return loop
+
+
+# The rings whose new rows each answer carries: the server keeps copies (plots, LoopStats).
+RINGS = ("tracking_history", "fulcrum_history", "_periods", "_cycle_times", "_qp_times")
+
+
+class _Answerer:
+    """In the child: reads the server's messages once per period and answers its requests."""
+
+    def __init__(self, loop: ControlLoop, conn: Connection) -> None:
+        self.loop = loop
+        self.conn = conn
+        self._wanted = False
+        self._sent_rows = dict.fromkeys(RINGS, 0)
+
+    def __call__(self) -> None:
+        loop = self.loop
+        try:
+            while self.conn.poll():
+                kind, value = self.conn.recv()
+                if kind == "command":
+                    loop.submit(value)
+                elif kind == "want":
+                    self._wanted = True
+                elif kind == "paused":
+                    loop.paused = bool(value)
+                elif kind == "speed":
+                    loop.speed = float(value)
+                elif kind == "record":
+                    loop.record(value)
+                elif kind == "stop_recording":
+                    loop.stop_recording()
+                elif kind == "stop":
+                    loop.request_stop()
+            if self._wanted:
+                self.conn.send(("update", self.update()))
+                self._wanted = False
+        except (EOFError, OSError):  # the server is gone: nobody can watch or stop the robot any more
+            loop.request_stop()
+
+    def _new_rows(self, name: str) -> NDArray[np.float64]:
+        ring: RingBuffer = getattr(self.loop, name)
+        new = ring.count - self._sent_rows[name]
+        self._sent_rows[name] = ring.count
+        return ring.latest(new)
+
+    def update(self) -> dict[str, Any]:
+        loop = self.loop
+        refusals = []
+        while True:
+            try:
+                refusals.append(loop.refusals.get_nowait())
+            except queue.Empty:
+                break
+        return {
+            "report": loop.latest,
+            "refusals": refusals,
+            "rows": {name: self._new_rows(name) for name in RINGS},
+            "cycles": loop.cycles,
+            "overruns": loop.overruns,
+            "settings": loop.settings(),
+            "recording": loop.recording,
+            "paused": loop.paused,
+            "source_finished": loop.source_finished,
+            "monitor": dataclasses.replace(loop.monitor, last=None) if loop.monitor else None,
+        }
+
+
+def _child_main(recipe: LoopRecipe, conn: Connection, busy_wait: float, prepare_replay: bool) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group; the server stops us
+    try:
+        loop = recipe.build(busy_wait)
+        if prepare_replay:
+            loop.prepare_replay()
+    except Exception as error:
+        conn.send(("error", f"{type(error).__name__}: {error}"))
+        return
+    loop.monitor = InvariantMonitor()
+    answerer = _Answerer(loop, conn)
+    ready = {"geometry": loop.geometry, "port": loop.port, "replay_length": loop.replay_length}
+    conn.send(("ready", {**ready, "update": answerer.update()}))
+    loop.service = answerer
+    try:
+        loop.run_here()
+    except BaseException as error:
+        with contextlib.suppress(OSError):
+            conn.send(("error", f"{type(error).__name__}: {error}"))
+    finally:
+        loop.close_recording()
+        with contextlib.suppress(OSError):
+            conn.send(("stopped", None))
+
+
+class ControlProcess:
+    """The server's handle on a control loop running in a child process (the interface of ControlLoop)."""
+
+    def __init__(self, recipe: LoopRecipe, busy_wait: float | None = None) -> None:
+        self.recipe = recipe
+        self.rate_hz = float(recipe.rate_hz)
+        self.period = 1.0 / self.rate_hz
+        self.busy_wait = default_busy_wait() if busy_wait is None else busy_wait
+        self._context = mp.get_context("spawn")  # a fresh interpreter: no threads, locks or GIL shared
+        self._conn, self._child_conn = self._context.Pipe()
+        self._process: mp.process.BaseProcess | None = None
+        # A Connection is not thread-safe: GUI callbacks send concurrently, the publisher receives.
+        self._send_lock = threading.Lock()
+        self._receive_lock = threading.Lock()
+        self._prepare_replay = False
+        self._want_outstanding = False
+        self._stopped = False
+        self.error: BaseException | None = None
+        self.latest: TeleopReport | None = None
+        self.refusals: queue.SimpleQueue[tuple[int, str]] = queue.SimpleQueue()
+        self._settings: dict[str, Any] = {}
+        self._paused = False
+        self._speed = 1.0
+        self._recording: Path | None = None
+        self._source_finished = False
+        self.replay_length: int | None = None
+        self.monitor: InvariantMonitor | None = None  # the child's, as of the last answer (no report kept)
+        self.geometry: Geometry = Geometry()
+        self.port: NDArray[np.float64] = self.geometry.port
+        self.cycles = self.overruns = 0
+        history = int(HISTORY_SECONDS * self.rate_hz)
+        self.tracking_history = RingBuffer(history, 6)
+        self.fulcrum_history = RingBuffer(history, 3)
+        self._periods = RingBuffer(STATS_WINDOW)
+        self._cycle_times = RingBuffer(STATS_WINDOW)
+        self._qp_times = RingBuffer(STATS_WINDOW)
+
+    # -- life -------------------------------------------------------------------------------
+
+    def prepare_replay(self) -> None:
+        """As ControlLoop.prepare_replay, done by the child before its loop starts."""
+        if self._process is not None:
+            raise RuntimeError("prepare_replay must come before start")
+        self._prepare_replay = True
+        self._paused = True
+
+    def start(self) -> None:
+        """Start the child and wait until its loop runs (raises if it could not be built)."""
+        self._process = self._context.Process(
+            target=_child_main,
+            args=(self.recipe, self._child_conn, self.busy_wait, self._prepare_replay),
+            name="hisar-control",
+            daemon=True,
+        )
+        self._process.start()
+        self._child_conn.close()  # the child holds its end; ours closing tells us when it is gone
+        if not self._conn.poll(START_TIMEOUT_S):
+            self._process.kill()
+            raise RuntimeError(f"the control process did not start within {START_TIMEOUT_S:.0f} s")
+        kind, value = self._conn.recv()
+        if kind != "ready":
+            self._process.join(2.0)
+            raise RuntimeError(f"the control process could not start: {value}")
+        self.geometry, self.port = value["geometry"], value["port"]
+        self.replay_length = value["replay_length"]
+        self._apply_update(value["update"])
+
+    def stop(self, timeout: float = 2.0) -> None:
+        if self._process is None:
+            return
+        self._send("stop", None)
+        self._process.join(timeout)
+        if self._process.is_alive():
+            log.warning("the control process did not stop within %.1f s; killing it", timeout)
+            self._process.kill()
+            self._process.join(timeout)
+        self._stopped = True
+
+    def wait(self, timeout: float | None = None) -> bool:
+        if self._process is None:
+            return True
+        self._process.join(timeout)
+        return not self._process.is_alive()
+
+    @property
+    def running(self) -> bool:
+        return self._process is not None and self._process.is_alive() and not self._stopped
+
+    @property
+    def pid(self) -> int | None:
+        return self._process.pid if self._process is not None else None
+
+    # -- what the GUI sends -----------------------------------------------------------------
+
+    def _send(self, kind: str, value: object) -> None:
+        # If the child is gone, ``running`` says so and the server shuts down.
+        with self._send_lock, contextlib.suppress(OSError):
+            self._conn.send((kind, value))
+
+    def submit(self, command: cmd.Command) -> None:
+        self._send("command", command)
+
+    def record(self, path: Path | str) -> None:
+        self._send("record", str(path))
+        self._recording = Path(path)  # shown at once; the next answer says whether it started
+
+    def stop_recording(self) -> None:
+        self._send("stop_recording", None)  # ``recording`` is None once an answer says the file is closed
+
+    @property
+    def recording(self) -> Path | None:
+        return self._recording
+
+    @property
+    def paused(self) -> bool:
+        return self._paused
+
+    @paused.setter
+    def paused(self, value: bool) -> None:
+        self._paused = bool(value)
+        self._send("paused", self._paused)
+
+    @property
+    def speed(self) -> float:
+        return self._speed
+
+    @speed.setter
+    def speed(self, value: float) -> None:
+        self._speed = float(value)
+        self._send("speed", self._speed)
+
+    # -- what the server reads --------------------------------------------------------------
+
+    def refresh(self) -> None:
+        """Fetch the loop's latest state (the publisher calls this before each frame)."""
+        with self._receive_lock:
+            try:
+                if not self._want_outstanding:
+                    self._send("want", None)
+                    self._want_outstanding = True
+                if not self._conn.poll(ANSWER_TIMEOUT_S):
+                    return  # the answer comes with a later refresh
+                while self._conn.poll():
+                    self._receive(*self._conn.recv())
+            except (EOFError, OSError):
+                self._stopped = True
+                if self.error is None and self._process is not None and self._process.exitcode not in (0, None):
+                    self.error = RuntimeError(f"the control process exited with code {self._process.exitcode}")
+
+    def _receive(self, kind: str, value: Any) -> None:
+        if kind == "update":
+            self._want_outstanding = False
+            self._apply_update(value)
+        elif kind == "error":
+            self.error = RuntimeError(value)
+        elif kind == "stopped":
+            self._stopped = True
+
+    def _apply_update(self, update: dict[str, Any]) -> None:
+        self.latest = update["report"]
+        for refusal in update["refusals"]:
+            self.refusals.put(refusal)
+        for name, rows in update["rows"].items():
+            getattr(self, name).extend(rows)
+        self.cycles, self.overruns = update["cycles"], update["overruns"]
+        self._settings = update["settings"]
+        recording = update["recording"]
+        self._recording = Path(recording) if recording is not None else None
+        self._paused = update["paused"]
+        self._source_finished = update["source_finished"]
+        self.monitor = update["monitor"]
+
+    def stats(self) -> LoopStats:
+        return timing_stats(self, self.period)
+
+    def settings(self) -> dict[str, Any]:
+        return dict(self._settings)
+
+    @property
+    def source_finished(self) -> bool:
+        return self._source_finished
+
+
+ServedLoop = ControlLoop | ControlProcess  # what the server and its panels drive
