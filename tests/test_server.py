@@ -242,6 +242,7 @@ def test_hisar_demo_starts_on_its_defaults_and_stops_cleanly(signal_name: str) -
         assert process.wait(timeout=10) == 0
     finally:
         process.kill()
+        process.communicate(timeout=5)  # and close its pipes
     print(f"startup to a served page: {startup:.2f} s")
 
 
@@ -269,6 +270,7 @@ def test_the_control_process_stops_when_the_server_is_killed() -> None:
             time.sleep(0.05)
     finally:
         process.kill()
+        process.communicate(timeout=5)  # and close its pipes
 
 
 def _state(pid: int) -> str:
