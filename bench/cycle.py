@@ -29,8 +29,8 @@ SECTION = "cycle"
 STAGES = (
     "kinematics + Jacobians",
     "QP build (terms -> E,f,G,h)",
-    "QP glue (checks, E'E, Problem, residual)",
-    "QP solve (qpsolvers.solve_problem)",
+    "QP glue (checks, P and c, bounds, residual)",
+    "QP solve (the backend call: daqp.solve)",
     "plant (passive wrist)",
     "estimator",
     "sim.step (sum of the above + context)",

@@ -47,20 +47,15 @@ def run(number: int = 2000) -> tuple[list[Row], str, dict[str, object]]:
     ctx = ControlContext(kin, sim.estimator.lambda_hat, sim.dt, sim.geometry, previous_dq=cycle.plant.applied_dq)
     problem = stack(ctx, task.objectives, task.constraints)
     dq = controller.solve_stacked(problem).dq
-    P, c = problem.E.T @ problem.E, -problem.E.T @ problem.f
+    P, c = problem.cost()
     qp = qpsolvers.Problem(P, c, -problem.G, -problem.h, lb=problem.lb, ub=problem.ub)
     options = SOLVER_OPTIONS.get(DEFAULT_SOLVER, {})
     model, pin_data = robot.model, robot.data
-    arrays = (problem.E, problem.f, problem.G, problem.h)
     a2, b2 = np.ones((2, 7)), np.ones((2, 7))
 
     def finiteness() -> bool:  # what Controller.solve_stacked checks before solving
-        return (
-            not all(np.all(np.isfinite(a)) for a in arrays)
-            or bool(np.any(np.isnan(problem.lb)))
-            or bool(np.any(np.isnan(problem.ub)))
-            or bool(np.any(problem.lb > problem.ub))
-        )
+        finite = np.isfinite(np.concatenate((P.ravel(), c, problem.G.ravel(), problem.h))).all()
+        return bool(finite and (problem.lb <= problem.ub).all())
 
     cycles = [SETTLE_CYCLES]
 
@@ -78,21 +73,18 @@ def run(number: int = 2000) -> tuple[list[Row], str, dict[str, object]]:
         ("  pinocchio joint Jacobians + frame placements (floor)", raw_kinematics),
         ("QP build: ControlContext(...)", lambda: ControlContext(kin, 0.1, sim.dt, sim.geometry)),
         ("QP build: stack(ctx, objectives, constraints)", lambda: stack(ctx, task.objectives, task.constraints)),
-        ("  ctx.jacobian('f') (recomputed by each {f} term)", lambda: ctx.jacobian("f")),
+        ("  Kinematics.fulcrum_jacobian (once per cycle, cached on ctx)", lambda: kin.fulcrum_jacobian(0.1)),
     ]
     for term in (*task.objectives, *task.constraints):
-        method = next(m for m in ("objective_rows", "constraint_rows", "bounds") if hasattr(term, m))
+        method = next(m for m in ("joint_weights", "objective_rows", "constraint_rows", "bounds") if hasattr(term, m))
         calls.append((f"  {type(term).__name__}.{method}", lambda t=term, m=method: getattr(t, m)(ctx)))
     calls += [
         ("QP: Controller.solve_stacked", lambda: controller.solve_stacked(problem)),
         ("  finiteness and bound checks", finiteness),
-        ("  E'E and -E'f", lambda: (problem.E.T @ problem.E, -problem.E.T @ problem.f)),
+        ("  StackedProblem.cost (P, c)", problem.cost),
+        (f"  Controller backend call ({DEFAULT_SOLVER})", lambda: controller._backend(P, c, problem)),
         (
-            "  qpsolvers.Problem(...)",
-            lambda: qpsolvers.Problem(P, c, -problem.G, -problem.h, lb=problem.lb, ub=problem.ub),
-        ),
-        (
-            f"  qpsolvers.solve_problem ({DEFAULT_SOLVER})",
+            f"  for comparison: qpsolvers.solve_problem ({DEFAULT_SOLVER})",
             lambda: qpsolvers.solve_problem(qp, DEFAULT_SOLVER, **options),
         ),
         ("  max_violation", lambda: max_violation(problem, dq)),

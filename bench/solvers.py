@@ -157,8 +157,8 @@ def _piqp_fresh(p: StackedProblem) -> NDArray[np.float64]:
     solver = piqp.DenseSolver()
     for key, value in SOLVER_OPTIONS.get("piqp", {}).items():
         setattr(solver.settings, key, value)
-    P = p.E.T @ p.E
-    solver.setup(P, -p.E.T @ p.f, None, None, p.G, p.h, None, p.lb, p.ub)
+    P, c = p.cost()
+    solver.setup(P, c, None, None, p.G, p.h, None, p.lb, p.ub)
     solver.solve()
     return solver.result.x
 
@@ -169,13 +169,15 @@ def _daqp_direct(p: StackedProblem) -> NDArray[np.float64]:
     m = p.G.shape[0]
     upper = np.concatenate([p.ub, np.full(m, 1e30)])
     lower = np.concatenate([p.lb, p.h])
-    x, _, _, _ = daqp.solve(p.E.T @ p.E, -p.E.T @ p.f, p.G, upper, lower, np.zeros(7 + m, dtype=np.intc))
+    P, c = p.cost()
+    x, _, _, _ = daqp.solve(P, c, p.G, upper, lower, np.zeros(7 + m, dtype=np.intc), **SOLVER_OPTIONS.get("daqp", {}))
     return x
 
 
 def _qpsolvers(solver: str) -> Callable[[StackedProblem], NDArray[np.float64]]:
     def solve(p: StackedProblem) -> NDArray[np.float64]:
-        problem = qpsolvers.Problem(p.E.T @ p.E, -p.E.T @ p.f, -p.G, -p.h, lb=p.lb, ub=p.ub)
+        P, c = p.cost()
+        problem = qpsolvers.Problem(P, c, -p.G, -p.h, lb=p.lb, ub=p.ub)
         return qpsolvers.solve_problem(problem, solver=solver, **SOLVER_OPTIONS.get(solver, {})).x
 
     return solve

@@ -14,7 +14,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from hisar.geometry import JOINT_NAMES, N_JOINTS, Geometry
-from hisar.transforms import Mat, skew
+from hisar.transforms import Mat
 from hisar.urdf import FRAME_LINKS, build_urdf
 
 TASK_FRAMES = ("r", "c", "g")
@@ -48,7 +48,9 @@ class Kinematics:
         """ᶠJ for {f} = {r} T(z, -λ): same orientation, so v_f = v_r + ω_r x p with p = (0, 0, -λ)."""
         J_r = self.jacobians["r"]
         J = J_r.copy()
-        J[:3] -= skew([0.0, 0.0, -lambda_]) @ J_r[3:]
+        # ω x p = (-λ ω_y, λ ω_x, 0): only the x and y rows change.
+        J[0] -= lambda_ * J_r[4]
+        J[1] += lambda_ * J_r[3]
         return J
 
 
@@ -77,7 +79,7 @@ class Robot:
         """4x4 poses in {b} of the named frames ``wrist``, ``r``, ``c``, ``g``."""
         q = np.asarray(q, dtype=float)
         pin.framesForwardKinematics(self.model, self.data, q)
-        return {k: self.data.oMf[i].homogeneous.copy() for k, i in self._frame_ids.items()}
+        return {k: self.data.oMf[i].homogeneous for k, i in self._frame_ids.items()}  # new arrays, not views
 
     def pose(self, q: ArrayLike, frame: str) -> Mat:
         """4x4 pose in {b} of one named frame."""
@@ -95,7 +97,7 @@ class Robot:
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
-        poses = {k: data.oMf[i].homogeneous.copy() for k, i in self._frame_ids.items()}
+        poses = {k: data.oMf[i].homogeneous for k, i in self._frame_ids.items()}  # new arrays, not views
         jacobians = {k: pin.getFrameJacobian(model, data, self._frame_ids[k], pin.LOCAL) for k in TASK_FRAMES}
         return Kinematics(q=q, poses=poses, jacobians=jacobians)
 

@@ -14,6 +14,8 @@ The paper's Fig. 6 measures θ3 and the offset angle arctan(b/c) in the opposite
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -22,22 +24,19 @@ from hisar.geometry import Geometry
 
 def eq10_beta(q: ArrayLike, g: Geometry) -> float:
     """β of Eq. (10) in this library's sign convention (see the module docstring)."""
-    q = np.asarray(q, dtype=float)
-    return float(q[1] + q[2] - np.arctan2(g.b, g.c))
+    return float(q[1]) + float(q[2]) - math.atan2(g.b, g.c)
 
 
 def eq9_measure(q: ArrayLike, g: Geometry) -> float:
     """a·sin θ2 + l·cos β (Eq. 9), m: the wrist's signed distance from the torso axis; 0 is singular."""
-    q = np.asarray(q, dtype=float)
-    return float(g.a * np.sin(q[1]) + np.hypot(g.b, g.c) * np.cos(eq10_beta(q, g)))
+    return g.a * math.sin(q[1]) + math.hypot(g.b, g.c) * math.cos(eq10_beta(q, g))
 
 
 def eq9_gradient(q: ArrayLike, g: Geometry) -> NDArray[np.float64]:
     """∂(Eq. 9 measure)/∂q, 7-vector: only θ2 and θ3 move the wrist towards or away from the axis."""
-    q = np.asarray(q, dtype=float)
-    l_sin_beta = np.hypot(g.b, g.c) * np.sin(eq10_beta(q, g))
+    l_sin_beta = math.hypot(g.b, g.c) * math.sin(eq10_beta(q, g))
     gradient = np.zeros(len(q))
-    gradient[1] = g.a * np.cos(q[1]) - l_sin_beta
+    gradient[1] = g.a * math.cos(q[1]) - l_sin_beta
     gradient[2] = -l_sin_beta
     return gradient
 

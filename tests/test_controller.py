@@ -173,9 +173,16 @@ def test_unknown_solver_is_a_clear_error():
 
 def test_stack_is_eq4(robot, geometry):
     kin = robot.kinematics(geometry.q_home)
-    ctx = ControlContext(kin, 0.2, 0.01, geometry)
-    task = zoom_gaze([0, 0, 1e-3, 0, 0, 0])
+    ctx = ControlContext(kin, 0.2, 0.01, geometry, previous_dq=np.linspace(-1e-3, 1e-3, 7))
+    task = zoom_gaze([0, 0, 1e-3, 0, 0, 0], smoothing=TELEOP_SMOOTHING)
     problem = stack(ctx, task.objectives, task.constraints)
-    assert problem.E.shape == (6 + 6 + 7, 7)  # {c}, {g}, {j}
+    assert problem.E.shape == (6 + 6, 7)  # {c}, {g}; the {j} terms (ʲJ = I) go to the diagonal
     assert problem.G.shape == (4 + 2, 7)  # Eq. (6) as ±x, ±y; the insertion range as ±z
     assert np.all(problem.lb <= 0) and np.all(problem.ub >= 0)
+    # The same QP as Eq. (4) with every term's rows stacked: ½ Δqᵀ EᵀE Δq − (Eᵀf)ᵀ Δq.
+    rows = [t.objective_rows(ctx) for t in task.objectives]
+    E, f = np.vstack([r[0] for r in rows]), np.concatenate([r[1] for r in rows])
+    assert E.shape == (6 + 6 + 7 + 7, 7)  # {c}, {g}, {j} minimum motion, {j} smoothness
+    P, c = problem.cost()
+    np.testing.assert_allclose(P, E.T @ E, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(c, -E.T @ f, rtol=1e-13, atol=1e-15)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -45,8 +46,8 @@ class FulcrumConstraint:
         J_xy = s * ctx.jacobian("f")[:2]
         # Inside by the solver's tolerance, so that an answer on the active bound still meets Eq. 6
         # strictly (daqp's primal tolerance is 1e-10 in these scaled units).
-        bound = s * self.epsilon / np.sqrt(2.0) - SOLVER_MARGIN
-        return np.vstack([J_xy, -J_xy]), np.full(4, -bound)
+        bound = s * self.epsilon / math.sqrt(2.0) - SOLVER_MARGIN
+        return np.concatenate((J_xy, -J_xy)), np.full(4, -bound)
 
 
 @dataclass(frozen=True)
@@ -62,14 +63,17 @@ class InsertionLimits:
     def constraint_rows(self, ctx: ControlContext) -> Rows:
         s = 1.0 / ctx.length_scale
         lo, hi = ctx.geometry.lambda_range
-        J_z = s * ctx.jacobian("f")[2]
-        lower, upper = _recovering_bounds(lo - ctx.lambda_hat, hi - ctx.lambda_hat, self.recovery)
-        return np.vstack([J_z, -J_z]), s * np.array([lower, -upper])
+        J_z = s * ctx.jacobian("f")[2:3]
+        # _recovering_bounds for one scalar range.
+        lower = min(lo - ctx.lambda_hat, self.recovery)
+        upper = max(hi - ctx.lambda_hat, -self.recovery)
+        return np.concatenate((J_z, -J_z)), np.array([s * lower, s * -upper])
 
 
 # The passive angles are predicted by a linearisation; keeping the prediction this far inside the
 # wrist's stops means the true angles, a second-order error away, never reach them.
 PASSIVE_LIMIT_MARGIN = float(np.deg2rad(1.0))  # rad
+_PASSIVE = np.isin(np.arange(N_JOINTS), PASSIVE_JOINTS).astype(float)  # 1 on θ4, θ5
 
 
 def _recovering_bounds(lower: ArrayLike, upper: ArrayLike, recovery: float) -> Rows:
@@ -95,8 +99,7 @@ class JointLimits:
 
     def bounds(self, ctx: ControlContext) -> Rows:
         g, q = ctx.geometry, ctx.q
-        margin = np.zeros(N_JOINTS)
-        margin[list(PASSIVE_JOINTS)] = self.passive_margin
+        margin = self.passive_margin * _PASSIVE
         return _recovering_bounds(g.q_min + margin - q, g.q_max - margin - q, self.recovery)
 
 
@@ -133,4 +136,5 @@ class SingularityDamper:
             return np.zeros((0, N_JOINTS)), np.zeros(0)
         allowed = self.approach_speed * ctx.dt * (distance - self.stop) / (self.influence - self.stop)
         # d|ρ| ≥ −allowed; inside the stop distance −allowed > 0 asks for recovery, capped.
-        return s * sign * eq9_gradient(ctx.q, ctx.geometry)[None, :], s * np.array([min(-allowed, self.recovery)])
+        G = (s * sign) * eq9_gradient(ctx.q, ctx.geometry)
+        return G[None, :], np.array([s * min(-allowed, self.recovery)])

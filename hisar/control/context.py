@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,13 +30,26 @@ class ControlContext:
     def q(self) -> NDArray[np.float64]:
         return self.kinematics.q
 
-    def task_scale(self) -> NDArray[np.float64]:
-        """Row scaling S of a 6-vector: positions in units of ``length_scale``, rotations in rad."""
+    @cached_property
+    def _task_scale(self) -> NDArray[np.float64]:
         s = 1.0 / self.length_scale
-        return np.array([s, s, s, 1.0, 1.0, 1.0])
+        scale = np.array([s, s, s, 1.0, 1.0, 1.0])
+        scale.setflags(write=False)
+        return scale
+
+    def task_scale(self) -> NDArray[np.float64]:
+        """Row scaling S of a 6-vector: positions in units of ``length_scale``, rotations in rad (read-only)."""
+        return self._task_scale
+
+    @cached_property
+    def _fulcrum_jacobian(self) -> NDArray[np.float64]:
+        # Several terms read ᶠJ (Eq. 6 and the insertion range): computed once per cycle, read-only.
+        J = self.kinematics.fulcrum_jacobian(self.lambda_hat)
+        J.setflags(write=False)
+        return J
 
     def jacobian(self, frame: str) -> NDArray[np.float64]:
-        """ᶠJ(q) for f in {r, c, g, f}; {f} uses the current λ̂."""
+        """ᶠJ(q) for f in {r, c, g, f}; {f} uses the current λ̂. Shared by the terms: do not modify."""
         if frame == "f":
-            return self.kinematics.fulcrum_jacobian(self.lambda_hat)
+            return self._fulcrum_jacobian
         return self.kinematics.jacobians[frame]

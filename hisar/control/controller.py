@@ -2,24 +2,25 @@
 
     minimize ‖E Δq − f‖   subject to   G Δq ≥ h,  lb ≤ Δq ≤ ub
 
-becomes the QP ½ Δqᵀ (EᵀE) Δq − (Eᵀf)ᵀ Δq with −G Δq ≤ −h for qpsolvers. A solve that fails, or
-returns something that does not satisfy the constraints, is a status with Δq = 0, never an
-exception: the robot holds still.
+becomes the QP ½ Δqᵀ (EᵀE) Δq − (Eᵀf)ᵀ Δq with h ≤ G Δq for daqp (−G Δq ≤ −h for qpsolvers).
+A solve that fails, or returns something that does not satisfy the constraints, is a status with
+Δq = 0, never an exception: the robot holds still.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+import daqp
 import numpy as np
 import qpsolvers
 from numpy.typing import NDArray
 
 from hisar.control.constraints import Bound, Constraint
 from hisar.control.context import ControlContext
-from hisar.control.objectives import Objective
+from hisar.control.objectives import JointObjective, Objective
 from hisar.geometry import N_JOINTS
 
 QP_OK = "ok"
@@ -59,52 +60,87 @@ class QPResult:
 
 @dataclass(frozen=True)
 class StackedProblem:
-    E: NDArray[np.float64]
+    """Eq. (4) with the joint-space objectives kept apart: their ʲJ = I rows only add to the diagonal.
+
+    The cost is ‖E Δq − f‖² + Σ_j ‖W_j (Δq − Δq_d)‖² = ½ Δqᵀ P Δq + cᵀ Δq + const (see :meth:`cost`).
+    """
+
+    E: NDArray[np.float64]  # task-frame rows (Eq. 1), weighted
     f: NDArray[np.float64]
-    G: NDArray[np.float64]
+    G: NDArray[np.float64]  # G Δq ≥ h (Eq. 2, 3)
     h: NDArray[np.float64]
-    lb: NDArray[np.float64]
+    lb: NDArray[np.float64]  # lb ≤ Δq ≤ ub (ʲJ = I constraints)
     ub: NDArray[np.float64]
+    joint_diagonal: NDArray[np.float64] = field(default_factory=lambda: np.zeros(N_JOINTS))  # Σ w²
+    joint_target: NDArray[np.float64] = field(default_factory=lambda: np.zeros(N_JOINTS))  # Σ w² Δq_d
+
+    def cost(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """P = EᵀE + Σ W_j² and c = −(Eᵀf + Σ W_j² Δq_d): the QP ½ Δqᵀ P Δq + cᵀ Δq."""
+        P = self.E.T @ self.E
+        P.flat[:: N_JOINTS + 1] += self.joint_diagonal
+        c = self.E.T @ self.f
+        c += self.joint_target
+        return P, -c
 
 
 def stack(
-    ctx: ControlContext, objectives: Sequence[Objective], constraints: Sequence[Constraint | Bound]
+    ctx: ControlContext,
+    objectives: Sequence[Objective | JointObjective],
+    constraints: Sequence[Constraint | Bound],
 ) -> StackedProblem:
     """Eq. (4): the block-diagonal weights and Jacobians of Eqs. (1, 2) stacked into E, f, G, h."""
     E_rows, f_rows, G_rows, h_rows = [], [], [], []
-    lb, ub = np.full(N_JOINTS, -np.inf), np.full(N_JOINTS, np.inf)
+    diagonal, target = np.zeros(N_JOINTS), np.zeros(N_JOINTS)
+    lb = ub = None
     for term in objectives:
-        E, f = term.objective_rows(ctx)
-        E_rows.append(E)
-        f_rows.append(f)
+        if hasattr(term, "joint_weights"):
+            w, delta_q_d = term.joint_weights(ctx)
+            w2 = w * w
+            diagonal += w2
+            target += w2 * delta_q_d
+        else:
+            E, f = term.objective_rows(ctx)
+            E_rows.append(E)
+            f_rows.append(f)
     for term in constraints:
         if hasattr(term, "bounds"):
             lo, hi = term.bounds(ctx)
-            lb, ub = np.maximum(lb, lo), np.minimum(ub, hi)
+            lb, ub = (lo, hi) if lb is None else (np.maximum(lb, lo), np.minimum(ub, hi))
         else:
             G, h = term.constraint_rows(ctx)
             G_rows.append(G)
             h_rows.append(h)
     empty = np.zeros((0, N_JOINTS))
     return StackedProblem(
-        E=np.vstack(E_rows) if E_rows else empty,
+        E=np.concatenate(E_rows) if E_rows else empty,
         f=np.concatenate(f_rows) if f_rows else np.zeros(0),
-        G=np.vstack(G_rows) if G_rows else empty,
+        G=np.concatenate(G_rows) if G_rows else empty,
         h=np.concatenate(h_rows) if h_rows else np.zeros(0),
-        lb=lb,
-        ub=ub,
+        lb=np.full(N_JOINTS, -np.inf) if lb is None else lb,
+        ub=np.full(N_JOINTS, np.inf) if ub is None else ub,
+        joint_diagonal=diagonal,
+        joint_target=target,
     )
 
 
 def max_violation(problem: StackedProblem, dq: NDArray[np.float64]) -> float:
-    residuals = [np.zeros(1), problem.lb - dq, dq - problem.ub]
+    """The largest constraint residual of dq (0 when all hold), in the QP's scaled units."""
+    worst = max(0.0, float(np.max(problem.lb - dq)), float(np.max(dq - problem.ub)))
     if problem.G.shape[0]:
-        residuals.append(problem.h - problem.G @ dq)
-    return float(max(np.max(r) for r in residuals))
+        worst = max(worst, float(np.max(problem.h - problem.G @ dq)))
+    return worst
+
+
+# daqp takes two-sided rows l ≤ A x ≤ u; this stands for "no upper bound" (qpsolvers uses the same).
+DAQP_INFINITY = 1e30
 
 
 class Controller:
-    """Solves the stacked problem with a qpsolvers backend (daqp by default, see DEFAULT_SOLVER)."""
+    """Solves the stacked problem with a qpsolvers backend (daqp by default, see DEFAULT_SOLVER).
+
+    daqp is called directly (its Python API is the same C solver that qpsolvers wraps, without the
+    conversions); every other backend goes through qpsolvers.
+    """
 
     def __init__(self, solver: str = DEFAULT_SOLVER) -> None:
         if solver not in qpsolvers.available_solvers:
@@ -112,11 +148,12 @@ class Controller:
                 f"QP solver {solver!r} is not installed; available: {', '.join(qpsolvers.available_solvers)}"
             )
         self.solver = solver
+        self._backend = self._solve_daqp if solver == "daqp" else self._solve_qpsolvers
 
     def solve(
         self,
         ctx: ControlContext,
-        objectives: Sequence[Objective],
+        objectives: Sequence[Objective | JointObjective],
         constraints: Sequence[Constraint | Bound],
     ) -> QPResult:
         problem = stack(ctx, objectives, constraints)
@@ -124,32 +161,26 @@ class Controller:
 
     def solve_stacked(self, problem: StackedProblem) -> QPResult:
         zero = np.zeros(N_JOINTS)
-        arrays = (problem.E, problem.f, problem.G, problem.h)
-        if (
-            not all(np.all(np.isfinite(a)) for a in arrays)
-            or np.any(np.isnan(problem.lb))
-            or np.any(np.isnan(problem.ub))
-        ):
+        P, c = problem.cost()
+        G, h = problem.G, problem.h
+        # NaN or inf anywhere in E, f, G, h shows in P, c, G, h: one pass over all of them.
+        if not np.isfinite(np.concatenate((P.ravel(), c, G.ravel(), h))).all():
             return QPResult(zero, QP_NON_FINITE, 0.0, np.inf, "the problem contains NaN or inf")
-        if np.any(problem.lb > problem.ub):
+        if not (problem.lb <= problem.ub).all():  # fails on NaN too; infinite bounds are allowed
+            if np.isnan(problem.lb).any() or np.isnan(problem.ub).any():
+                return QPResult(zero, QP_NON_FINITE, 0.0, np.inf, "the problem contains NaN or inf")
             return QPResult(zero, QP_INFEASIBLE, 0.0, np.inf, "joint bounds cross (lb > ub)")
-        P = problem.E.T @ problem.E
-        q = -problem.E.T @ problem.f
-        G = -problem.G if problem.G.shape[0] else None
-        h = -problem.h if problem.G.shape[0] else None
-        qp = qpsolvers.Problem(P, q, G, h, lb=problem.lb, ub=problem.ub)
         start = time.perf_counter()
         try:
-            solution = qpsolvers.solve_problem(qp, solver=self.solver, **SOLVER_OPTIONS.get(self.solver, {}))
+            dq = self._backend(P, c, problem)
         except Exception as error:  # a backend may raise anything; the loop must not die of it
             return QPResult(
                 zero, QP_SOLVER_ERROR, time.perf_counter() - start, np.inf, f"{type(error).__name__}: {error}"
             )
         elapsed = time.perf_counter() - start
-        if not solution.found or solution.x is None:
+        if dq is None:
             return QPResult(zero, QP_INFEASIBLE, elapsed, np.inf, f"{self.solver} found no solution")
-        dq = np.asarray(solution.x, dtype=float)
-        if not np.all(np.isfinite(dq)):
+        if not np.isfinite(dq).all():
             return QPResult(zero, QP_NON_FINITE, elapsed, np.inf, f"{self.solver} returned non-finite values")
         violation = max_violation(problem, dq)
         if violation > FEASIBILITY_TOLERANCE:
@@ -157,3 +188,27 @@ class Controller:
                 zero, QP_VIOLATION, elapsed, violation, f"residual {violation:.2e} exceeds {FEASIBILITY_TOLERANCE:.0e}"
             )
         return QPResult(dq, QP_OK, elapsed, violation)
+
+    def _solve_daqp(
+        self, P: NDArray[np.float64], c: NDArray[np.float64], problem: StackedProblem
+    ) -> NDArray[np.float64] | None:
+        """daqp.solve: the first N_JOINTS bounds are simple bounds on Δq, the rest h ≤ G Δq ≤ ∞."""
+        m = problem.G.shape[0]
+        upper, lower = np.empty(N_JOINTS + m), np.empty(N_JOINTS + m)
+        upper[:N_JOINTS], upper[N_JOINTS:] = problem.ub, DAQP_INFINITY
+        lower[:N_JOINTS], lower[N_JOINTS:] = problem.lb, problem.h
+        sense = np.zeros(N_JOINTS + m, dtype=np.intc)  # all plain inequalities
+        options = SOLVER_OPTIONS.get(self.solver, {})  # read per call: bench/solvers.py varies them
+        x, _, exitflag, _ = daqp.solve(P, c, problem.G, upper, lower, sense, **options)
+        return np.asarray(x, dtype=float) if exitflag > 0 else None  # as qpsolvers: found when exitflag > 0
+
+    def _solve_qpsolvers(
+        self, P: NDArray[np.float64], c: NDArray[np.float64], problem: StackedProblem
+    ) -> NDArray[np.float64] | None:
+        G = -problem.G if problem.G.shape[0] else None
+        h = -problem.h if problem.G.shape[0] else None
+        qp = qpsolvers.Problem(P, c, G, h, lb=problem.lb, ub=problem.ub)
+        solution = qpsolvers.solve_problem(qp, solver=self.solver, **SOLVER_OPTIONS.get(self.solver, {}))
+        if not solution.found or solution.x is None:
+            return None
+        return np.asarray(solution.x, dtype=float)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -12,11 +13,24 @@ from hisar.control.context import ControlContext
 from hisar.geometry import N_JOINTS
 
 Rows = tuple[NDArray[np.float64], NDArray[np.float64]]
+JointRows = tuple[float | NDArray[np.float64], NDArray[np.float64]]  # (w, Δq_d)
 
 
 class Objective(Protocol):
     def objective_rows(self, ctx: ControlContext) -> Rows:
         """(E, f), already weighted: the term contributes ‖E Δq − f‖²."""
+        ...
+
+
+class JointObjective(Protocol):
+    """An objective in the joint-space frame {j}, where ʲJ = I (Section 2).
+
+    Its rows would be E = W_j, f = W_j Δq_d; the controller adds W_j² to EᵀE and W_j² Δq_d to Eᵀf
+    directly instead (the same QP), as it gives joint-space constraints to the solver as box bounds.
+    """
+
+    def joint_weights(self, ctx: ControlContext) -> JointRows:
+        """(w, Δq_d): the term contributes ‖diag(w) (Δq − Δq_d)‖², w a 7-vector (or a scalar for all joints)."""
         ...
 
 
@@ -56,8 +70,15 @@ class JointMotionObjective:
     delta_q_d: NDArray[np.float64] = field(default_factory=lambda: np.zeros(N_JOINTS))
 
     def __post_init__(self) -> None:
-        w = np.broadcast_to(np.asarray(self.weights, dtype=float), (N_JOINTS,)).copy()
+        w = np.array(self.weights, dtype=float)
+        if w.ndim == 0:
+            w = np.full(N_JOINTS, w)
+        if w.shape != (N_JOINTS,):
+            raise ValueError(f"weights must be a scalar or a {N_JOINTS}-vector, got shape {w.shape}")
         object.__setattr__(self, "weights", w)
+
+    def joint_weights(self, ctx: ControlContext) -> JointRows:
+        return self.weights, self.delta_q_d
 
     def objective_rows(self, ctx: ControlContext) -> Rows:
         return np.diag(self.weights), self.weights * self.delta_q_d
@@ -75,6 +96,9 @@ class JointSmoothnessObjective:
     """
 
     weight: float
+
+    def joint_weights(self, ctx: ControlContext) -> JointRows:
+        return self.weight, ctx.previous_dq
 
     def objective_rows(self, ctx: ControlContext) -> Rows:
         return self.weight * np.eye(N_JOINTS), self.weight * ctx.previous_dq
@@ -97,15 +121,15 @@ class HorizonObjective:
 
     def objective_rows(self, ctx: ControlContext) -> Rows:
         R = ctx.kinematics.poses["c"][:3, :3]
-        x, y = R[:, 0], R[:, 1]
-        z_b = np.array([0.0, 0.0, 1.0])
-        A, B = x @ z_b, -(y @ z_b)
+        A, B = float(R[2, 0]), -float(R[2, 1])  # x·z_b and −(y·z_b), z_b = (0, 0, 1)
         norm2 = A * A + B * B
         if norm2 < 1e-6:
             return np.zeros((0, N_JOINTS)), np.zeros(0)
-        # dφ/dt = ω_b · (B (x × z_b) + A (y × z_b)) / (A² + B²); expressed in {c} for ᶜJ's ω rows.
-        gradient = R.T @ ((B * np.cross(x, z_b) + A * np.cross(y, z_b)) / norm2)
-        phi = np.arctan2(A, B)
-        step_limit = ctx.geometry.v_max[6] * ctx.dt
+        # dφ/dt = ω_b · (B (x × z_b) + A (y × z_b)) / (A² + B²), with x × z_b = (x_y, −x_x, 0) and
+        # likewise for y; expressed in {c} for ᶜJ's ω rows.
+        omega = np.array([B * R[1, 0] + A * R[1, 1], -(B * R[0, 0] + A * R[0, 1]), 0.0])
+        gradient = R.T @ (omega / norm2)
+        phi = math.atan2(A, B)
+        step_limit = float(ctx.geometry.v_max[6]) * ctx.dt
         E = self.weight * (gradient @ ctx.jacobian("c")[3:])
-        return E[None, :], np.array([-self.weight * np.clip(phi, -step_limit, step_limit)])
+        return E[None, :], np.array([-self.weight * min(max(phi, -step_limit), step_limit)])
