@@ -10,6 +10,7 @@ estimated fulcrum, which is what zooming changes.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,11 +83,12 @@ class FulcrumEstimator:
         self.lambda_hat = max(0.0, self.lambda_hat + float((new_point - old_point) @ self._last_pose[:3, 2]))
         self._last_pose = pose.copy()
 
-        axis = self._axis(kinematics)
+        direction = kinematics.axis_direction
         moved = kinematics.poses["wrist"][:3, 3] - self._reference_wrist
-        orthogonal = moved - (moved @ axis.direction) * axis.direction
-        if np.linalg.norm(orthogonal) < REESTIMATE_DISTANCE:
+        orthogonal = moved - float(moved @ direction) * direction
+        if math.sqrt(float(orthogonal @ orthogonal)) < REESTIMATE_DISTANCE:
             return EstimatorUpdate(self.lambda_hat, False, False)
+        axis = self._axis(kinematics)
         hit = closest_point_between(self._reference_axis, axis)
         if hit is None:
             # Keep the last λ̂ and the old reference: a later, better-conditioned pair will come.

@@ -17,6 +17,7 @@ A step that fails leaves the state untouched (the port, not the wrist, would giv
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,7 +65,7 @@ class PlantStep:
 
 
 def _wrap_near(angle: float, reference: float) -> float:
-    return reference + (angle - reference + np.pi) % (2 * np.pi) - np.pi
+    return reference + (angle - reference + math.pi) % (2 * math.pi) - math.pi
 
 
 class Plant:
@@ -88,6 +89,12 @@ class Plant:
         holder = trans("y", g.d) @ trans("z", -g.e) @ rot("x", -g.alpha_prime) @ trans("y", g.f)
         self._o0 = holder[:3, 3]  # origin of {r} in the holder frame at θ4 = θ5 = 0
         self._u0 = holder[:3, 2]  # the instrument axis in the same frame
+        self._o0_xyz, self._u0_xyz = tuple(self._o0.tolist()), tuple(self._u0.tolist())  # for scalar math
+        self._ou, self._oo = float(self._o0 @ self._u0), float(self._o0 @ self._o0)
+        passive = list(PASSIVE_JOINTS)
+        self._passive_limits = tuple(zip(g.q_min[passive].tolist(), g.q_max[passive].tolist(), strict=True))
+        self._active = np.isin(np.arange(len(g.q_min)), ACTIVE_JOINTS).astype(float)  # 1 on θ1-θ3, θ6, θ7
+        self._step_limit = g.v_max * self.dt  # rad per step
         q = np.array(g.q_home if q0 is None else q0, dtype=float)
         solution = self.solve_passive(q, reference=(q[3], q[4]))
         if solution.status != PLANT_OK:
@@ -114,41 +121,41 @@ class Plant:
         g = self.geometry
         q = np.asarray(q, dtype=float)
         wrist = self.robot.pose(q, "wrist")  # depends on θ1..θ3 only
-        p = wrist[:3, :3].T @ (self.port - wrist[:3, 3])
-        rho2 = p @ p
-        o0, u0 = self._o0, self._u0
-        ou = o0 @ u0
-        disc = ou * ou - o0 @ o0 + rho2
+        px, py, pz = (wrist[:3, :3].T @ (self.port - wrist[:3, 3])).tolist()
+        rho2 = px * px + py * py + pz * pz
+        ou = self._ou  # o0 · u0
+        disc = ou * ou - self._oo + rho2
         if disc < 0:
             return PassiveSolution(NO_PASSIVE_SOLUTION, detail="the port is closer to the wrist than the axis")
-        t = -ou - np.sqrt(disc)
+        t = -ou - math.sqrt(disc)
         if t > 0:
             return PassiveSolution(NO_PASSIVE_SOLUTION, detail="the port would be above the instrument clamp")
-        v = o0 + t * u0
-        r = np.hypot(v[0], v[2])
-        if r < 1e-12 or abs(p[0]) > r:
+        (ox, oy, oz), (ux, uy, uz) = self._o0_xyz, self._u0_xyz
+        vx, vy, vz = ox + t * ux, oy + t * uy, oz + t * uz  # o0 + t u0
+        r = math.hypot(vx, vz)
+        if r < 1e-12 or abs(px) > r:
             return PassiveSolution(NO_PASSIVE_SOLUTION, detail="no wrist angle reaches the port across the x axis")
-        phi = np.arctan2(v[2], v[0])
-        spread = np.arccos(np.clip(p[0] / r, -1.0, 1.0))
+        phi = math.atan2(vz, vx)
+        spread = math.acos(min(max(px / r, -1.0), 1.0))
         candidates = []
         for theta5 in (phi + spread, phi - spread):
-            c5, s5 = np.cos(theta5), np.sin(theta5)
-            w_y, w_z = v[1], -v[0] * s5 + v[2] * c5
-            theta4 = np.arctan2(p[2], p[1]) - np.arctan2(w_z, w_y)
+            c5, s5 = math.cos(theta5), math.sin(theta5)
+            w_y, w_z = vy, -vx * s5 + vz * c5
+            theta4 = math.atan2(pz, py) - math.atan2(w_z, w_y)
             theta4 = _wrap_near(theta4, reference[0])
             theta5 = _wrap_near(theta5, reference[1])
             candidates.append((abs(theta4 - reference[0]) + abs(theta5 - reference[1]), theta4, theta5))
         _, theta4, theta5 = min(candidates)
         if -t > g.scope_length:
             return PassiveSolution(SCOPE_OUT_OF_PORT, detail=f"λ = {-t * 1e3:.1f} mm: the lens would leave the patient")
-        lo, hi = g.q_min[list(PASSIVE_JOINTS)], g.q_max[list(PASSIVE_JOINTS)]
-        if not (lo[0] <= theta4 <= hi[0] and lo[1] <= theta5 <= hi[1]):
+        (lo4, hi4), (lo5, hi5) = self._passive_limits
+        if not (lo4 <= theta4 <= hi4 and lo5 <= theta5 <= hi5):
             return PassiveSolution(
                 PASSIVE_LIMIT,
                 theta4,
                 theta5,
                 -t,
-                detail=f"θ4={np.rad2deg(theta4):.1f}°, θ5={np.rad2deg(theta5):.1f}° outside the passive limits",
+                detail=f"θ4={math.degrees(theta4):.1f}°, θ5={math.degrees(theta5):.1f}° outside the passive limits",
             )
         return PassiveSolution(PLANT_OK, theta4, theta5, -t)
 
@@ -161,18 +168,15 @@ class Plant:
         """
         g = self.geometry
         dq = np.asarray(dq, dtype=float)
-        if dq.shape != (7,) or not np.all(np.isfinite(dq)):
+        if dq.shape != (7,) or not np.isfinite(dq).all():
             return self._refuse(BAD_COMMAND, "Δq must be 7 finite numbers")
-        active = list(ACTIVE_JOINTS)
-        step = np.zeros(7)
-        step[active] = dq[active]
-        limit = g.v_max[active] * self.dt
-        ratio = float(np.max(np.abs(step[active]) / limit))
+        step = dq * self._active  # the passive entries are zero
+        ratio = float((np.abs(step) / self._step_limit).max())
         scaled = ratio > 1.0
         if scaled:
             step /= ratio
-        q_new = self._q.copy()
-        q_new[active] = np.clip(q_new[active] + step[active], g.q_min[active], g.q_max[active])
+        # Clipped to the joint limits; θ4, θ5 (clipped too, harmlessly) are replaced by the passive solution.
+        q_new = np.minimum(np.maximum(self._q + step, g.q_min), g.q_max)
         solution = self.solve_passive(q_new, reference=(self._q[3], self._q[4]))
         if solution.status != PLANT_OK:
             return self._refuse(solution.status, solution.detail)
@@ -180,14 +184,15 @@ class Plant:
         applied = q_new - self._q
         self._q = q_new
         self._lambda_true = solution.lambda_true
-        return PlantStep(PLANT_OK, self.q, applied, scaled, self.port_distance(), self._lambda_true)
+        return PlantStep(PLANT_OK, q_new.copy(), applied, scaled, self.port_distance(), self._lambda_true)
 
     def _refuse(self, status: str, detail: str) -> PlantStep:
         return PlantStep(status, self.q, np.zeros(7), False, self.port_distance(), self._lambda_true, detail)
 
     def port_distance(self, q: ArrayLike | None = None) -> float:
         """Distance (m) from the true port to the instrument axis at q (default: the current state)."""
-        pose = self.robot.forward(self._q if q is None else q)["r"]
-        offset = self.port - pose[:3, 3]
-        axis = pose[:3, 2]
-        return float(np.linalg.norm(offset - (offset @ axis) * axis))
+        pose = self.robot.pose(self._q if q is None else np.asarray(q, dtype=float), "r")
+        ox, oy, oz = (self.port - pose[:3, 3]).tolist()  # from {r} to the port
+        ax, ay, az = pose[:3, 2].tolist()  # the instrument axis
+        along = ox * ax + oy * ay + oz * az
+        return math.hypot(ox - along * ax, oy - along * ay, oz - along * az)

@@ -41,9 +41,9 @@ def fulcrum_point_motion(report: CycleReport) -> NDArray[np.float64]:
     holds to ε_f (to first order), z is the sliding through the port.
     """
     lambda_hat = report.context.lambda_hat
-    before = report.kinematics.fulcrum_pose(lambda_hat)
+    before = report.kinematics.poses["r"]  # {f} = {r} T(z, -λ̂): the same axes, the origin moved down z
     after = report.kinematics_after.poses["r"]
-    moved = after[:3, 3] - lambda_hat * after[:3, 2] - before[:3, 3]
+    moved = (after[:3, 3] - lambda_hat * after[:3, 2]) - (before[:3, 3] - lambda_hat * before[:3, 2])
     return before[:3, :3].T @ moved
 
 

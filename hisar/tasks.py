@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from hisar.control.constraints import (
     Bound,
@@ -77,40 +77,62 @@ class ViewTask:
     constraints: tuple[Constraint | Bound, ...]
 
 
+def _readonly(*values: float) -> NDArray[np.float64]:
+    a = np.array(values, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+# The task-frame weights of the table above.
+W_HHHLLH = _readonly(H, H, H, L, L, H)
+W_LLHLLH = _readonly(L, L, H, L, L, H)
+W_LLLHHH = _readonly(L, L, L, H, H, H)
+
+# The terms every task shares. They are immutable and read only the context, so one instance of
+# each serves every cycle.
+MINIMUM_MOTION = JointMotionObjective(weights=_readonly(*[L] * 7))  # ‖W_j Δq‖, w_j = [L ... L]
+HORIZON = HorizonObjective(weight=M)
+COMMON_CONSTRAINTS: tuple[Constraint | Bound, ...] = (
+    FulcrumConstraint(),
+    InsertionLimits(),
+    SingularityDamper(),
+    JointLimits(),
+    VelocityLimits(),
+)
+
+
 def _common(mode: Mode | None, objectives: list[Objective], horizon: bool, smoothing: float) -> ViewTask:
-    objectives.append(JointMotionObjective(weights=np.full(7, L)))
+    objectives.append(MINIMUM_MOTION)
     if horizon:
-        objectives.append(HorizonObjective(weight=M))
+        objectives.append(HORIZON)
     if smoothing > 0:
         objectives.append(JointSmoothnessObjective(weight=smoothing))
-    constraints = (FulcrumConstraint(), InsertionLimits(), SingularityDamper(), JointLimits(), VelocityLimits())
-    return ViewTask(mode, tuple(objectives), constraints)
+    return ViewTask(mode, tuple(objectives), COMMON_CONSTRAINTS)
 
 
 def translate_gaze(delta_g_x_d: ArrayLike, *, horizon: bool = False, smoothing: float = 0.0) -> ViewTask:
     """Pan: move the gaze point in the image plane (w_g = [HHHLLH])."""
-    g = TaskFrameObjective("g", np.array([H, H, H, L, L, H]), np.asarray(delta_g_x_d, dtype=float))
+    g = TaskFrameObjective("g", W_HHHLLH, delta_g_x_d)
     return _common(Mode.TRANSLATE_GAZE, [g], horizon, smoothing)
 
 
 def zoom_gaze(delta_c_x_d: ArrayLike, *, horizon: bool = False, smoothing: float = 0.0) -> ViewTask:
     """Zoom: move camera and gaze point together along the optical axis (w = [LLHLLH] on both)."""
     delta_c_x_d = np.asarray(delta_c_x_d, dtype=float)
-    w = np.array([L, L, H, L, L, H])
-    c = TaskFrameObjective("c", w, delta_c_x_d)
-    g = TaskFrameObjective("g", w, -delta_c_x_d)
+    c = TaskFrameObjective("c", W_LLHLLH, delta_c_x_d)
+    g = TaskFrameObjective("g", W_LLHLLH, -delta_c_x_d)
     return _common(Mode.ZOOM_GAZE, [c, g], horizon, smoothing)
 
 
 def rotate_view(delta_g_x_d: ArrayLike, *, smoothing: float = 0.0) -> ViewTask:
     """Rotate the image about the optical axis (w_g = [LLLHHH]). No horizon term: it would fight."""
-    g = TaskFrameObjective("g", np.array([L, L, L, H, H, H]), np.asarray(delta_g_x_d, dtype=float))
+    g = TaskFrameObjective("g", W_LLLHHH, delta_g_x_d)
     return _common(Mode.ROTATE_VIEW, [g], False, smoothing)
 
 
 def pivot_gaze(delta_g_x_d: ArrayLike, *, horizon: bool = False, smoothing: float = 0.0) -> ViewTask:
     """Pivot the camera about the gaze point (w_g = [LLLHHH])."""
-    g = TaskFrameObjective("g", np.array([L, L, L, H, H, H]), np.asarray(delta_g_x_d, dtype=float))
+    g = TaskFrameObjective("g", W_LLLHHH, delta_g_x_d)
     return _common(Mode.PIVOT_GAZE, [g], horizon, smoothing)
 
 

@@ -5,6 +5,8 @@ All functions return new 4x4 (or 3x3) float arrays; angles in rad, lengths in m.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -52,18 +54,19 @@ def skew(v: ArrayLike) -> Mat:
 
 def rotation_vector(R: Mat) -> NDArray[np.float64]:
     """log(R) as a rotation vector (axis * angle), robust near 0 and pi."""
-    cos_angle = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    angle = float(np.arccos(cos_angle))
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
+    cos_angle = min(max((r00 + r11 + r22 - 1.0) / 2.0, -1.0), 1.0)
+    angle = math.acos(cos_angle)
+    w = np.array([r21 - r12, r02 - r20, r10 - r01])
     if angle < 1e-6:
         return 0.5 * w
-    if np.pi - angle < 1e-6:
+    if math.pi - angle < 1e-6:
         # Near pi the antisymmetric part vanishes; take the axis from the symmetric part.
         B = (R + np.eye(3)) / 2.0
         axis = B[int(np.argmax(np.diag(B)))]
         axis = axis / np.linalg.norm(axis)
         return angle * axis
-    return angle / (2.0 * np.sin(angle)) * w
+    return angle / (2.0 * math.sin(angle)) * w
 
 
 def rotation_from_vector(w: ArrayLike) -> Mat:

@@ -125,10 +125,10 @@ def stack(
 
 def max_violation(problem: StackedProblem, dq: NDArray[np.float64]) -> float:
     """The largest constraint residual of dq (0 when all hold), in the QP's scaled units."""
-    worst = max(0.0, float(np.max(problem.lb - dq)), float(np.max(dq - problem.ub)))
+    worst = max(0.0, (problem.lb - dq).max(), (dq - problem.ub).max())
     if problem.G.shape[0]:
-        worst = max(worst, float(np.max(problem.h - problem.G @ dq)))
-    return worst
+        worst = max(worst, (problem.h - problem.G @ dq).max())
+    return float(worst)
 
 
 # daqp takes two-sided rows l ≤ A x ≤ u; this stands for "no upper bound" (qpsolvers uses the same).

@@ -34,10 +34,24 @@ class JointObjective(Protocol):
         ...
 
 
+def _frozen(value: ArrayLike, n: int) -> NDArray[np.float64] | None:
+    """``value`` as a read-only float n-vector, or None if it is not one.
+
+    A read-only float array of the right shape cannot change under the term and is kept as it is (the
+    tasks' constant weights, every cycle); anything else is copied.
+    """
+    if isinstance(value, np.ndarray) and not value.flags.writeable and value.dtype == np.float64:
+        v = value
+    else:
+        v = np.array(value, dtype=float)
+        v.setflags(write=False)
+    return v if v.shape == (n,) else None
+
+
 def _vector6(name: str, value: ArrayLike) -> NDArray[np.float64]:
-    v = np.array(value, dtype=float)
-    if v.shape != (6,):
-        raise ValueError(f"{name} must be a 6-vector (vx, vy, vz, ωx, ωy, ωz), got shape {v.shape}")
+    v = _frozen(value, 6)
+    if v is None:
+        raise ValueError(f"{name} must be a 6-vector (vx, vy, vz, ωx, ωy, ωz), got shape {np.shape(value)}")
     return v
 
 
@@ -70,12 +84,12 @@ class JointMotionObjective:
     delta_q_d: NDArray[np.float64] = field(default_factory=lambda: np.zeros(N_JOINTS))
 
     def __post_init__(self) -> None:
-        w = np.array(self.weights, dtype=float)
-        if w.ndim == 0:
-            w = np.full(N_JOINTS, w)
-        if w.shape != (N_JOINTS,):
-            raise ValueError(f"weights must be a scalar or a {N_JOINTS}-vector, got shape {w.shape}")
+        weights = np.full(N_JOINTS, self.weights) if np.ndim(self.weights) == 0 else self.weights
+        w, d = _frozen(weights, N_JOINTS), _frozen(self.delta_q_d, N_JOINTS)
+        if w is None or d is None:
+            raise ValueError(f"weights (or a scalar) and delta_q_d must be {N_JOINTS}-vectors")
         object.__setattr__(self, "weights", w)
+        object.__setattr__(self, "delta_q_d", d)
 
     def joint_weights(self, ctx: ControlContext) -> JointRows:
         return self.weights, self.delta_q_d
