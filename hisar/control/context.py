@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,30 +25,30 @@ class ControlContext:
     length_scale: float = PAPER_LENGTH_UNIT  # m
     previous_dq: NDArray[np.float64] = field(default_factory=lambda: np.zeros(7))  # rad, last cycle's motion
 
+    # Read by several terms each cycle (ᶠJ by Eq. 6 and the insertion range), so computed once, in
+    # __post_init__, and read-only: the terms share them.
+    fulcrum_jacobian: NDArray[np.float64] = field(init=False, repr=False)  # ᶠJ at λ̂
+    scale: NDArray[np.float64] = field(init=False, repr=False)  # see task_scale
+
+    def __post_init__(self) -> None:
+        J = self.kinematics.fulcrum_jacobian(self.lambda_hat)
+        s = 1.0 / self.length_scale
+        scale = np.array([s, s, s, 1.0, 1.0, 1.0])
+        J.setflags(write=False)
+        scale.setflags(write=False)
+        object.__setattr__(self, "fulcrum_jacobian", J)
+        object.__setattr__(self, "scale", scale)
+
     @property
     def q(self) -> NDArray[np.float64]:
         return self.kinematics.q
 
-    @cached_property
-    def _task_scale(self) -> NDArray[np.float64]:
-        s = 1.0 / self.length_scale
-        scale = np.array([s, s, s, 1.0, 1.0, 1.0])
-        scale.setflags(write=False)
-        return scale
-
     def task_scale(self) -> NDArray[np.float64]:
         """Row scaling S of a 6-vector: positions in units of ``length_scale``, rotations in rad (read-only)."""
-        return self._task_scale
-
-    @cached_property
-    def _fulcrum_jacobian(self) -> NDArray[np.float64]:
-        # Several terms read ᶠJ (Eq. 6 and the insertion range): computed once per cycle, read-only.
-        J = self.kinematics.fulcrum_jacobian(self.lambda_hat)
-        J.setflags(write=False)
-        return J
+        return self.scale
 
     def jacobian(self, frame: str) -> NDArray[np.float64]:
         """ᶠJ(q) for f in {r, c, g, f}; {f} uses the current λ̂. Shared by the terms: do not modify."""
         if frame == "f":
-            return self._fulcrum_jacobian
+            return self.fulcrum_jacobian
         return self.kinematics.jacobians[frame]
