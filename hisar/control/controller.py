@@ -88,7 +88,11 @@ def stack(
     objectives: Sequence[Objective | JointObjective],
     constraints: Sequence[Constraint | Bound],
 ) -> StackedProblem:
-    """Eq. (4): the block-diagonal weights and Jacobians of Eqs. (1, 2) stacked into E, f, G, h."""
+    """Eq. (4): the block-diagonal weights and Jacobians of Eqs. (1, 2) stacked into E, f, G, h.
+
+    Joint-space objectives (ʲJ = I) add their W² to the diagonal instead of rows (StackedProblem),
+    joint-space constraints are intersected into the box lb ≤ Δq ≤ ub.
+    """
     E_rows, f_rows, G_rows, h_rows = [], [], [], []
     diagonal, target = np.zeros(N_JOINTS), np.zeros(N_JOINTS)
     lb = ub = None
