@@ -24,6 +24,7 @@ from hisar.transforms import Mat, make_pose, pose_displacement, rotation_from_qu
 
 DEG = np.pi / 180
 GIZMO_WORLD = 10.0  # m: a gizmo pose further than this from {b} is garbage, not a far target
+MIN_JOG_ENTRY = 1e-6  # a jog direction whose largest entry is below this is no direction
 
 
 @dataclass(frozen=True)
@@ -218,7 +219,11 @@ class Teleoperator:
     def _jog_command(self, command: cmd.Jog) -> str | None:
         dofs = MODE_DOFS[self.mode]
         direction = np.asarray(command.direction, dtype=float)
-        if direction.shape != (len(dofs),) or not np.all(np.isfinite(direction)) or not np.any(direction):
+        if (
+            direction.shape != (len(dofs),)
+            or not np.all(np.isfinite(direction))
+            or np.max(np.abs(direction), initial=0.0) < MIN_JOG_ENTRY  # (a subnormal's norm underflows to 0)
+        ):
             return f"a {self.mode.value} jog takes {len(dofs)} direction entries, got {command.direction}"
         if command.phase == "release":
             if self._jog is not None:

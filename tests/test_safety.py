@@ -113,6 +113,7 @@ def test_bad_values_are_refused_with_a_reason(teleop: Teleoperator) -> None:
         cmd.Jog((math.inf, 0.0)),
         cmd.Jog((1.0,)),  # pan takes two entries
         cmd.Jog(("left", 0)),  # type: ignore[arg-type]
+        cmd.Jog((-2.2e-313, 0.0)),  # no direction: its norm underflows to 0 (found by hypothesis)
         cmd.SetSpeed(math.nan),
         cmd.SetSpeed(7.0),
         cmd.SetMode("sideways"),  # type: ignore[arg-type]
