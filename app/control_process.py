@@ -24,6 +24,7 @@ import math
 import multiprocessing as mp
 import os
 import queue
+import select
 import signal
 import threading
 from dataclasses import dataclass
@@ -40,6 +41,7 @@ from hisar.control.controller import DEFAULT_SOLVER
 from hisar.geometry import Geometry
 from hisar.monitor import InvariantMonitor
 from hisar.replay import SessionPlayer, teleop_for
+from hisar.robot import Kinematics
 from hisar.script import ScriptRunner, load_script
 from hisar.session import read_session
 from hisar.simulation import Simulation
@@ -60,6 +62,9 @@ def default_busy_wait() -> float:
     return math.inf if len(os.sched_getaffinity(0)) >= 2 else SINGLE_CORE_BUSY_WAIT_S
 
 
+# Niceness of the control process, where permitted (root, or CAP_SYS_NICE): at −10 the scheduler
+# gives it about nine times the share of a normal process on a contended core.
+CONTROL_NICENESS = -10
 START_TIMEOUT_S = 60.0  # the child imports pinocchio and builds its model
 ANSWER_TIMEOUT_S = 0.05  # a refresh waits at most this long for the loop's answer
 
@@ -95,6 +100,18 @@ class LoopRecipe:
 RINGS = ("tracking_history", "fulcrum_history", "_periods", "_cycle_times", "_qp_times")
 
 
+def for_the_server(report: TeleopReport) -> TeleopReport:
+    """The report without what only the controller reads, which is most of its pickling time.
+
+    Gone are the linearisation (``cycle_report.kinematics`` and ``.context``, None here: Jacobians and
+    geometry) and the Jacobians after the step; the poses after it stay, and everything else.
+    """
+    cycle = report.cycle_report
+    after = Kinematics(cycle.kinematics_after.q, cycle.kinematics_after.poses, {})
+    lean = dataclasses.replace(cycle, kinematics=None, context=None, kinematics_after=after)
+    return dataclasses.replace(report, cycle_report=lean)
+
+
 class _Answerer:
     """In the child: reads the server's messages once per period and answers its requests."""
 
@@ -103,11 +120,17 @@ class _Answerer:
         self.conn = conn
         self._wanted = False
         self._sent_rows = dict.fromkeys(RINGS, 0)
+        # Connection.poll builds a selector per call (~40 µs, every period); one poll object is ~1 µs.
+        self._poller = select.poll()
+        self._poller.register(conn.fileno(), select.POLLIN)
+
+    def _readable(self) -> bool:
+        return bool(self._poller.poll(0))
 
     def __call__(self) -> None:
         loop = self.loop
         try:
-            while self.conn.poll():
+            while self._readable():
                 kind, value = self.conn.recv()
                 if kind == "command":
                     loop.submit(value)
@@ -144,7 +167,7 @@ class _Answerer:
             except queue.Empty:
                 break
         return {
-            "report": loop.latest,
+            "report": for_the_server(loop.latest) if loop.latest is not None else None,
             "refusals": refusals,
             "rows": {name: self._new_rows(name) for name in RINGS},
             "cycles": loop.cycles,
@@ -157,8 +180,15 @@ class _Answerer:
         }
 
 
+def _raise_priority() -> None:
+    """Be preferred when a core is contended (measured: the longest stall at 1 kHz, 9 ms → 2 ms)."""
+    with contextlib.suppress(OSError):  # an unprivileged user may not: the loop runs at normal priority
+        os.setpriority(os.PRIO_PROCESS, 0, CONTROL_NICENESS)
+
+
 def _child_main(recipe: LoopRecipe, conn: Connection, busy_wait: float, prepare_replay: bool) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group; the server stops us
+    _raise_priority()
     try:
         loop = recipe.build(busy_wait)
         if prepare_replay:

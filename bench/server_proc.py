@@ -122,7 +122,6 @@ class Instruments:
         self.demo = demo
         loop = demo.loop
         self.loop = loop
-        self.control_pid = loop.pid if isinstance(loop, ControlProcess) else None
         self.detail = detail
         self.gizmo_arrived: list[tuple[float, str]] = []
         self.gizmo_taken: list[tuple[float, str]] = []
@@ -136,6 +135,11 @@ class Instruments:
         self._sampler = threading.Thread(target=self._sample, name="bench-sampler", daemon=True)
         if detail:
             self._install()
+
+    @property
+    def control_pid(self) -> int | None:
+        """The control process's pid (after start), None for a loop thread."""
+        return self.loop.pid if isinstance(self.loop, ControlProcess) else None
 
     def _install(self) -> None:
         loop = self.loop
