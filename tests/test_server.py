@@ -279,3 +279,14 @@ def _state(pid: int) -> str:
             return f.read().split(")")[-1].split()[0]
     except OSError:
         return "gone"
+
+
+def test_a_control_process_that_cannot_start_says_why(tmp_path: Path) -> None:
+    from app.control_process import ControlProcess, LoopRecipe
+
+    broken = tmp_path / "broken.script"
+    broken.write_text("mode pan\njog sideways 1\n")
+    loop = ControlProcess(LoopRecipe(500.0, script=str(broken)))
+    with pytest.raises(RuntimeError, match=r"could not start.*broken\.script:2"):
+        loop.start()
+    assert not loop.running
