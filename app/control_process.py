@@ -198,7 +198,7 @@ def _child_main(recipe: LoopRecipe, conn: Connection, busy_wait: float, prepare_
         return
     loop.monitor = InvariantMonitor()
     answerer = _Answerer(loop, conn)
-    ready = {"geometry": loop.geometry, "port": loop.port, "replay_length": loop.replay_length}
+    ready = {"geometry": loop.geometry, "port": loop.port, "rate_hz": loop.rate_hz, "replay_length": loop.replay_length}
     conn.send(("ready", {**ready, "update": answerer.update()}))
     loop.service = answerer
     try:
@@ -217,8 +217,6 @@ class ControlProcess:
 
     def __init__(self, recipe: LoopRecipe, busy_wait: float | None = None) -> None:
         self.recipe = recipe
-        self.rate_hz = float(recipe.rate_hz)
-        self.period = 1.0 / self.rate_hz
         self.busy_wait = default_busy_wait() if busy_wait is None else busy_wait
         self._context = mp.get_context("spawn")  # a fresh interpreter: no threads, locks or GIL shared
         self._conn, self._child_conn = self._context.Pipe()
@@ -242,12 +240,17 @@ class ControlProcess:
         self.geometry: Geometry = Geometry()
         self.port: NDArray[np.float64] = self.geometry.port
         self.cycles = self.overruns = 0
-        history = int(HISTORY_SECONDS * self.rate_hz)
-        self.tracking_history = RingBuffer(history, 6)
-        self.fulcrum_history = RingBuffer(history, 3)
         self._periods = RingBuffer(STATS_WINDOW)
         self._cycle_times = RingBuffer(STATS_WINDOW)
         self._qp_times = RingBuffer(STATS_WINDOW)
+        self._set_rate(recipe.rate_hz)
+
+    def _set_rate(self, rate_hz: float) -> None:
+        self.rate_hz = float(rate_hz)
+        self.period = 1.0 / self.rate_hz
+        history = int(HISTORY_SECONDS * self.rate_hz)
+        self.tracking_history = RingBuffer(history, 6)
+        self.fulcrum_history = RingBuffer(history, 3)
 
     # -- life -------------------------------------------------------------------------------
 
@@ -277,6 +280,8 @@ class ControlProcess:
             raise RuntimeError(f"the control process could not start: {value}")
         self.geometry, self.port = value["geometry"], value["port"]
         self.replay_length = value["replay_length"]
+        if value["rate_hz"] != self.rate_hz:  # a replay runs at its recording's rate
+            self._set_rate(value["rate_hz"])
         self._apply_update(value["update"])
 
     def stop(self, timeout: float = 2.0) -> None:
