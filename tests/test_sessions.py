@@ -268,3 +268,22 @@ def test_recording_to_an_unwritable_place_is_refused_and_the_loop_goes_on(tmp_pa
         reasons.append(loop.refusals.get_nowait()[1])
     assert any("cannot record" in r for r in reasons)
     assert np.any(loop.teleop.sim.plant.q != loop.teleop.home_q)  # still driving
+
+
+def test_a_control_process_replays_at_the_recording_s_rate(tmp_path: Path) -> None:
+    from app.control_process import ControlProcess, LoopRecipe
+
+    path = tmp_path / "slow.jsonl"
+    loop = ControlLoop(Teleoperator(Simulation(dt=1 / 250.0)), 250.0)
+    loop.source = ScriptRunner(parse_script(SCRIPT), 250.0)
+    loop.record(path)
+    loop.run_cycles(300)
+    loop.stop()
+    replay = ControlProcess(LoopRecipe(rate_hz=RATE, replay=str(path)))  # the server's default rate
+    replay.prepare_replay()
+    replay.start()
+    try:
+        assert replay.rate_hz == 250.0 and replay.period == 1 / 250.0
+        assert replay.replay_length == read_session(path).last_cycle
+    finally:
+        replay.stop()
