@@ -353,6 +353,8 @@ class ControlProcess:
     def refresh(self) -> None:
         """Fetch the loop's latest state (the publisher calls this before each frame)."""
         with self._receive_lock:
+            if self._stopped:
+                return
             try:
                 if not self._want_outstanding:
                     self._send("want", None)
@@ -361,10 +363,14 @@ class ControlProcess:
                     return  # the answer comes with a later refresh
                 while self._conn.poll():
                     self._receive(*self._conn.recv())
-            except (EOFError, OSError):
-                self._stopped = True
-                if self.error is None and self._process is not None and self._process.exitcode not in (0, None):
-                    self.error = RuntimeError(f"the control process exited with code {self._process.exitcode}")
+            except (EOFError, OSError):  # the child is gone without saying "stopped": it died
+                self._died()
+
+    def _died(self) -> None:
+        self._stopped = True
+        if self.error is None and self._process is not None:
+            self._process.join(1.0)
+            self.error = RuntimeError(f"the control process died (exit code {self._process.exitcode})")
 
     def _receive(self, kind: str, value: Any) -> None:
         if kind == "update":

@@ -290,3 +290,22 @@ def test_a_control_process_that_cannot_start_says_why(tmp_path: Path) -> None:
     with pytest.raises(RuntimeError, match=r"could not start.*broken\.script:2"):
         loop.start()
     assert not loop.running
+
+
+def test_a_dead_control_process_stops_the_server_with_the_reason() -> None:
+    import os
+    import signal
+
+    server = DemoServer(DemoConfig(port=0))
+    server.start()
+    try:
+        assert server.loop.pid is not None
+        os.kill(server.loop.pid, signal.SIGKILL)
+        deadline = time.monotonic() + 5.0
+        while not server._stop.is_set():  # the publisher noticed and shut the server down
+            assert time.monotonic() < deadline, "the server went on without its control loop"
+            time.sleep(0.05)
+        assert not server.loop.running
+        assert "died" in str(server.loop.error) and "-9" in str(server.loop.error)
+    finally:
+        server.stop()
