@@ -1,6 +1,8 @@
-"""The control loop thread: teleoperator, controller, plant and estimator at a fixed rate.
+"""The control loop: teleoperator, controller, plant and estimator at a fixed rate.
 
-GUI callbacks only enqueue commands; this thread is the single writer of robot state. Deadlines sit
+It runs on a thread of its own (``start``), or on the main thread of a control process
+(``run_here``, see :mod:`app.control_process`, the server's default). Commands only enqueue; the
+loop is the single writer of robot state. Deadlines sit
 on a fixed grid (start + k·period) taken from the monotonic clock, so the rate does not drift; a
 cycle that ends past the next deadline is an overrun, and the loop then skips to the next future
 deadline instead of running a burst of late cycles. The plant always steps by the nominal period,
@@ -119,7 +121,7 @@ def _droppable(command: cmd.Command) -> bool:
 
 
 class ControlLoop:
-    """Runs ``teleop.cycle()`` every 1/rate_hz seconds on its own thread."""
+    """Runs ``teleop.cycle()`` every 1/rate_hz seconds, on its own thread or the caller's."""
 
     def __init__(
         self,
