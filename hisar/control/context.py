@@ -16,6 +16,21 @@ from hisar.robot import Kinematics
 PAPER_LENGTH_UNIT = 1e-3  # m
 
 
+_SCALES: dict[float, NDArray[np.float64]] = {}
+
+
+def _task_scale(length_scale: float) -> NDArray[np.float64]:
+    """[1/ℓ, 1/ℓ, 1/ℓ, 1, 1, 1], read-only; made once per length scale (every cycle uses the same one)."""
+    scale = _SCALES.get(length_scale)
+    if scale is None:
+        s = 1.0 / length_scale
+        scale = np.array([s, s, s, 1.0, 1.0, 1.0])
+        scale.setflags(write=False)
+        if len(_SCALES) < 16:
+            _SCALES[length_scale] = scale
+    return scale
+
+
 @dataclass(frozen=True)
 class ControlContext:
     kinematics: Kinematics
@@ -32,12 +47,9 @@ class ControlContext:
 
     def __post_init__(self) -> None:
         J = self.kinematics.fulcrum_jacobian(self.lambda_hat)
-        s = 1.0 / self.length_scale
-        scale = np.array([s, s, s, 1.0, 1.0, 1.0])
         J.setflags(write=False)
-        scale.setflags(write=False)
         object.__setattr__(self, "fulcrum_jacobian", J)
-        object.__setattr__(self, "scale", scale)
+        object.__setattr__(self, "scale", _task_scale(self.length_scale))
 
     @property
     def q(self) -> NDArray[np.float64]:

@@ -9,6 +9,8 @@ A solve that fails, or returns something that does not satisfy the constraints, 
 
 from __future__ import annotations
 
+import math
+import operator
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -114,12 +116,11 @@ def stack(
             G, h = term.constraint_rows(ctx)
             G_rows.append(G)
             h_rows.append(h)
-    empty = np.zeros((0, N_JOINTS))
     return StackedProblem(
-        E=np.concatenate(E_rows) if E_rows else empty,
-        f=np.concatenate(f_rows) if f_rows else np.zeros(0),
-        G=np.concatenate(G_rows) if G_rows else empty,
-        h=np.concatenate(h_rows) if h_rows else np.zeros(0),
+        E=_rows(E_rows, (0, N_JOINTS)),
+        f=_rows(f_rows, (0,)),
+        G=_rows(G_rows, (0, N_JOINTS)),
+        h=_rows(h_rows, (0,)),
         lb=np.full(N_JOINTS, -np.inf) if lb is None else lb,
         ub=np.full(N_JOINTS, np.inf) if ub is None else ub,
         joint_diagonal=diagonal,
@@ -127,12 +128,20 @@ def stack(
     )
 
 
+def _rows(blocks: list[NDArray[np.float64]], empty: tuple[int, ...]) -> NDArray[np.float64]:
+    """The blocks stacked; a single block is used as it is (nothing writes to a problem's arrays)."""
+    if len(blocks) == 1:
+        return blocks[0]
+    return np.concatenate(blocks) if blocks else np.zeros(empty)
+
+
 def max_violation(problem: StackedProblem, dq: NDArray[np.float64]) -> float:
     """The largest constraint residual of dq (0 when all hold), in the QP's scaled units."""
-    worst = max(0.0, (problem.lb - dq).max(), (dq - problem.ub).max())
+    # One array and Python's max over its list: numpy's reductions cost ~1 µs each on a few entries.
+    residuals = [problem.lb - dq, dq - problem.ub]
     if problem.G.shape[0]:
-        worst = max(worst, (problem.h - problem.G @ dq).max())
-    return float(worst)
+        residuals.append(problem.h - problem.G @ dq)
+    return max(0.0, *np.concatenate(residuals).tolist())
 
 
 # daqp takes two-sided rows l ≤ A x ≤ u; this stands for "no upper bound" (qpsolvers uses the same).
@@ -167,11 +176,15 @@ class Controller:
         zero = np.zeros(N_JOINTS)
         P, c = problem.cost()
         G, h = problem.G, problem.h
-        # NaN or inf anywhere in E, f, G, h shows in P, c, G, h: one pass over all of them.
-        if not np.isfinite(np.concatenate((P.ravel(), c, G.ravel(), h))).all():
+        # NaN or inf anywhere in E, f, G, h shows in P, c, G, h. Their sum is finite only if every
+        # entry is (a NaN or an inf survives any sum); only a sum that is not (overflow included) is
+        # looked at entry by entry.
+        values = np.concatenate((P.ravel(), c, G.ravel(), h))
+        if not math.isfinite(values.sum()) and not np.isfinite(values).all():
             return QPResult(zero, QP_NON_FINITE, 0.0, np.inf, "the problem contains NaN or inf")
-        if not (problem.lb <= problem.ub).all():  # fails on NaN too; infinite bounds are allowed
-            if np.isnan(problem.lb).any() or np.isnan(problem.ub).any():
+        lb, ub = problem.lb.tolist(), problem.ub.tolist()
+        if not all(map(operator.le, lb, ub)):  # fails on NaN too; infinite bounds are allowed
+            if any(map(math.isnan, lb)) or any(map(math.isnan, ub)):
                 return QPResult(zero, QP_NON_FINITE, 0.0, np.inf, "the problem contains NaN or inf")
             return QPResult(zero, QP_INFEASIBLE, 0.0, np.inf, "joint bounds cross (lb > ub)")
         start = time.perf_counter()
