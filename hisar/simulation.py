@@ -40,11 +40,15 @@ def fulcrum_point_motion(report: CycleReport) -> NDArray[np.float64]:
     The point is the one that was at T(z, -λ̂) from {r} when the cycle began; x, y are what Eq. (6)
     holds to ε_f (to first order), z is the sliding through the port.
     """
-    lambda_hat = report.context.lambda_hat
-    before = report.kinematics.poses["r"]  # {f} = {r} T(z, -λ̂): the same axes, the origin moved down z
-    after = report.kinematics_after.poses["r"]
-    moved = (after[:3, 3] - lambda_hat * after[:3, 2]) - (before[:3, 3] - lambda_hat * before[:3, 2])
-    return before[:3, :3].T @ moved
+    lam = report.context.lambda_hat
+    # {f} = {r} T(z, -λ̂): the same axes as {r}, the origin moved down z. Scalar math on the rows.
+    (a0, a1, a2, ax), (b0, b1, b2, bx), (c0, c1, c2, cx) = report.kinematics.poses["r"][:3].tolist()
+    (_, _, a2n, axn), (_, _, b2n, bxn), (_, _, c2n, cxn) = report.kinematics_after.poses["r"][:3].tolist()
+    mx = (axn - lam * a2n) - (ax - lam * a2)
+    my = (bxn - lam * b2n) - (bx - lam * b2)
+    mz = (cxn - lam * c2n) - (cx - lam * c2)
+    # In the cycle's {f}: Rᵀ (moved), R = before's rotation.
+    return np.array([a0 * mx + b0 * my + c0 * mz, a1 * mx + b1 * my + c1 * mz, a2 * mx + b2 * my + c2 * mz])
 
 
 class Simulation:

@@ -54,19 +54,25 @@ def skew(v: ArrayLike) -> Mat:
 
 def rotation_vector(R: Mat) -> NDArray[np.float64]:
     """log(R) as a rotation vector (axis * angle), robust near 0 and pi."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
+    return np.array(_rotation_vector(np.asarray(R, dtype=float).tolist()))
+
+
+def _rotation_vector(R: list[list[float]]) -> list[float]:
+    """:func:`rotation_vector` of a 3x3 rotation given as nested lists (scalar math, no arrays)."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
     cos_angle = min(max((r00 + r11 + r22 - 1.0) / 2.0, -1.0), 1.0)
     angle = math.acos(cos_angle)
-    w = np.array([r21 - r12, r02 - r20, r10 - r01])
+    wx, wy, wz = r21 - r12, r02 - r20, r10 - r01
     if angle < 1e-6:
-        return 0.5 * w
+        return [0.5 * wx, 0.5 * wy, 0.5 * wz]
     if math.pi - angle < 1e-6:
         # Near pi the antisymmetric part vanishes; take the axis from the symmetric part.
-        B = (R + np.eye(3)) / 2.0
+        B = (np.array(R) + np.eye(3)) / 2.0
         axis = B[int(np.argmax(np.diag(B)))]
         axis = axis / np.linalg.norm(axis)
-        return angle * axis
-    return angle / (2.0 * math.sin(angle)) * w
+        return (angle * axis).tolist()
+    k = angle / (2.0 * math.sin(angle))
+    return [k * wx, k * wy, k * wz]
 
 
 def rotation_from_vector(w: ArrayLike) -> Mat:
@@ -85,11 +91,23 @@ def pose_displacement(T_from: Mat, T_to: Mat) -> NDArray[np.float64]:
     Position is the origin's displacement; rotation is log(R_from^T R_to). This is how a
     displacement "expressed in the task frame" is measured throughout (Fig. 4's axes).
     """
-    R0 = T_from[:3, :3]
-    out = np.empty(6)
-    out[:3] = R0.T @ (T_to[:3, 3] - T_from[:3, 3])
-    out[3:] = rotation_vector(R0.T @ T_to[:3, :3])
-    return out
+    # Scalar math on the rows: on 3x3 blocks numpy's per-call overhead is most of the cost.
+    (a0, a1, a2, x0), (b0, b1, b2, y0), (c0, c1, c2, z0) = T_from[:3].tolist()
+    to = T_to[:3].tolist()
+    dx, dy, dz = to[0][3] - x0, to[1][3] - y0, to[2][3] - z0
+    # Row k of R_fromᵀ R_to is column k of R_from (a_k, b_k, c_k) combined with R_to's rows.
+    relative = [
+        [a * to[0][j] + b * to[1][j] + c * to[2][j] for j in range(3)]
+        for a, b, c in zip((a0, a1, a2), (b0, b1, b2), (c0, c1, c2), strict=True)
+    ]
+    return np.array(
+        [
+            a0 * dx + b0 * dy + c0 * dz,
+            a1 * dx + b1 * dy + c1 * dz,
+            a2 * dx + b2 * dy + c2 * dz,
+            *_rotation_vector(relative),
+        ]
+    )
 
 
 def quat_wxyz(R: Mat) -> NDArray[np.float64]:
