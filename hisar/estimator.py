@@ -77,16 +77,22 @@ class FulcrumEstimator:
 
     def update(self, kinematics: Kinematics) -> EstimatorUpdate:
         pose = kinematics.poses["r"]
+        # Scalar math on 3-vectors: the origin p and the z axis u of {r}, last cycle's and this one's.
+        lam = self.lambda_hat
+        (_, _, ux, px), (_, _, uy, py), (_, _, uz, pz) = self._last_pose[:3].tolist()
+        (_, _, nx, qx), (_, _, ny, qy), (_, _, nz, qz) = pose[:3].tolist()
         # Sliding: the instrument's point that was at the fulcrum, moved along the old fulcrum z axis.
-        old_point = self._last_pose[:3, 3] - self.lambda_hat * self._last_pose[:3, 2]
-        new_point = pose[:3, 3] - self.lambda_hat * pose[:3, 2]
-        self.lambda_hat = max(0.0, self.lambda_hat + float((new_point - old_point) @ self._last_pose[:3, 2]))
+        slide = ((qx - lam * nx) - (px - lam * ux)) * ux
+        slide += ((qy - lam * ny) - (py - lam * uy)) * uy
+        slide += ((qz - lam * nz) - (pz - lam * uz)) * uz
+        self.lambda_hat = max(0.0, lam + slide)
         self._last_pose = pose.copy()
 
-        direction = kinematics.axis_direction
-        moved = kinematics.poses["wrist"][:3, 3] - self._reference_wrist
-        orthogonal = moved - float(moved @ direction) * direction
-        if math.sqrt(float(orthogonal @ orthogonal)) < REESTIMATE_DISTANCE:
+        # The wrist's motion since the reference, orthogonal to the current axis n.
+        mx, my, mz = (kinematics.poses["wrist"][:3, 3] - self._reference_wrist).tolist()
+        along = mx * nx + my * ny + mz * nz
+        ox, oy, oz = mx - along * nx, my - along * ny, mz - along * nz
+        if math.sqrt(ox * ox + oy * oy + oz * oz) < REESTIMATE_DISTANCE:
             return EstimatorUpdate(self.lambda_hat, False, False)
         axis = self._axis(kinematics)
         hit = closest_point_between(self._reference_axis, axis)

@@ -66,6 +66,8 @@ class Robot:
         if names != JOINT_NAMES or self.model.nq != N_JOINTS:
             raise RuntimeError(f"unexpected joint order in the HISAR model: {names}")
         self._frame_ids = {k: self.model.getFrameId(link) for k, link in FRAME_LINKS.items()}
+        self._pose_ids = tuple(self._frame_ids.items())
+        self._task_ids = tuple((k, self._frame_ids[k]) for k in TASK_FRAMES)
 
     @property
     def q_min(self) -> NDArray[np.float64]:
@@ -97,8 +99,9 @@ class Robot:
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
-        poses = {k: data.oMf[i].homogeneous for k, i in self._frame_ids.items()}  # new arrays, not views
-        jacobians = {k: pin.getFrameJacobian(model, data, self._frame_ids[k], pin.LOCAL) for k in TASK_FRAMES}
+        oMf, local, jacobian = data.oMf, pin.LOCAL, pin.getFrameJacobian
+        poses = {k: oMf[i].homogeneous for k, i in self._pose_ids}  # new arrays, not views
+        jacobians = {k: jacobian(model, data, i, local) for k, i in self._task_ids}
         return Kinematics(q=q, poses=poses, jacobians=jacobians)
 
     def wrist_position_jacobian(self, q: ArrayLike) -> NDArray[np.float64]:
