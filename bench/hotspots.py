@@ -7,6 +7,8 @@ state reached after a few hundred jog cycles of pan, so the figures are those of
 
 from __future__ import annotations
 
+import math
+import operator
 import timeit
 from collections.abc import Callable
 
@@ -53,9 +55,9 @@ def run(number: int = 2000) -> tuple[list[Row], str, dict[str, object]]:
     model, pin_data = robot.model, robot.data
     a2, b2 = np.ones((2, 7)), np.ones((2, 7))
 
-    def finiteness() -> bool:  # what Controller.solve_stacked checks before solving
-        finite = np.isfinite(np.concatenate((P.ravel(), c, problem.G.ravel(), problem.h))).all()
-        return bool(finite and (problem.lb <= problem.ub).all())
+    def finiteness() -> bool:  # what Controller.solve_stacked checks before solving (the finite case)
+        finite = math.isfinite(np.concatenate((P.ravel(), c, problem.G.ravel(), problem.h)).sum())
+        return finite and all(map(operator.le, problem.lb.tolist(), problem.ub.tolist()))
 
     cycles = [SETTLE_CYCLES]
 
@@ -90,9 +92,9 @@ def run(number: int = 2000) -> tuple[list[Row], str, dict[str, object]]:
         ("  max_violation", lambda: max_violation(problem, dq)),
         ("plant: Plant.step (Δq = 0)", lambda: plant.step(np.zeros(7))),
         ("  Plant.solve_passive", lambda: plant.solve_passive(q, (q[3], q[4]))),
-        ("    Robot.pose(q, 'wrist') (a forward-kinematics pass)", lambda: robot.pose(q, "wrist")),
+        ("    Robot.in_frame(q, 'wrist', port) (an FK pass)", lambda: robot.in_frame(q, "wrist", plant.port)),
         ("  Plant.port_distance", lambda: plant.port_distance()),
-        ("    Robot.forward(q) (another pass, all frames)", lambda: robot.forward(q)),
+        ("    Robot.pose(q, 'r') (another pass)", lambda: robot.pose(q, "r")),
         ("estimator: FulcrumEstimator.update", lambda: sim.estimator.update(kin)),
         ("teleop: build_task (new term objects each cycle)", lambda: build_task(Mode.TRANSLATE_GAZE, increment)),
         ("teleop: pose_displacement", lambda: pose_displacement(cycle.kinematics.poses["g"], kin.poses["g"])),

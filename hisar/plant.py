@@ -120,8 +120,7 @@ class Plant:
         """
         g = self.geometry
         q = np.asarray(q, dtype=float)
-        wrist = self.robot.pose(q, "wrist")  # depends on θ1..θ3 only
-        px, py, pz = (wrist[:3, :3].T @ (self.port - wrist[:3, 3])).tolist()
+        px, py, pz = self.robot.in_frame(q, "wrist", self.port)  # p_w; the wrist depends on θ1..θ3 only
         rho2 = px * px + py * py + pz * pz
         ou = self._ou  # o0 · u0
         disc = ou * ou - self._oo + rho2
@@ -168,10 +167,11 @@ class Plant:
         """
         g = self.geometry
         dq = np.asarray(dq, dtype=float)
-        if dq.shape != (7,) or not np.isfinite(dq).all():
+        # (A sum is finite only if every entry is; the entry-wise check decides when it is not.)
+        if dq.shape != (7,) or (not math.isfinite(sum(dq.tolist())) and not np.isfinite(dq).all()):
             return self._refuse(BAD_COMMAND, "Δq must be 7 finite numbers")
         step = dq * self._active  # the passive entries are zero
-        ratio = float((np.abs(step) / self._step_limit).max())
+        ratio = max(map(abs, (step / self._step_limit).tolist()))
         scaled = ratio > 1.0
         if scaled:
             step /= ratio

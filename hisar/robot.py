@@ -88,6 +88,11 @@ class Robot:
         pin.forwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
         return pin.updateFramePlacement(self.model, self.data, self._frame_ids[frame]).homogeneous
 
+    def in_frame(self, q: ArrayLike, frame: str, point: NDArray[np.float64]) -> list[float]:
+        """A point given in {b}, in the coordinates of one named frame at q (ᶠT_b p), as three floats."""
+        pin.forwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
+        return pin.updateFramePlacement(self.model, self.data, self._frame_ids[frame]).actInv(point).tolist()
+
     def jacobian(self, q: ArrayLike, frame: str) -> NDArray[np.float64]:
         """ᶠJ(q) of frame ``r``, ``c``, ``g`` (or ``wrist``), LOCAL, 6x7."""
         q = np.asarray(q, dtype=float)
