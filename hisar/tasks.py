@@ -92,6 +92,7 @@ W_LLLHHH = _readonly(L, L, L, H, H, H)
 # each serves every cycle.
 MINIMUM_MOTION = JointMotionObjective(weights=_readonly(*[L] * 7))  # ‖W_j Δq‖, w_j = [L ... L]
 HORIZON = HorizonObjective(weight=M)
+TELEOP_SMOOTHNESS = JointSmoothnessObjective(weight=TELEOP_SMOOTHING)
 COMMON_CONSTRAINTS: tuple[Constraint | Bound, ...] = (
     FulcrumConstraint(),
     InsertionLimits(),
@@ -106,7 +107,7 @@ def _common(mode: Mode | None, objectives: list[Objective], horizon: bool, smoot
     if horizon:
         objectives.append(HORIZON)
     if smoothing > 0:
-        objectives.append(JointSmoothnessObjective(weight=smoothing))
+        objectives.append(TELEOP_SMOOTHNESS if smoothing == TELEOP_SMOOTHING else JointSmoothnessObjective(smoothing))
     return ViewTask(mode, tuple(objectives), COMMON_CONSTRAINTS)
 
 
@@ -138,7 +139,7 @@ def pivot_gaze(delta_g_x_d: ArrayLike, *, horizon: bool = False, smoothing: floa
 
 def build_task(mode: Mode | str, delta_x_d: ArrayLike, *, horizon: bool = False, smoothing: float = 0.0) -> ViewTask:
     """The task for ``mode`` with this cycle's increment (camera frame for zoom, gaze frame otherwise)."""
-    mode = Mode(mode)
+    mode = mode if isinstance(mode, Mode) else Mode(mode)
     if mode is Mode.TRANSLATE_GAZE:
         return translate_gaze(delta_x_d, horizon=horizon, smoothing=smoothing)
     if mode is Mode.ZOOM_GAZE:

@@ -324,8 +324,9 @@ class Teleoperator:
                     return None, zero, None
             else:
                 jog.speed = min(top, jog.speed + accel)
-            step = jog.direction * jog.speed * self.dt
-            jog.traveled += jog.speed * self.dt
+            distance = jog.speed * self.dt
+            step = jog.direction * distance
+            jog.traveled += distance
             return self._task(step), self._as_gaze(step), None
         if self._drag is not None:
             drag = self._drag
@@ -397,13 +398,14 @@ class Teleoperator:
         if self._pending_refusal and refusal is None:
             refusal = self._pending_refusal
         self._pending_refusal = None
-        blocked = self._blocked_by(commanded, actual) if self.motion not in ("idle", "stopped") else ()
+        motion = self.motion
+        blocked = self._blocked_by(commanded, actual) if motion not in ("idle", "stopped") else ()
         if near:
             blocked = (*blocked, f"slowed: wrist {singularity_distance * 1e3:.0f} mm from the torso axis")
         out = TeleopReport(
             cycle=self.cycle_index,
             mode=self.mode,
-            motion=self.motion,
+            motion=motion,
             delta_g_x_d=commanded,
             delta_g_x=actual,
             tracking_error=self._tracking_error.copy(),
