@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hisar.control.context import ControlContext
-from hisar.geometry import N_JOINTS, PASSIVE_JOINTS
+from hisar.geometry import N_JOINTS, PASSIVE_JOINTS, Geometry
 from hisar.singularity import eq9_gradient, eq9_measure
 
 Rows = tuple[NDArray[np.float64], NDArray[np.float64]]
@@ -86,6 +86,9 @@ def _recovering_bounds(lower: ArrayLike, upper: ArrayLike, recovery: float) -> R
     return np.minimum(lower, recovery), np.maximum(upper, -recovery)
 
 
+_Range = tuple[Geometry, NDArray[np.float64], NDArray[np.float64]]
+
+
 @dataclass(frozen=True)
 class JointLimits:
     """q_min − q ≤ Δq ≤ q_max − q (Appendix I, frame {j}), the passive joints with a margin.
@@ -96,11 +99,18 @@ class JointLimits:
 
     passive_margin: float = PASSIVE_LIMIT_MARGIN
     recovery: float = 1e-5  # rad per cycle
+    # [(geometry, q_min + margin, q_max − margin)] for the last geometry seen, the same every cycle;
+    # read and replaced as one tuple, so a term shared by simulations of other geometries stays right.
+    _range: list[_Range | None] = field(default_factory=lambda: [None], init=False, repr=False, compare=False)
 
     def bounds(self, ctx: ControlContext) -> Rows:
         g, q = ctx.geometry, ctx.q
-        margin = self.passive_margin * _PASSIVE
-        return _recovering_bounds(g.q_min + margin - q, g.q_max - margin - q, self.recovery)
+        cached = self._range[0]
+        if cached is None or cached[0] is not g:  # geometries are immutable: the same object, the same range
+            margin = self.passive_margin * _PASSIVE
+            cached = self._range[0] = (g, g.q_min + margin, g.q_max - margin)
+        _, lower, upper = cached
+        return _recovering_bounds(lower - q, upper - q, self.recovery)
 
 
 @dataclass(frozen=True)
