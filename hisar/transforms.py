@@ -93,12 +93,13 @@ def pose_displacement(T_from: Mat, T_to: Mat) -> NDArray[np.float64]:
     """
     # Scalar math on the rows: on 3x3 blocks numpy's per-call overhead is most of the cost.
     (a0, a1, a2, x0), (b0, b1, b2, y0), (c0, c1, c2, z0) = T_from[:3].tolist()
-    to = T_to[:3].tolist()
-    dx, dy, dz = to[0][3] - x0, to[1][3] - y0, to[2][3] - z0
-    # Row k of R_fromᵀ R_to is column k of R_from (a_k, b_k, c_k) combined with R_to's rows.
+    (u0, u1, u2, x1), (v0, v1, v2, y1), (w0, w1, w2, z1) = T_to[:3].tolist()
+    dx, dy, dz = x1 - x0, y1 - y0, z1 - z0
+    # Row k of R_fromᵀ R_to is column k of R_from, (a_k, b_k, c_k), combined with R_to's rows.
     relative = [
-        [a * to[0][j] + b * to[1][j] + c * to[2][j] for j in range(3)]
-        for a, b, c in zip((a0, a1, a2), (b0, b1, b2), (c0, c1, c2), strict=True)
+        [a0 * u0 + b0 * v0 + c0 * w0, a0 * u1 + b0 * v1 + c0 * w1, a0 * u2 + b0 * v2 + c0 * w2],
+        [a1 * u0 + b1 * v0 + c1 * w0, a1 * u1 + b1 * v1 + c1 * w1, a1 * u2 + b1 * v2 + c1 * w2],
+        [a2 * u0 + b2 * v0 + c2 * w0, a2 * u1 + b2 * v1 + c2 * w1, a2 * u2 + b2 * v2 + c2 * w2],
     ]
     return np.array(
         [
