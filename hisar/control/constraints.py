@@ -47,7 +47,7 @@ class FulcrumConstraint:
         # Inside by the solver's tolerance, so that an answer on the active bound still meets Eq. 6
         # strictly (daqp's primal tolerance is 1e-10 in these scaled units).
         bound = s * self.epsilon / math.sqrt(2.0) - SOLVER_MARGIN
-        return np.concatenate((J_xy, -J_xy)), np.full(4, -bound)
+        return np.concatenate((J_xy, -J_xy)), np.array((-bound, -bound, -bound, -bound))
 
 
 @dataclass(frozen=True)
