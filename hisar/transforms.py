@@ -54,19 +54,25 @@ def skew(v: ArrayLike) -> Mat:
 
 def rotation_vector(R: Mat) -> NDArray[np.float64]:
     """log(R) as a rotation vector (axis * angle), robust near 0 and pi."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
+    return np.array(_rotation_vector(np.asarray(R, dtype=float).tolist()))
+
+
+def _rotation_vector(R: list[list[float]]) -> list[float]:
+    """:func:`rotation_vector` of a 3x3 rotation given as nested lists (scalar math, no arrays)."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
     cos_angle = min(max((r00 + r11 + r22 - 1.0) / 2.0, -1.0), 1.0)
     angle = math.acos(cos_angle)
-    w = np.array([r21 - r12, r02 - r20, r10 - r01])
+    wx, wy, wz = r21 - r12, r02 - r20, r10 - r01
     if angle < 1e-6:
-        return 0.5 * w
+        return [0.5 * wx, 0.5 * wy, 0.5 * wz]
     if math.pi - angle < 1e-6:
         # Near pi the antisymmetric part vanishes; take the axis from the symmetric part.
-        B = (R + np.eye(3)) / 2.0
+        B = (np.array(R) + np.eye(3)) / 2.0
         axis = B[int(np.argmax(np.diag(B)))]
         axis = axis / np.linalg.norm(axis)
-        return angle * axis
-    return angle / (2.0 * math.sin(angle)) * w
+        return (angle * axis).tolist()
+    k = angle / (2.0 * math.sin(angle))
+    return [k * wx, k * wy, k * wz]
 
 
 def rotation_from_vector(w: ArrayLike) -> Mat:
@@ -85,11 +91,24 @@ def pose_displacement(T_from: Mat, T_to: Mat) -> NDArray[np.float64]:
     Position is the origin's displacement; rotation is log(R_from^T R_to). This is how a
     displacement "expressed in the task frame" is measured throughout (Fig. 4's axes).
     """
-    R0 = T_from[:3, :3]
-    out = np.empty(6)
-    out[:3] = R0.T @ (T_to[:3, 3] - T_from[:3, 3])
-    out[3:] = rotation_vector(R0.T @ T_to[:3, :3])
-    return out
+    # Scalar math on the rows: on 3x3 blocks numpy's per-call overhead is most of the cost.
+    (a0, a1, a2, x0), (b0, b1, b2, y0), (c0, c1, c2, z0) = T_from[:3].tolist()
+    (u0, u1, u2, x1), (v0, v1, v2, y1), (w0, w1, w2, z1) = T_to[:3].tolist()
+    dx, dy, dz = x1 - x0, y1 - y0, z1 - z0
+    # Row k of R_fromᵀ R_to is column k of R_from, (a_k, b_k, c_k), combined with R_to's rows.
+    relative = [
+        [a0 * u0 + b0 * v0 + c0 * w0, a0 * u1 + b0 * v1 + c0 * w1, a0 * u2 + b0 * v2 + c0 * w2],
+        [a1 * u0 + b1 * v0 + c1 * w0, a1 * u1 + b1 * v1 + c1 * w1, a1 * u2 + b1 * v2 + c1 * w2],
+        [a2 * u0 + b2 * v0 + c2 * w0, a2 * u1 + b2 * v1 + c2 * w1, a2 * u2 + b2 * v2 + c2 * w2],
+    ]
+    return np.array(
+        [
+            a0 * dx + b0 * dy + c0 * dz,
+            a1 * dx + b1 * dy + c1 * dz,
+            a2 * dx + b2 * dy + c2 * dz,
+            *_rotation_vector(relative),
+        ]
+    )
 
 
 def quat_wxyz(R: Mat) -> NDArray[np.float64]:
