@@ -57,3 +57,17 @@ def test_wrist_position_jacobian(robot, rng):
         dq[i] = STEP
         numeric[:, i] = (robot.forward(q + dq)["wrist"][:3, 3] - robot.forward(q - dq)["wrist"][:3, 3]) / (2 * STEP)
     np.testing.assert_allclose(robot.wrist_position_jacobian(q), numeric, atol=1e-8)
+
+
+def test_pose_displacement_is_the_relative_pose_in_the_first_frame(rng) -> None:
+    """The written-out scalar form equals R0ᵀ(p1 − p0) and the rotation vector w with exp(w) = R0ᵀ R1."""
+    from hisar.transforms import make_pose, rotation_from_vector
+
+    for _ in range(200):
+        w0, w1 = rng.normal(size=3), rng.normal(size=3) * rng.choice([1e-8, 0.3, 3.0])
+        T0 = make_pose(rotation_from_vector(w0), rng.normal(size=3))
+        T1 = make_pose(T0[:3, :3] @ rotation_from_vector(w1), rng.normal(size=3))
+        d = pose_displacement(T0, T1)
+        np.testing.assert_allclose(d[:3], T0[:3, :3].T @ (T1[:3, 3] - T0[:3, 3]), atol=1e-12)
+        np.testing.assert_allclose(rotation_from_vector(d[3:]), T0[:3, :3].T @ T1[:3, :3], atol=1e-9)
+        assert np.linalg.norm(d[3:]) <= np.pi + 1e-12
