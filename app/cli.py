@@ -23,7 +23,6 @@ from app.server import (
     serve_loop,
 )
 from hisar.control.controller import DEFAULT_SOLVER
-from hisar.monitor import InvariantMonitor
 from hisar.script import ScriptError
 from hisar.session import SessionFormatError
 
@@ -147,8 +146,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.headless:
         loop = sessions.loop_for(args, config)
-        monitor = InvariantMonitor()
-        loop.on_cycle = monitor
+        monitor = loop.monitor
+        assert monitor is not None  # (LoopRecipe.build installs it)
         loop.start()
         while keep_running(loop.running):
             time.sleep(0.05)

@@ -80,7 +80,15 @@ class LoopRecipe:
     record: str | None = None  # record from the first cycle to this file
     stop_when_source_ends: bool = False
 
+    def check(self) -> None:
+        """Read the files it names, raising their format errors (SessionFormatError, ScriptError)."""
+        if self.replay:
+            read_session(self.replay)
+        if self.script:
+            load_script(self.script)
+
     def build(self, busy_wait: float = 0.0) -> ControlLoop:
+        """The loop, with its command source and, as the server's watchdog, an invariant monitor."""
         if self.replay:
             session = read_session(self.replay)
             loop = ControlLoop(teleop_for(session.header), session.header.rate_hz, busy_wait=busy_wait)
@@ -93,6 +101,7 @@ class LoopRecipe:
         loop.stop_when_source_ends = self.stop_when_source_ends and loop.source is not None
         if self.record:
             loop.record(self.record)
+        loop.monitor = InvariantMonitor()
         return loop
 
 
@@ -196,7 +205,6 @@ def _child_main(recipe: LoopRecipe, conn: Connection, busy_wait: float, prepare_
     except Exception as error:
         conn.send(("error", f"{type(error).__name__}: {error}"))
         return
-    loop.monitor = InvariantMonitor()
     answerer = _Answerer(loop, conn)
     ready = {"geometry": loop.geometry, "port": loop.port, "rate_hz": loop.rate_hz, "replay_length": loop.replay_length}
     conn.send(("ready", {**ready, "update": answerer.update()}))

@@ -19,13 +19,11 @@ from pathlib import Path
 import viser
 
 from app.control_process import ControlProcess, LoopRecipe, ServedLoop
-from app.loop import ControlLoop
 from app.ownership import ControlOwnership
 from app.panel import ClientSession, SessionPanel, StatusPanel
 from app.scene import SceneView
 from hisar import commands as cmd
 from hisar.control.controller import DEFAULT_SOLVER
-from hisar.monitor import InvariantMonitor
 from hisar.tasks import Mode
 
 log = logging.getLogger("hisar.demo")
@@ -54,8 +52,14 @@ class DemoConfig:
 
 
 def serve_loop(recipe: LoopRecipe, config: DemoConfig) -> ServedLoop:
-    """The loop the server runs for ``recipe``: in its own process unless the config says otherwise."""
-    return ControlProcess(recipe) if config.control_process else recipe.build()
+    """The loop the server runs for ``recipe``: in its own process unless the config says otherwise.
+
+    A damaged session or script file raises its format error here, before a process starts.
+    """
+    if not config.control_process:
+        return recipe.build()
+    recipe.check()
+    return ControlProcess(recipe)
 
 
 def build_loop(config: DemoConfig) -> ServedLoop:
@@ -84,8 +88,6 @@ class DemoServer:
         if replay:  # the first browser sees the session from its beginning: it starts paused
             self.loop.prepare_replay()  # (before the loop starts: still one writer)
         self.ownership = ControlOwnership(token, on_change=self._control_changed)
-        if isinstance(self.loop, ControlLoop) and self.loop.monitor is None:
-            self.loop.monitor = InvariantMonitor()  # (a control process runs its own)
 
     @property
     def port(self) -> int:

@@ -24,15 +24,7 @@ EXPORT_TAIL_S = 1.0  # a script's export runs this long after its last step, to 
 
 
 def recipe_for(args: argparse.Namespace, config: DemoConfig) -> LoopRecipe:
-    """The control loop for a run: fresh, or rebuilt from a session to replay, with its command source.
-
-    Session and script files are read here too, so that a damaged one is reported before anything
-    starts (a control process reads them again).
-    """
-    if args.replay:
-        read_session(args.replay)
-    if args.script:
-        load_script(args.script)
+    """The control loop for a run: fresh, or rebuilt from a session to replay, with its command source."""
     return LoopRecipe(
         rate_hz=config.rate_hz,
         solver=config.solver,
