@@ -22,7 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +47,38 @@ BANDWIDTH_TARGET_KBS = 150.0
 RSS_TARGET_MB = 5.0
 
 
+@dataclass(frozen=True)
+class ServerOptions:
+    """How the benchmark's server runs. The defaults are the app's; anything else is an experiment
+    (see bench.server_proc), named in the figures' notes."""
+
+    rate_hz: float = RATE_HZ
+    switch_interval: float | None = None
+    flush: bool = False
+    spin: bool = False
+    cpu_qos: bool = False
+    thread_loop: bool = False
+
+    def arguments(self) -> list[str]:
+        """bench.server_proc's command-line arguments for these options."""
+        args = ["--rate", str(self.rate_hz)]
+        if self.switch_interval is not None:
+            args += ["--switch-interval", str(self.switch_interval)]
+        flags = {"--flush": self.flush, "--spin": self.spin}
+        flags |= {"--cpu-qos": self.cpu_qos, "--thread-loop": self.thread_loop}
+        return args + [flag for flag, on in flags.items() if on]
+
+    def experiments(self) -> list[str]:
+        """What differs from the app, in words."""
+        named = [f"switchinterval {self.switch_interval}"] if self.switch_interval is not None else []
+        named += ["flush after each scene update"] if self.flush else []
+        named += ["loop busy-waits"] if self.spin else []
+        named += [f"loop at {self.rate_hz:g} Hz"] if self.rate_hz != RATE_HZ else []
+        named += ["cpu_dma_latency 0"] if self.cpu_qos else []
+        named += ["loop as a thread of the server (the design before the control process)"] if self.thread_loop else []
+        return named
+
+
 @dataclass
 class ServerProcess:
     """``python -m bench.server_proc`` and how to talk to it."""
@@ -58,32 +90,11 @@ class ServerProcess:
     control_pid: int | None  # the server's control process (None: the loop is a thread)
 
     @classmethod
-    def start(
-        cls,
-        detail: bool = False,
-        switch_interval: float | None = None,
-        flush: bool = False,
-        spin: bool = False,
-        rate_hz: float = RATE_HZ,
-        cpu_qos: bool = False,
-        thread_loop: bool = False,
-    ) -> ServerProcess:
+    def start(cls, detail: bool = False, options: ServerOptions = ServerOptions()) -> ServerProcess:
         folder = Path(tempfile.mkdtemp(prefix="hisar-bench-"))
         out, log = folder / "server.json", folder / "server.log"
-        command = [sys.executable, "-m", "bench.server_proc", "--out", str(out), "--rate", str(rate_hz)]
-        command += ["--scene-hz", str(SCENE_HZ)]
-        if detail:
-            command.append("--detail")
-        if switch_interval is not None:
-            command += ["--switch-interval", str(switch_interval)]
-        if flush:
-            command.append("--flush")
-        if spin:
-            command.append("--spin")
-        if cpu_qos:
-            command.append("--cpu-qos")
-        if thread_loop:
-            command.append("--thread-loop")
+        command = [sys.executable, "-m", "bench.server_proc", "--out", str(out), "--scene-hz", str(SCENE_HZ)]
+        command += options.arguments() + (["--detail"] if detail else [])
         with open(log, "w") as log_file:
             proc = subprocess.Popen(
                 command, stdin=subprocess.PIPE, stdout=log_file, stderr=subprocess.STDOUT, text=True
@@ -245,21 +256,15 @@ def _latency_figures(driver: RawClient, server: dict[str, Any]) -> dict[str, Any
 
 
 def run_load(
-    seconds: float,
-    switch_interval: float | None = None,
-    flush: bool = False,
-    spin: bool = False,
-    rate_hz: float = RATE_HZ,
-    cpu_qos: bool = False,
-    thread_loop: bool = False,
-    baseline: bool = False,
+    seconds: float, options: ServerOptions = ServerOptions(), baseline: bool = False
 ) -> tuple[list[Row], str, dict[str, Any]]:
-    """The load section; the keyword arguments are server experiments (see bench.server_proc).
+    """The load section with the server run as ``options`` say.
 
     ``baseline``: then the same again with the loop as a thread of the server, for comparison.
     """
+    rate_hz = options.rate_hz
     monitor = CpuMonitor()
-    server_proc = ServerProcess.start(True, switch_interval, flush, spin, rate_hz, cpu_qos, thread_loop)
+    server_proc = ServerProcess.start(True, options)
     monitor.add(server_proc.proc.pid)
     if server_proc.control_pid:
         monitor.add(server_proc.control_pid)
@@ -285,12 +290,7 @@ def run_load(
         "server_error": server["loop_error"],
     }
     note = f"{CLIENTS} clients, {end - start:.0f} s, other processes {others:.2f} cores"
-    experiments = [f"switchinterval {switch_interval}"] if switch_interval is not None else []
-    experiments += ["flush after each scene update"] if flush else []
-    experiments += ["loop busy-waits"] if spin else []
-    experiments += [f"loop at {rate_hz:g} Hz"] if rate_hz != RATE_HZ else []
-    experiments += ["cpu_dma_latency 0"] if cpu_qos else []
-    experiments += ["loop as a thread of the server (the design before the control process)"] if thread_loop else []
+    experiments = options.experiments()
     if experiments:
         note += "; EXPERIMENT: " + ", ".join(experiments)
     rows = [
@@ -338,8 +338,8 @@ def run_load(
             + f" kB/s; arm moving in {moving * 100:.0f} % of frames",
         ),
     ]
-    if baseline and not thread_loop:
-        _, _, base_data = run_load(seconds, switch_interval, flush, spin, rate_hz, cpu_qos, thread_loop=True)
+    if baseline and not options.thread_loop:
+        _, _, base_data = run_load(seconds, replace(options, thread_loop=True))
         data["thread_baseline"] = base_data
         base = base_data["loop"]
         rows += [

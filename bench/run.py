@@ -50,7 +50,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         help="experiment: sys.setswitchinterval in the load test's server (the app sets none)",
     )
     parser.add_argument(
-        "--server-flush", action="store_true", help="experiment: flush viser's buffer after each scene update"
+        "--server-flush",
+        action="store_true",
+        help="experiment: a second flush after each scene update (the app flushes once)",
     )
     parser.add_argument("--loop-rate", type=float, default=1000.0, help="control rate of the load test (default 1000)")
     parser.add_argument(
@@ -168,11 +170,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             "load",
             lambda: load.run_load(
                 loop_seconds,
-                args.switch_interval,
-                args.server_flush,
-                args.server_spin,
-                args.loop_rate,
-                args.server_cpu_qos,
+                load.ServerOptions(
+                    rate_hz=args.loop_rate,
+                    switch_interval=args.switch_interval,
+                    flush=args.server_flush,
+                    spin=args.server_spin,
+                    cpu_qos=args.server_cpu_qos,
+                ),
                 baseline=not args.no_thread_baseline,
             ),
         )

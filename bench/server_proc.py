@@ -265,7 +265,9 @@ def main(argv: list[str] | None = None) -> int:
         "--thread-loop", action="store_true", help="baseline: the control loop as a thread of the server process"
     )
     parser.add_argument(
-        "--flush", action="store_true", help="experiment: server.flush() after each scene update (the app does not)"
+        "--flush",
+        action="store_true",
+        help="experiment: a second server.flush() per scene update (the app flushes once)",
     )
     args = parser.parse_args(argv)
     if args.switch_interval is not None:
