@@ -351,6 +351,12 @@ def _qp_times(stats: LoopStats) -> str:
     return f"{stats.qp_median * 1e6:.0f} µs median, {stats.qp_p99 * 1e6:.0f} µs p99"
 
 
+def _overruns(stats: LoopStats) -> str:
+    """The count and the share of all cycles: a count alone grows with uptime and alarms for nothing."""
+    share = 100.0 * stats.overruns / stats.cycles if stats.cycles else 0.0
+    return f"{stats.overruns} overruns ({share:.2g} % of {stats.cycles} cycles)"
+
+
 def _bar(value: float, low: float, high: float, width: int = 12) -> str:
     filled = round(float(np.clip((value - low) / (high - low), 0, 1) * (width - 1)))
     return "".join("●" if i == filled else "·" for i in range(width))
@@ -374,7 +380,7 @@ def status_markdown(
         "",
         "| | |",
         "|---|---|",
-        f"| rate | {stats.rate_hz:.0f} Hz of {nominal_hz:.0f}, {stats.overruns} overruns |",
+        f"| rate | {stats.rate_hz:.0f} Hz of {nominal_hz:.0f}, {_overruns(stats)} |",
         f"| cycle | {stats.cycle_median * 1e6:.0f} µs median, {stats.cycle_p99 * 1e6:.0f} µs p99 |",
         f"| QP solve | {_qp_times(stats)} |",
         f"| QP status | {cycle.qp.status} |",

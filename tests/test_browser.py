@@ -24,6 +24,14 @@ pytestmark = pytest.mark.browser
 ARTIFACTS = Path(os.environ.get("HISAR_TEST_ARTIFACTS", "out/test-artifacts"))
 SURGEON = "Surgeon's view (through the scope)"
 
+# A new page shows our panel only after viser's first camera message, which a page rendering in
+# software sends after its first frame (shadow maps and shaders compiled in SwiftShader). With another
+# page open on this 2-core VM, that took 3-27 s between "connected" and the panel (measured). So the
+# first content of a page gets a minute; a change in a page already shown gets 15 s. Waits end as soon
+# as the text appears: the limits only decide when a test gives up.
+FIRST_CONTENT_MS = 60_000
+CHANGE_MS = 15_000
+
 
 @pytest.fixture(scope="module")
 def demo() -> Iterator[DemoServer]:
@@ -37,8 +45,8 @@ def demo() -> Iterator[DemoServer]:
 def page(browser, demo: DemoServer):  # type: ignore[no-untyped-def]
     page = browser.new_page(viewport={"width": 1400, "height": 850})
     page.goto(f"http://127.0.0.1:{demo.port}/")
-    page.wait_for_selector("svg.tabler-icon-cloud-check", timeout=30_000)  # connected
-    page.get_by_text("motion idle").first.wait_for(timeout=15_000)  # the status panel is live
+    page.wait_for_selector("svg.tabler-icon-cloud-check", timeout=FIRST_CONTENT_MS)  # connected
+    page.get_by_text("motion idle").first.wait_for(timeout=FIRST_CONTENT_MS)  # the status panel is live
     toast = page.locator(".mantine-Notification-closeButton")  # "software WebGL" warning
     if toast.count():
         toast.first.dispatch_event("click")
@@ -82,7 +90,7 @@ def test_mode_and_jog_move_the_arm_and_update_the_status(page, demo, label, mode
     while Mode(demo.loop.settings()["mode"]) is not mode:
         assert time.monotonic() < deadline, f"mode {label} never reached the loop"
         time.sleep(0.02)
-    page.get_by_text(f"Mode {label}").first.wait_for(timeout=5_000)  # the page's status changed
+    page.get_by_text(f"Mode {label}").first.wait_for(timeout=CHANGE_MS)  # the page's status changed
     wait_idle(demo)
     before = gaze(demo)
     press(page, button, 0.8)
@@ -158,22 +166,22 @@ def test_a_session_recorded_in_the_browser_replays_identically(page, demo: DemoS
 
 def test_one_browser_drives_the_others_watch_and_may_take_control(browser, page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
     """Runs last: a second browser joins, is refused, takes control, resumes, drives, hands back."""
-    page.get_by_text("You drive.").first.wait_for(timeout=5_000)
+    page.get_by_text("You drive.").first.wait_for(timeout=CHANGE_MS)
     other = browser.new_context(viewport={"width": 1400, "height": 850}).new_page()
     try:
         other.goto(f"http://127.0.0.1:{demo.port}/")
-        other.wait_for_selector("svg.tabler-icon-cloud-check", timeout=30_000)
-        other.get_by_text("drives.").first.wait_for(timeout=15_000)
+        other.wait_for_selector("svg.tabler-icon-cloud-check", timeout=FIRST_CONTENT_MS)
+        other.get_by_text("drives.").first.wait_for(timeout=FIRST_CONTENT_MS)
         assert other.get_by_text("Watching:").count() >= 1
         page.get_by_role("button", name="Pan", exact=True).click()
         wait_idle(demo)
         before = gaze(demo)
         right = other.get_by_role("button", name="→ Right", exact=True)
-        right.wait_for(timeout=30_000)
+        right.wait_for(timeout=FIRST_CONTENT_MS)
         assert right.is_disabled()  # read-only controls
         other.get_by_role("button", name="Take control", exact=True).click()
-        other.get_by_text("You drive.").first.wait_for(timeout=5_000)
-        page.get_by_text("Watching:").first.wait_for(timeout=5_000)
+        other.get_by_text("You drive.").first.wait_for(timeout=CHANGE_MS)
+        page.get_by_text("Watching:").first.wait_for(timeout=CHANGE_MS)
         deadline = time.monotonic() + 5
         while demo.loop.latest.motion != "stopped":  # a handover stops the robot
             assert time.monotonic() < deadline, "taking control did not stop the robot"
@@ -190,6 +198,6 @@ def test_one_browser_drives_the_others_watch_and_may_take_control(browser, page,
     while "left" not in (demo.loop.latest.stopped or ""):  # the driver's disconnect stops the robot
         assert time.monotonic() < deadline, f"no stop when the driver left: {demo.loop.latest.stopped}"
         time.sleep(0.05)
-    page.get_by_text("Nobody drives.").first.wait_for(timeout=5_000)
+    page.get_by_text("Nobody drives.").first.wait_for(timeout=CHANGE_MS)
     page.get_by_role("button", name="Take control", exact=True).click()
-    page.get_by_text("You drive.").first.wait_for(timeout=5_000)
+    page.get_by_text("You drive.").first.wait_for(timeout=CHANGE_MS)

@@ -176,6 +176,18 @@ def test_invariants_held_in_every_cycle(demo: DemoServer) -> None:
     assert "all held" in demo.status.text.content
 
 
+def test_the_status_panel_gives_overruns_as_a_share_of_all_cycles(demo: DemoServer) -> None:
+    import re
+
+    time.sleep(0.3)  # a fresh status frame (8 Hz)
+    text = demo.status.text.content
+    found = re.search(r"(\d+) overruns \(([\d.e+-]+) % of (\d+) cycles\)", text)
+    assert found, text
+    overruns, share, cycles = int(found[1]), float(found[2]), int(found[3])
+    assert 0 < cycles <= demo.loop.cycles and overruns <= demo.loop.overruns
+    assert share == pytest.approx(100 * overruns / cycles, rel=0.05, abs=1e-9)
+
+
 def test_the_server_listens_on_localhost_only_by_default(caplog) -> None:  # type: ignore[no-untyped-def]
     assert DemoConfig().host == "127.0.0.1"
     exposed = DemoServer(DemoConfig(host="0.0.0.0", port=0))

@@ -236,8 +236,9 @@ def test_a_replay_in_the_browser_has_a_timeline(tmp_path: Path, request) -> None
     try:
         page = browser.new_context(viewport={"width": 1400, "height": 850}).new_page()
         page.goto(f"http://127.0.0.1:{demo.port}/")
-        page.wait_for_selector("svg.tabler-icon-cloud-check", timeout=30_000)
-        page.get_by_text("Replay paused").first.wait_for(timeout=30_000)  # it waits for the viewer
+        # A page's first content may take tens of seconds in software rendering (see test_browser.py).
+        page.wait_for_selector("svg.tabler-icon-cloud-check", timeout=60_000)
+        page.get_by_text("Replay paused").first.wait_for(timeout=60_000)  # it waits for the viewer
         assert demo.loop.latest.cycle == 0  # the first cycle, shown
         assert page.get_by_text("Nobody drives").count() >= 1  # a replay is watched, never driven
         page.get_by_role("button", name="Play", exact=True).click()
