@@ -64,6 +64,12 @@ def default_busy_wait() -> float:
 
 # Niceness of the control process, where permitted (root, or CAP_SYS_NICE): at −10 the scheduler
 # gives it about nine times the share of a normal process on a contended core.
+# Not real time (SCHED_FIFO), though it was measured: with a software-rendering Chromium on the same
+# 2 cores, arm moving, it overran 0.04–0.17 % of cycles where nice −10 overran 3.6–6.5 % (Chromium
+# raises its GPU process to −8). But the kernel throttles a real-time task that runs more than 95 %
+# of a second (a 50 ms stall every second when it spins through whole periods), and the sleep it then
+# needs in each period cost, with 3 raw clients at 1 kHz, 0.53–0.66 % overruns and stalls of up to
+# 36 ms, against 0.03 % and 3 ms for nice −10 spinning (bench/, on the development VM).
 CONTROL_NICENESS = -10
 START_TIMEOUT_S = 60.0  # the child imports pinocchio and builds its model
 ANSWER_TIMEOUT_S = 0.05  # a refresh waits at most this long for the loop's answer
@@ -189,15 +195,17 @@ class _Answerer:
         }
 
 
-def _raise_priority() -> None:
+def _raise_priority() -> str:
     """Be preferred when a core is contended (measured: the longest stall at 1 kHz, 9 ms → 2 ms)."""
     with contextlib.suppress(OSError):  # an unprivileged user may not: the loop runs at normal priority
         os.setpriority(os.PRIO_PROCESS, 0, CONTROL_NICENESS)
+        return f"a process of its own, nice {CONTROL_NICENESS}"
+    return "a process of its own, normal priority (lowering its niceness was not permitted)"
 
 
 def _child_main(recipe: LoopRecipe, conn: Connection, busy_wait: float, prepare_replay: bool) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group; the server stops us
-    _raise_priority()
+    priority = _raise_priority()
     try:
         loop = recipe.build(busy_wait)
         if prepare_replay:
@@ -206,7 +214,13 @@ def _child_main(recipe: LoopRecipe, conn: Connection, busy_wait: float, prepare_
         conn.send(("error", f"{type(error).__name__}: {error}"))
         return
     answerer = _Answerer(loop, conn)
-    ready = {"geometry": loop.geometry, "port": loop.port, "rate_hz": loop.rate_hz, "replay_length": loop.replay_length}
+    ready = {
+        "geometry": loop.geometry,
+        "port": loop.port,
+        "rate_hz": loop.rate_hz,
+        "replay_length": loop.replay_length,
+        "priority": priority,
+    }
     conn.send(("ready", {**ready, "update": answerer.update()}))
     loop.service = answerer
     try:
@@ -244,6 +258,7 @@ class ControlProcess:
         self._recording: Path | None = None
         self._source_finished = False
         self.replay_length: int | None = None
+        self.priority = "not started"  # what the scheduler granted the child
         self.monitor: InvariantMonitor | None = None  # the child's, as of the last answer (no report kept)
         self.geometry: Geometry = Geometry()
         self.port: NDArray[np.float64] = self.geometry.port
@@ -288,6 +303,8 @@ class ControlProcess:
             raise RuntimeError(f"the control process could not start: {value}")
         self.geometry, self.port = value["geometry"], value["port"]
         self.replay_length = value["replay_length"]
+        self.priority = value["priority"]
+        log.info("control loop at %.0f Hz in process %d, %s", value["rate_hz"], self._process.pid, self.priority)
         if value["rate_hz"] != self.rate_hz:  # a replay runs at its recording's rate
             self._set_rate(value["rate_hz"])
         self._apply_update(value["update"])

@@ -148,6 +148,7 @@ class ControlLoop:
         self.service: Callable[[], None] | None = None
         # The server's watchdog: the invariants checked on every cycle, shown in the status panel.
         self.monitor: InvariantMonitor | None = None
+        self.priority = "a thread of the server"  # how the loop is scheduled, for the status panel
         self.commands: queue.SimpleQueue[cmd.Command] = queue.SimpleQueue()
         self.latest: TeleopReport | None = None
         self.refusals: queue.SimpleQueue[tuple[int, str]] = queue.SimpleQueue()

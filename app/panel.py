@@ -371,7 +371,12 @@ def _invariants(monitor: InvariantMonitor | None) -> str:
 
 
 def status_markdown(
-    report: TeleopReport, stats: LoopStats, geometry: Geometry, nominal_hz: float, monitor: InvariantMonitor | None
+    report: TeleopReport,
+    stats: LoopStats,
+    geometry: Geometry,
+    nominal_hz: float,
+    monitor: InvariantMonitor | None,
+    priority: str,
 ) -> str:
     cycle = report.cycle_report
     lam_hat, lam_true = cycle.estimator.lambda_hat, cycle.plant.lambda_true
@@ -381,6 +386,7 @@ def status_markdown(
         "| | |",
         "|---|---|",
         f"| rate | {stats.rate_hz:.0f} Hz of {nominal_hz:.0f}, {_overruns(stats)} |",
+        f"| scheduling | {priority} |",
         f"| cycle | {stats.cycle_median * 1e6:.0f} µs median, {stats.cycle_p99 * 1e6:.0f} µs p99 |",
         f"| QP solve | {_qp_times(stats)} |",
         f"| QP status | {cycle.qp.status} |",
@@ -445,7 +451,9 @@ class StatusPanel:
 
     def update_text(self, report: TeleopReport) -> None:
         loop = self.loop
-        self.text.content = status_markdown(report, loop.stats(), self.geometry, loop.rate_hz, loop.monitor)
+        self.text.content = status_markdown(
+            report, loop.stats(), self.geometry, loop.rate_hz, loop.monitor, loop.priority
+        )
 
     def update_plots(self, points: int = 150) -> None:
         """The last seconds of the traces, thinned to ``points`` and sent as float32 (bandwidth: bench/)."""

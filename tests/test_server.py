@@ -188,6 +188,22 @@ def test_the_status_panel_gives_overruns_as_a_share_of_all_cycles(demo: DemoServ
     assert share == pytest.approx(100 * overruns / cycles, rel=0.05, abs=1e-9)
 
 
+def test_the_control_process_runs_at_the_priority_the_status_panel_shows(demo: DemoServer) -> None:
+    import os
+
+    from app.control_process import CONTROL_NICENESS
+
+    assert isinstance(demo.loop, ControlProcess) and demo.loop.pid is not None
+    assert os.sched_getscheduler(demo.loop.pid) == os.SCHED_OTHER
+    niceness = os.getpriority(os.PRIO_PROCESS, demo.loop.pid)
+    if demo.loop.priority.endswith(f"nice {CONTROL_NICENESS}"):
+        assert niceness == CONTROL_NICENESS
+    else:  # not permitted here (an unprivileged user): as the server
+        assert "not permitted" in demo.loop.priority and niceness == os.getpriority(os.PRIO_PROCESS, 0)
+    time.sleep(0.3)  # a fresh status frame
+    assert f"| scheduling | {demo.loop.priority} |" in demo.status.text.content
+
+
 def test_the_server_listens_on_localhost_only_by_default(caplog) -> None:  # type: ignore[no-untyped-def]
     assert DemoConfig().host == "127.0.0.1"
     exposed = DemoServer(DemoConfig(host="0.0.0.0", port=0))
