@@ -31,6 +31,7 @@ SURGEON = "Surgeon's view (through the scope)"
 # as the text appears: the limits only decide when a test gives up.
 FIRST_CONTENT_MS = 60_000
 CHANGE_MS = 15_000
+CHANGE_S = CHANGE_MS / 1000  # the same for what a page sends the server (a click, its camera)
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +59,7 @@ def gaze(demo: DemoServer) -> np.ndarray:
     return demo.loop.latest.cycle_report.kinematics_after.poses["g"]
 
 
-def wait_idle(demo: DemoServer, timeout: float = 5.0) -> None:
+def wait_idle(demo: DemoServer, timeout: float = CHANGE_S) -> None:
     deadline = time.monotonic() + timeout
     while demo.loop.latest.motion != "idle":
         assert time.monotonic() < deadline, "the arm did not come to rest"
@@ -86,7 +87,7 @@ JOGS = [
 @pytest.mark.parametrize(("label", "mode", "button", "dof", "sign"), JOGS, ids=[j[0] for j in JOGS])
 def test_mode_and_jog_move_the_arm_and_update_the_status(page, demo, label, mode, button, dof, sign) -> None:  # type: ignore[no-untyped-def]
     page.get_by_role("button", name=label, exact=True).click()
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + CHANGE_S
     while Mode(demo.loop.settings()["mode"]) is not mode:
         assert time.monotonic() < deadline, f"mode {label} never reached the loop"
         time.sleep(0.02)
@@ -105,7 +106,7 @@ def test_surgeons_view_follows_the_scope_and_restores_the_camera(page, demo: Dem
     client = session.client
     overview = np.array(client.camera.position)
     page.get_by_role("checkbox", name=SURGEON).check()
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + CHANGE_S
     c = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
     while np.linalg.norm(np.array(client.camera.position) - c[:3, 3]) > 1e-3:
         assert time.monotonic() < deadline, "the browser's camera never reached the laparoscope"
@@ -117,7 +118,7 @@ def test_surgeons_view_follows_the_scope_and_restores_the_camera(page, demo: Dem
     time.sleep(1.0)
     page.screenshot(path=str(ARTIFACTS / "surgeons-view.png"))
     page.get_by_role("checkbox", name=SURGEON).uncheck()
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + CHANGE_S
     while np.linalg.norm(np.array(client.camera.position) - overview) > 1e-3:
         assert time.monotonic() < deadline, "the overview camera was not restored"
         time.sleep(0.05)
@@ -144,7 +145,7 @@ def test_a_session_recorded_in_the_browser_replays_identically(page, demo: DemoS
     demo.session_panel.record_dir = tmp_path
     page.get_by_text("Session").first.click()  # the folder starts collapsed
     page.get_by_role("button", name="Record", exact=True).click()
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + CHANGE_S
     while demo.loop.recording is None:
         assert time.monotonic() < deadline, "Record did not start a recording"
         time.sleep(0.05)
@@ -153,7 +154,7 @@ def test_a_session_recorded_in_the_browser_replays_identically(page, demo: DemoS
     wait_idle(demo)
     time.sleep(1.2)  # at least one checkpoint after the motion
     page.get_by_role("button", name="Stop recording", exact=True).click()
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + CHANGE_S
     while demo.loop.recording is not None:
         assert time.monotonic() < deadline, "Stop recording did not close the file"
         time.sleep(0.05)
@@ -182,7 +183,7 @@ def test_one_browser_drives_the_others_watch_and_may_take_control(browser, page,
         other.get_by_role("button", name="Take control", exact=True).click()
         other.get_by_text("You drive.").first.wait_for(timeout=CHANGE_MS)
         page.get_by_text("Watching:").first.wait_for(timeout=CHANGE_MS)
-        deadline = time.monotonic() + 5
+        deadline = time.monotonic() + CHANGE_S
         while demo.loop.latest.motion != "stopped":  # a handover stops the robot
             assert time.monotonic() < deadline, "taking control did not stop the robot"
             time.sleep(0.02)
@@ -194,7 +195,7 @@ def test_one_browser_drives_the_others_watch_and_may_take_control(browser, page,
         assert pose_displacement(before, gaze(demo))[0] > 0.002  # the new driver drives
     finally:
         other.context.close()
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + CHANGE_S
     while "left" not in (demo.loop.latest.stopped or ""):  # the driver's disconnect stops the robot
         assert time.monotonic() < deadline, f"no stop when the driver left: {demo.loop.latest.stopped}"
         time.sleep(0.05)
