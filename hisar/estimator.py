@@ -10,13 +10,13 @@ estimated fulcrum, which is what zooming changes.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from hisar.robot import Kinematics
+from hisar.transforms import off_axis_distance
 
 REESTIMATE_DISTANCE = 5e-3  # m, wrist motion orthogonal to the axis before re-estimating
 PARALLEL_SINE = 1e-3  # below this sine of the angle between the axes the intersection is ill-posed
@@ -89,10 +89,8 @@ class FulcrumEstimator:
         self._last_pose = pose.copy()
 
         # The wrist's motion since the reference, orthogonal to the current axis n.
-        mx, my, mz = (kinematics.poses["wrist"][:3, 3] - self._reference_wrist).tolist()
-        along = mx * nx + my * ny + mz * nz
-        ox, oy, oz = mx - along * nx, my - along * ny, mz - along * nz
-        if math.sqrt(ox * ox + oy * oy + oz * oz) < REESTIMATE_DISTANCE:
+        moved = (kinematics.poses["wrist"][:3, 3] - self._reference_wrist).tolist()
+        if off_axis_distance(moved, (nx, ny, nz)) < REESTIMATE_DISTANCE:
             return EstimatorUpdate(self.lambda_hat, False, False)
         axis = self._axis(kinematics)
         hit = closest_point_between(self._reference_axis, axis)

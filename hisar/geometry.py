@@ -36,6 +36,9 @@ JOINT_NAMES: tuple[str, ...] = (
 )
 PASSIVE_JOINTS: tuple[int, ...] = (3, 4)
 ACTIVE_JOINTS: tuple[int, ...] = (0, 1, 2, 5, 6)
+# 1.0 on θ4, θ5 and 0.0 elsewhere, read-only: a joint vector times it keeps only the passive entries.
+PASSIVE_MASK = np.isin(np.arange(N_JOINTS), PASSIVE_JOINTS).astype(float)
+PASSIVE_MASK.setflags(write=False)
 
 
 def _deg(*values: float) -> NDArray[np.float64]:

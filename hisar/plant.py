@@ -23,9 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hisar.geometry import ACTIVE_JOINTS, PASSIVE_JOINTS
+from hisar.geometry import PASSIVE_JOINTS, PASSIVE_MASK
 from hisar.robot import Robot
-from hisar.transforms import rot, trans
+from hisar.transforms import off_axis_distance, rot, trans
 
 PLANT_OK = "ok"
 NO_PASSIVE_SOLUTION = "no_passive_solution"
@@ -93,7 +93,7 @@ class Plant:
         self._ou, self._oo = float(self._o0 @ self._u0), float(self._o0 @ self._o0)
         passive = list(PASSIVE_JOINTS)
         self._passive_limits = tuple(zip(g.q_min[passive].tolist(), g.q_max[passive].tolist(), strict=True))
-        self._active = np.isin(np.arange(len(g.q_min)), ACTIVE_JOINTS).astype(float)  # 1 on θ1-θ3, θ6, θ7
+        self._active = 1.0 - PASSIVE_MASK  # 1 on θ1-θ3, θ6, θ7
         self._step_limit = g.v_max * self.dt  # rad per step
         q = np.array(g.q_home if q0 is None else q0, dtype=float)
         solution = self.solve_passive(q, reference=(q[3], q[4]))
@@ -192,7 +192,5 @@ class Plant:
     def port_distance(self, q: ArrayLike | None = None) -> float:
         """Distance (m) from the true port to the instrument axis at q (default: the current state)."""
         pose = self.robot.pose(self._q if q is None else np.asarray(q, dtype=float), "r")
-        ox, oy, oz = (self.port - pose[:3, 3]).tolist()  # from {r} to the port
-        ax, ay, az = pose[:3, 2].tolist()  # the instrument axis
-        along = ox * ax + oy * ay + oz * az
-        return math.hypot(ox - along * ax, oy - along * ay, oz - along * az)
+        # From {r} to the port, off the instrument axis (z of {r}).
+        return off_axis_distance((self.port - pose[:3, 3]).tolist(), pose[:3, 2].tolist())

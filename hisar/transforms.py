@@ -6,6 +6,7 @@ All functions return new 4x4 (or 3x3) float arrays; angles in rad, lengths in m.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -50,6 +51,17 @@ def inverse(T: Mat) -> Mat:
 def skew(v: ArrayLike) -> Mat:
     x, y, z = np.asarray(v, dtype=float)
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def off_axis_distance(v: Sequence[float], axis: Sequence[float]) -> float:
+    """|v − (v·u) u|: the length of v's part orthogonal to the unit axis u (3-vectors as floats).
+
+    Scalar math: called every cycle on 3-vectors, where numpy's per-call overhead is most of the cost.
+    """
+    vx, vy, vz = v
+    ux, uy, uz = axis
+    along = vx * ux + vy * uy + vz * uz
+    return math.hypot(vx - along * ux, vy - along * uy, vz - along * uz)
 
 
 def rotation_vector(R: Mat) -> NDArray[np.float64]:

@@ -71,3 +71,15 @@ def test_pose_displacement_is_the_relative_pose_in_the_first_frame(rng) -> None:
         np.testing.assert_allclose(d[:3], T0[:3, :3].T @ (T1[:3, 3] - T0[:3, 3]), atol=1e-12)
         np.testing.assert_allclose(rotation_from_vector(d[3:]), T0[:3, :3].T @ T1[:3, :3], atol=1e-9)
         assert np.linalg.norm(d[3:]) <= np.pi + 1e-12
+
+
+def test_off_axis_distance_is_the_norm_of_the_orthogonal_part(rng) -> None:
+    """The scalar form (plant's port distance, estimator's trigger) against the projection with numpy."""
+    from hisar.transforms import off_axis_distance
+
+    for _ in range(200):
+        v, u = rng.normal(size=3) * rng.choice([1e-6, 1.0, 1e3]), rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        expected = np.linalg.norm(v - (v @ u) * u)
+        assert off_axis_distance(v.tolist(), u.tolist()) == pytest.approx(expected, rel=1e-9, abs=1e-15)
+        assert off_axis_distance((3.0 * u).tolist(), u.tolist()) < 1e-14  # on the axis: rounding only

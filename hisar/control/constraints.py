@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hisar.control.context import ControlContext
-from hisar.geometry import N_JOINTS, PASSIVE_JOINTS, Geometry
+from hisar.geometry import N_JOINTS, PASSIVE_MASK, Geometry
 from hisar.singularity import eq9_gradient, eq9_measure
 
 Rows = tuple[NDArray[np.float64], NDArray[np.float64]]
@@ -73,7 +73,6 @@ class InsertionLimits:
 # The passive angles are predicted by a linearisation; keeping the prediction this far inside the
 # wrist's stops means the true angles, a second-order error away, never reach them.
 PASSIVE_LIMIT_MARGIN = float(np.deg2rad(1.0))  # rad
-_PASSIVE = np.isin(np.arange(N_JOINTS), PASSIVE_JOINTS).astype(float)  # 1 on θ4, θ5
 
 
 def _recovering_bounds(lower: ArrayLike, upper: ArrayLike, recovery: float) -> Rows:
@@ -107,7 +106,7 @@ class JointLimits:
         g, q = ctx.geometry, ctx.q
         cached = self._range[0]
         if cached is None or cached[0] is not g:  # geometries are immutable: the same object, the same range
-            margin = self.passive_margin * _PASSIVE
+            margin = self.passive_margin * PASSIVE_MASK
             cached = self._range[0] = (g, g.q_min + margin, g.q_max - margin)
         _, lower, upper = cached
         return _recovering_bounds(lower - q, upper - q, self.recovery)
