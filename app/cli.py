@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import signal
 import sys
 import time
@@ -25,6 +26,21 @@ from app.server import (
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.script import ScriptError
 from hisar.session import SessionFormatError
+
+TOKEN_ENV = "HISAR_CONTROL_TOKEN"
+
+
+def control_token(given: str | None, path: str | None) -> str | None:
+    """The token from the command line, else from its file, else from the environment (None: no token)."""
+    if given is not None:
+        return given
+    if path is not None:
+        try:
+            lines = Path(path).read_text(encoding="utf-8").splitlines()
+        except (OSError, UnicodeDecodeError) as error:
+            raise SystemExit(f"hisar-demo: cannot read the control token from {path}: {error}") from error
+        return lines[0].strip() if lines else ""
+    return os.environ.get(TOKEN_ENV) or None
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -71,7 +87,22 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--control-token",
         default=None,
-        help="a secret a browser must enter before it may drive (default: none; the first browser drives)",
+        help="a secret a browser must enter before it may drive (default: none; the first browser drives). "
+        f"It shows in ps: prefer --control-token-file or the environment variable {TOKEN_ENV}",
+    )
+    parser.add_argument(
+        "--control-token-file",
+        metavar="FILE",
+        default=None,
+        help="read the control token from FILE (its first line; any Unicode text)",
+    )
+    parser.add_argument(
+        "--allowed-host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="another host name the page may be reached by (behind a proxy); repeatable. Requests for any "
+        "other name, and websockets from any other page, are refused",
     )
     sessions = parser.add_argument_group("sessions (see README: record, replay, scripts, exports)")
     sessions.add_argument("--record", metavar="FILE", help="record the session (JSON Lines) from the first cycle")
@@ -93,8 +124,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         parser.error("--scene-hz must be between 1 and 120 Hz")
     if not 0 <= args.port <= 65535:
         parser.error("--port must be between 0 and 65535")
+    if args.control_token is not None and args.control_token_file is not None:
+        parser.error("--control-token and --control-token-file are exclusive")
+    args.control_token = control_token(args.control_token, args.control_token_file)
     if args.control_token is not None and not args.control_token.strip():
-        parser.error("--control-token must not be empty")
+        parser.error("the control token must not be empty")
     if args.replay and args.script:
         parser.error("--replay and --script are exclusive")
     if (args.export_viser or args.export_csv) and not (args.replay or args.script):
@@ -130,6 +164,7 @@ def run(args: argparse.Namespace) -> int:
         scene_hz=args.scene_hz,
         solver=args.solver,
         control_token=args.control_token,
+        allowed_hosts=tuple(args.allowed_host),
         control_process=args.loop == "process",
     )
     stop_requested = []

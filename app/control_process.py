@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from app.loop import HISTORY_SECONDS, STATS_WINDOW, ControlLoop, LoopStats, RingBuffer, timing_stats
+from app.loop import HISTORY_SECONDS, STATS_WINDOW, ControlLoop, LoopSignals, LoopStats, RingBuffer, timing_stats
 from hisar import commands as cmd
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.geometry import Geometry
@@ -203,11 +203,14 @@ def _raise_priority() -> str:
     return "a process of its own, normal priority (lowering its niceness was not permitted)"
 
 
-def _child_main(recipe: LoopRecipe, conn: Connection, busy_wait: float, prepare_replay: bool) -> None:
+def _child_main(
+    recipe: LoopRecipe, conn: Connection, busy_wait: float, prepare_replay: bool, signals: LoopSignals
+) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group; the server stops us
     priority = _raise_priority()
     try:
         loop = recipe.build(busy_wait)
+        loop.signals = signals  # the server's Stop and watchdog, past the pipe
         if prepare_replay:
             loop.prepare_replay()
     except Exception as error:
@@ -247,6 +250,10 @@ class ControlProcess:
         self._send_lock = threading.Lock()
         self._receive_lock = threading.Lock()
         self._prepare_replay = False
+        self.signals = LoopSignals()
+        # Set by the server's watchdog while the child does not beat: sending would fill the pipe
+        # and block the sender (a GUI callback, the publisher) until the child wakes.
+        self.stalled = False
         self._want_outstanding = False
         self._stopped = False
         self.error: BaseException | None = None
@@ -288,7 +295,7 @@ class ControlProcess:
         """Start the child and wait until its loop runs (raises if it could not be built)."""
         self._process = self._context.Process(
             target=_child_main,
-            args=(self.recipe, self._child_conn, self.busy_wait, self._prepare_replay),
+            args=(self.recipe, self._child_conn, self.busy_wait, self._prepare_replay, self.signals),
             name="hisar-control",
             daemon=True,
         )
@@ -336,10 +343,16 @@ class ControlProcess:
 
     # -- what the GUI sends -----------------------------------------------------------------
 
-    def _send(self, kind: str, value: object) -> None:
-        # If the child is gone, ``running`` says so and the server shuts down.
-        with self._send_lock, contextlib.suppress(OSError):
-            self._conn.send((kind, value))
+    def _send(self, kind: str, value: object) -> bool:
+        """Whether it was sent. If the child is gone, ``running`` says so and the server shuts down."""
+        if self.stalled and kind != "stop":
+            return False  # a protective stop is latched; nothing queued now could run before it
+        with self._send_lock:
+            try:
+                self._conn.send((kind, value))
+            except OSError:
+                return False
+        return True
 
     def submit(self, command: cmd.Command) -> None:
         self._send("command", command)
@@ -382,8 +395,7 @@ class ControlProcess:
                 return
             try:
                 if not self._want_outstanding:
-                    self._send("want", None)
-                    self._want_outstanding = True
+                    self._want_outstanding = self._send("want", None)
                 if not self._conn.poll(ANSWER_TIMEOUT_S):
                     return  # the answer comes with a later refresh
                 while self._conn.poll():

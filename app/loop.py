@@ -11,6 +11,8 @@ so a stall never turns into a catch-up jump.
 
 from __future__ import annotations
 
+import ctypes
+import multiprocessing as mp
 import queue
 import threading
 import time
@@ -34,9 +36,55 @@ STATS_WINDOW = 2048  # cycles kept for the timing statistics
 # A flood of commands (a stuck key, a hostile client) must not stall a cycle: beyond this many in one
 # cycle, repeatable ones (holds, drag updates, speed) are dropped. Stops, releases and mode changes never are.
 MAX_COMMANDS_PER_CYCLE = 64
-DROPPABLE = (cmd.Jog, cmd.GizmoTarget, cmd.SetSpeed)
 HISTORY_SECONDS = 10.0  # of per-cycle traces kept for the plots
 SPIN_AFTER_MOTION_S = 2.0  # a loop with busy_wait spins from the first cycle that moves until this long after the last
+
+
+STOP_REASON_BYTES = 160
+
+
+class LoopSignals:
+    """Shared memory between the server and the loop, past every queue and pipe.
+
+    The server raises a stop (``request_stop``: any browser's Stop button, the watchdog's protective
+    stop); the loop takes it at the start of its next cycle, before any queued command. The loop
+    beats once per period (``beat``); the server's watchdog reads the time of the last beat. Works
+    the same between threads and, passed at the process's start, between processes (the clock is
+    CLOCK_MONOTONIC, system-wide on Linux).
+    """
+
+    def __init__(self) -> None:
+        self._stops = mp.RawValue(ctypes.c_int64, 0)
+        self._reason = mp.RawArray(ctypes.c_char, STOP_REASON_BYTES)
+        self._beat = mp.RawValue(ctypes.c_double, 0.0)
+        self._lock = threading.Lock()  # writers of a stop (the event loop, the watchdog) are server threads
+
+    def __getstate__(self) -> dict[str, Any]:  # to the control process: the shared memory, not the lock
+        return {k: v for k, v in self.__dict__.items() if k != "_lock"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
+
+    def request_stop(self, reason: str) -> None:
+        with self._lock:
+            self._reason.value = reason.encode("utf-8")[: STOP_REASON_BYTES - 1]
+            self._stops.value += 1
+
+    @property
+    def stops(self) -> int:
+        return self._stops.value
+
+    @property
+    def stop_reason(self) -> str:
+        return self._reason.value.decode("utf-8", "replace")
+
+    def beat(self, now: float) -> None:
+        self._beat.value = now
+
+    @property
+    def last_beat(self) -> float:
+        return self._beat.value
 
 
 class RingBuffer:
@@ -69,7 +117,7 @@ class LoopStats:
 
     cycles: int
     overruns: int
-    rate_hz: float
+    rate_hz: float  # loop periods actually run per second (1 / mean period)
     period_median: float
     period_p99: float
     jitter_p99: float  # |period − nominal|
@@ -98,10 +146,13 @@ def timing_stats(loop: TimedLoop, nominal_period: float) -> LoopStats:
         return float(np.percentile(x, p)) if x.size else float("nan")
 
     median_period = pct(periods, 50)
+    finite = periods[np.isfinite(periods)]
+    mean_period = float(finite.mean()) if finite.size else float("nan")
     return LoopStats(
         cycles=loop.cycles,
         overruns=loop.overruns,
-        rate_hz=1.0 / median_period if median_period > 0 else float("nan"),
+        # Periods actually run per second: the mean, not the median, so that lost cycles show.
+        rate_hz=1.0 / mean_period if mean_period > 0 else float("nan"),
         period_median=median_period,
         period_p99=pct(periods, 99),
         jitter_p99=pct(np.abs(periods - nominal_period), 99),
@@ -174,6 +225,13 @@ class ControlLoop:
         self.recorder: SessionWriter | None = None
         self._record_start = 0
         self._recording_request: tuple[str, Path | None] | None = None
+        self.signals = LoopSignals()
+        self.stalled = False  # the server's watchdog sets it (see app.watchdog); a thread loop ignores it
+        self._stops_taken = 0
+        # The dead-man in seconds (a late loop must not stretch it): when the last hold signal of the
+        # motion in progress arrived, on this clock. Only a timed loop has a clock that means anything.
+        self._timed = False
+        self._held_at: dict[str, float] = {}
 
     # -- interface for other threads --------------------------------------------------------
 
@@ -292,6 +350,11 @@ class ControlLoop:
             self._record_start = teleop.cycle_index
 
     def _apply(self, command: cmd.Command) -> None:
+        if self._timed:
+            if isinstance(command, cmd.Jog) and command.phase == "hold":
+                self._held_at["jog"] = time.perf_counter()
+            elif isinstance(command, cmd.GizmoTarget) and command.phase != "end":
+                self._held_at["drag"] = time.perf_counter()
         if self.recorder is not None:
             self.recorder.command(self.teleop.cycle_index - self._record_start, command)
         refusal = self.teleop.submit(command)
@@ -299,6 +362,12 @@ class ControlLoop:
             self.refusals.put((self.teleop.cycle_index, refusal))
 
     def _take_commands(self) -> None:
+        if self.signals.stops != self._stops_taken:  # first: no queued command can come before a Stop
+            self._stops_taken = self.signals.stops
+            if isinstance(self.source, SessionPlayer):
+                self.paused = True  # a replay is only watched: Stop pauses it, and the recording stays intact
+            else:
+                self._apply(cmd.Stop(self.signals.stop_reason))
         if self._recording_request is not None:
             self._handle_recording_request()
         if self.source is not None:
@@ -321,6 +390,18 @@ class ControlLoop:
             self._apply(command)
         if dropped:
             self.refusals.put((self.teleop.cycle_index, f"too many commands: {dropped} dropped in one cycle"))
+        if self._timed and self.source is None:  # a script's or a replay's holds cannot get lost
+            self._dead_man()
+
+    def _dead_man(self) -> None:
+        """End a jog or drag whose hold signal has not arrived for its timeout, in seconds."""
+        held = self.teleop.held_motion
+        if held is None:
+            return
+        limits = self.teleop.limits
+        timeout = limits.hold_timeout if held == "jog" else limits.drag_timeout
+        if time.perf_counter() - self._held_at.get(held, -np.inf) > timeout:
+            self._apply(cmd.HoldLost(held))  # type: ignore[arg-type]
 
     def _cycle(self) -> TeleopReport:
         self._take_commands()
@@ -371,10 +452,13 @@ class ControlLoop:
         start = clock()
         deadline = start
         last_start = None
+        self._timed = True
+        self._held_at = dict.fromkeys(("jog", "drag"), start)  # a motion restored from a snapshot
         try:
             while not self._stop.is_set():
                 self._wait_until(deadline)
                 began = clock()
+                self.signals.beat(began)
                 if last_start is not None:
                     self._periods.push(began - last_start)
                 last_start = began

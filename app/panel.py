@@ -6,7 +6,6 @@ Every control only submits a command to the loop's queue; nothing here touches r
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,9 +14,11 @@ import numpy as np
 import viser
 
 from app.control_process import ServedLoop
+from app.gate import MessageGate
 from app.loop import LoopStats
 from app.ownership import ControlOwnership
 from app.scene import set_pose
+from app.seam import InputSeam
 from hisar import commands as cmd
 from hisar.geometry import JOINT_NAMES, PASSIVE_JOINTS, Geometry
 from hisar.monitor import InvariantMonitor
@@ -58,6 +59,13 @@ GIZMO_AXES: dict[Mode, tuple[tuple[bool, bool, bool], bool]] = {
 }
 SPEED_MIN = 10  # %
 HOLD_HZ = 10.0  # hold-to-move messages per second (the browser caps GUI messages at ~20 Hz)
+MASK = "•"  # what the token field shows for each character typed
+
+
+def unmask(secret: str, shown: str) -> str:
+    """The token after an edit of its masked field: leading bullets stand for the characters kept."""
+    kept = len(shown) - len(shown.lstrip(MASK))
+    return secret[:kept] + shown[kept:].replace(MASK, "")
 
 
 @dataclass
@@ -113,26 +121,29 @@ class ViewDecorations:
 class ClientSession:
     """One browser: its controls, its gizmo at the gaze frame, and its surgeon's-view camera.
 
-    Controls queue commands only if this browser drives (``ownership``); Stop works from every
-    browser, like an emergency stop anyone in the room may press.
+    Every control hands its command to the input seam (``seam``), which passes only the driver's;
+    Stop works from every browser, like an emergency stop anyone in the room may press, and the
+    message gate (``gate``) acts on it before any callback queue.
     """
 
     def __init__(
         self,
         client: viser.ClientHandle,
         loop: ServedLoop,
-        ownership: ControlOwnership,
+        seam: InputSeam,
+        gate: MessageGate | None,
         on_mode: Callable[[Mode], None],
     ) -> None:
         self.client = client
         self.loop = loop
-        self.ownership = ownership
+        self.seam = seam
+        self.ownership = seam.ownership
         self._on_mode = on_mode
+        self._token = ""  # what was typed in the masked token field
         self.dragging = False
         self.surgeon_view = False
         self._saved_camera: SavedCamera | None = None
         self._lock = threading.Lock()
-        self._last_watch_notice = 0.0
         self._shown_driving: bool | None = None
         self._shown_stopped: bool | None = None
         self._last_q: bytes | None = None
@@ -142,8 +153,11 @@ class ClientSession:
         self.mode = Mode(settings["mode"])
         with gui.add_folder("Control", order=-1):
             self.control_text = gui.add_markdown("")
-            self.token = gui.add_text("Control token", initial_value="", visible=ownership.token is not None)
-            self.take_control = gui.add_button("Take control", icon=viser.Icon.STEERING_WHEEL)
+            self.token = gui.add_text("Control token", initial_value="", visible=self.ownership.token is not None)
+            self.token.on_update(self._token_typed)
+            self.take_control = gui.add_button(
+                "Take control" if not seam.replay else "Take control of the replay", icon=viser.Icon.STEERING_WHEEL
+            )
             self.take_control.on_click(self._take_control)
         with gui.add_folder("View mode", order=0):
             self.mode_buttons = gui.add_button_group("Mode", [MODE_LABELS[m] for m in Mode])
@@ -165,7 +179,7 @@ class ClientSession:
             self.speed.on_update(self._speed_changed)
         with gui.add_folder("Motion", order=1):
             stop = gui.add_button("Stop", color="red", icon=viser.Icon.PLAYER_STOP)
-            stop.on_click(lambda ev: loop.submit(cmd.Stop(f"Stop pressed in browser #{self.client.client_id}")))
+            stop.on_click(lambda _: seam.stop(self.client.client_id))  # where no gate acts on it first
             self.resume = gui.add_button("Resume", color="green", icon=viser.Icon.PLAYER_PLAY, disabled=True)
             self.resume.on_click(lambda _: self._submit(cmd.Resume()))
             self.home = gui.add_button("Home", icon=viser.Icon.HOME)
@@ -179,6 +193,9 @@ class ClientSession:
         with gui.add_folder("Camera", order=2):
             self.surgeon = gui.add_checkbox("Surgeon's view (through the scope)", initial_value=False)
             self.surgeon.on_update(self._surgeon_toggled)
+        if gate is not None:
+            gate.stop_button(stop)
+            gate.open_to_all(self.take_control, self.token, self.surgeon)  # nothing shared changes
         self.decorations = ViewDecorations(client, loop.geometry)
         axes, rotations = GIZMO_AXES[self.mode]
         self.gizmo = client.scene.add_transform_controls(
@@ -198,22 +215,20 @@ class ClientSession:
         return self.ownership.may_drive(self.client.client_id)
 
     def _submit(self, command: cmd.Command) -> bool:
-        """Queue a command if this browser drives; otherwise say why not (at most every 2 s)."""
-        if self.driving:
-            self.loop.submit(command)
-            return True
-        now = time.monotonic()
-        if now - self._last_watch_notice > 2.0:
-            self._last_watch_notice = now
-            self.client.add_notification(
-                "You are watching", "Another browser drives. Press Take control to drive.", auto_close_seconds=3.0
-            )
-        return False
+        """Hand a command to the input seam (it passes only the driver's, and says why not)."""
+        return self.seam.submit(self.client.client_id, command)
 
     # -- callbacks (viser's thread pool) ----------------------------------------------------
 
+    def _token_typed(self, event: viser.GuiEvent) -> None:
+        """Keep what was typed here and show bullets: the token never stays readable on screen."""
+        shown = self.token.value
+        self._token = unmask(self._token, shown)
+        if shown != MASK * len(self._token):
+            self.token.value = MASK * len(self._token)
+
     def _take_control(self, _: viser.GuiEvent) -> None:
-        token = self.token.value if self.ownership.token is not None else None
+        token = self._token if self.ownership.token is not None else None
         refusal = self.ownership.request(self.client.client_id, token)
         if refusal:
             self.client.add_notification("Control refused", refusal, auto_close_seconds=4.0, color="red")
@@ -238,8 +253,11 @@ class ClientSession:
     def show_control(self, driver: int | None) -> None:
         """Who drives, and this browser's controls enabled or read-only (called for every browser)."""
         driving = driver == self.client.client_id
+        robot = driving and not self.seam.replay  # a replay's driver has its timeline, not the robot
         with self._lock:
-            if driving:
+            if driving and self.seam.replay:
+                text = "**You control the replay.** Other browsers watch."
+            elif driving:
                 text = "**You drive.** Other browsers watch."
             elif driver is None:
                 text = "**Nobody drives.** " + (
@@ -251,18 +269,18 @@ class ClientSession:
             self.take_control.disabled = driving
             for buttons in self.jog.values():
                 for button in buttons:
-                    button.disabled = not driving
-            self.home.disabled = not driving
-            self.speed.disabled = not driving
-            self.horizon.disabled = not driving
-            self.gizmo.visible = driving and not self.surgeon_view
+                    button.disabled = not robot
+            self.home.disabled = not robot
+            self.speed.disabled = not robot
+            self.horizon.disabled = not robot
+            self.gizmo.visible = robot and not self.surgeon_view
             self._shown_driving = driving
 
     def _hold(self, direction: tuple[float, ...]) -> Callable[[viser.GuiEvent], None]:
         return lambda _: self._submit(cmd.Jog(direction, "hold"))
 
     def _release(self, direction: tuple[float, ...]) -> Callable[[viser.GuiEvent], None]:
-        return lambda _: self.loop.submit(cmd.Jog(direction, "release"))  # a release only ever ends motion
+        return lambda _: self._submit(cmd.Jog(direction, "release"))
 
     def _speed_changed(self, event: viser.GuiEvent) -> None:
         if event.client is None:
@@ -287,11 +305,7 @@ class ClientSession:
         self.dragging = event.phase != "end"
         if not self.dragging:
             self._snap_gizmo = True  # released: back to the actual gaze pose, moved or not
-        target = cmd.GizmoTarget(tuple(self.gizmo.position), tuple(self.gizmo.wxyz), event.phase)
-        if event.phase == "end":
-            self.loop.submit(target)  # an end only ever ends motion
-        else:
-            self._submit(target)
+        self._submit(cmd.GizmoTarget(tuple(self.gizmo.position), tuple(self.gizmo.wxyz), event.phase))
 
     def _surgeon_toggled(self, event: viser.GuiEvent) -> None:
         if event.client is None:
@@ -310,7 +324,7 @@ class ClientSession:
             elif not self.surgeon.value and self.surgeon_view:
                 self.surgeon_view = False
                 self.decorations.visible = True
-                self.gizmo.visible = self.driving
+                self.gizmo.visible = self.driving and not self.seam.replay
                 saved = self._saved_camera
                 if saved is not None:
                     with self.client.atomic():
@@ -437,6 +451,7 @@ class StatusPanel:
         self.geometry = geometry
         gui = server.gui
         with gui.add_folder("Status", order=3):
+            self.alarm = gui.add_markdown("")  # the watchdog's: set from its thread, at once
             self.refusal = gui.add_markdown("")
             self.text = gui.add_markdown("starting…")
         with gui.add_folder("Plots", order=4, expand_by_default=True):
@@ -445,6 +460,9 @@ class StatusPanel:
                 gui, "Gaze tracking error, rotation (mrad)", ("rx mrad", "ry mrad", "rz mrad")
             )
             self.fulcrum_plot = _time_plot(gui, "Fulcrum x, y motion per cycle (µm)", ("x µm", "y µm"))
+
+    def show_watchdog(self, text: str) -> None:
+        self.alarm.content = text
 
     def show_refusal(self, text: str) -> None:
         self.refusal.content = f"⚠ **{text}**" if text else ""
@@ -485,29 +503,51 @@ class SessionPanel:
         self.record_dir = record_dir
         gui = server.gui
         self.replay_length = loop.replay_length
+        self._shown_paused: bool | None = True
         with gui.add_folder("Session", order=12, expand_by_default=self.replay_length is not None):
             self.text = gui.add_markdown("")
             if self.replay_length is not None:
                 self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
                 self.play.on_click(self._toggle_play)
                 self.speed = gui.add_dropdown("Replay speed", list(REPLAY_SPEEDS), initial_value="1×")
-                self.speed.on_update(lambda _: setattr(loop, "speed", REPLAY_SPEEDS[self.speed.value]))
+                self.speed.on_update(self._speed_chosen)
                 self.progress = gui.add_progress_bar(0.0)
             else:
                 self.record = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD, color="red")
                 self.record.on_click(self._toggle_record)
 
-    def _toggle_play(self, _: viser.GuiEvent) -> None:
+    def _may_control(self, event: viser.GuiEvent, what: str) -> bool:
+        """Only the driving browser controls the replay and the recorder (the gate checks it first)."""
+        if event.client is not None and self.ownership.may_drive(event.client.client_id):
+            return True
+        if event.client is not None:
+            event.client.add_notification(f"{what} refused", f"Only the driving browser may {what.lower()}.")
+        return False
+
+    def _speed_chosen(self, event: viser.GuiEvent) -> None:
+        speed = REPLAY_SPEEDS.get(self.speed.value)
+        if speed is None or not self._may_control(event, "Replay speed"):
+            self.speed.value = next(k for k, v in REPLAY_SPEEDS.items() if v == self.loop.speed)
+            return
+        self.loop.speed = speed
+
+    def _toggle_play(self, event: viser.GuiEvent) -> None:
+        if not self._may_control(event, "Play"):
+            return
         if self.loop.source_finished:
             return  # at the end; restart the server to watch again
         self.loop.paused = not self.loop.paused
-        self.play.label = "Play" if self.loop.paused else "Pause"
-        self.play.icon = viser.Icon.PLAYER_PLAY if self.loop.paused else viser.Icon.PLAYER_PAUSE
+        self._show_paused(self.loop.paused)
+
+    def _show_paused(self, paused: bool) -> None:
+        if self._shown_paused is paused:
+            return
+        self._shown_paused = paused
+        self.play.label = "Play" if paused else "Pause"
+        self.play.icon = viser.Icon.PLAYER_PLAY if paused else viser.Icon.PLAYER_PAUSE
 
     def _toggle_record(self, event: viser.GuiEvent) -> None:
-        if event.client is None or not self.ownership.may_drive(event.client.client_id):
-            if event.client is not None:
-                event.client.add_notification("Recording refused", "Only the driving browser may record.")
+        if not self._may_control(event, "Record") or event.client is None:
             return
         if self.loop.recording is not None or self.record_dir is None:
             self.loop.stop_recording()
@@ -527,6 +567,7 @@ class SessionPanel:
         if self.replay_length is not None:
             last = max(1, self.replay_length)
             self.progress.value = min(100.0, 100.0 * report.cycle / last)
+            self._show_paused(self.loop.paused)  # a Stop pauses a replay too
             state = "finished" if self.loop.source_finished else ("paused" if self.loop.paused else "playing")
             self.text.content = (
                 f"**Replay** {state}: {report.cycle / self.loop.rate_hz:.1f} s of {last / self.loop.rate_hz:.1f} s"

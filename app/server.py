@@ -7,21 +7,26 @@ enqueue commands).
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import logging
 import queue
-import secrets
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import viser
 
 from app.control_process import ControlProcess, LoopRecipe, ServedLoop
+from app.gate import MessageGate, allowed_hosts, install_hooks
 from app.ownership import ControlOwnership
 from app.panel import ClientSession, SessionPanel, StatusPanel
 from app.scene import SceneView
+from app.seam import InputSeam
+from app.watchdog import LoopWatchdog
 from hisar import commands as cmd
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.tasks import Mode
@@ -46,6 +51,7 @@ class DemoConfig:
     scene_hz: float = DEFAULT_SCENE_HZ
     solver: str = DEFAULT_SOLVER
     control_token: str | None = None  # if set, a browser must enter it before it may drive
+    allowed_hosts: tuple[str, ...] = ()  # more names the page may be reached by (behind a proxy)
     record_dir: Path | None = Path("recordings")  # where the GUI's Record button writes sessions
     # The control loop in a process of its own (app.control_process); False: a thread in the server's.
     control_process: bool = True
@@ -75,19 +81,24 @@ class DemoServer:
         self.config = config
         self.loop = loop or build_loop(config)
         self.sessions: dict[int, ClientSession] = {}
-        self._sessions_lock = threading.Lock()
+        # Connect and disconnect callbacks run concurrently on viser's pool, in either order: both
+        # take this lock, and a disconnect that comes first leaves a mark so its connect is ignored.
+        self._sessions_lock = threading.RLock()
+        self._left_early: set[int] = set()
+        self._clients_left = False  # since the publisher last returned freed memory
         self._stop = threading.Event()
         self._publisher = threading.Thread(target=self._publish, name="hisar-scene-publisher", daemon=True)
         self.server: viser.ViserServer | None = None
         self.published_frames = 0
         self._refusal_shown_at = 0.0
         self._recent_notices: dict[str, float] = {}
-        # A replay is watched, never driven: a token nobody knows.
-        token = secrets.token_hex(16) if replay else config.control_token
-        self.replay = replay
+        self.replay = replay  # a replay's driver controls its timeline; the seam lets no command in
         if replay:  # the first browser sees the session from its beginning: it starts paused
             self.loop.prepare_replay()  # (before the loop starts: still one writer)
-        self.ownership = ControlOwnership(token, on_change=self._control_changed)
+        self.ownership = ControlOwnership(config.control_token, on_change=self._control_changed)
+        self.seam = InputSeam(self.loop, self.ownership, self.notify, replay=replay)
+        self.gate: MessageGate | None = None
+        self.watchdog = LoopWatchdog(self.loop, self._watchdog_state, self._loop_stalled)
 
     @property
     def port(self) -> int:
@@ -102,7 +113,20 @@ class DemoServer:
                 "watch (driving needs the control token)" if self.config.control_token else "drive the robot",
             )
         self.loop.start()  # first: a control process tells the scene its geometry and port
+        install_hooks()  # before viser starts listening: its handshake is checked from the first request
+        self.gate = MessageGate(
+            None,
+            may_drive=self.ownership.may_drive,
+            on_stop=self.seam.stop,
+            notify=self.notify,
+            on_watcher=self.seam.refuse_watcher,
+            hosts=allowed_hosts(self.config.host, self.config.allowed_hosts),
+        )
+        if self.config.port:
+            self.gate.install(self.config.port)
         self.server = viser.ViserServer(host=self.config.host, port=self.config.port, label="HISAR", verbose=False)
+        self.gate.server = self.server
+        self.gate.install(self.server.get_port())  # (viser moves to the next port if this one is taken)
         self.server.gui.configure_theme(control_width="large", show_share_button=False, brand_color=(40, 120, 200))
         self.server.initial_camera.position = (0.15, 1.55, -0.3)
         self.server.initial_camera.look_at = (-0.22, 0.3, -0.66)
@@ -113,9 +137,13 @@ class DemoServer:
         self.server.on_client_connect(self._client_connected)
         self.server.on_client_disconnect(self._client_disconnected)
         self._publisher.start()
+        self.watchdog.start()
 
     def stop(self) -> None:
         self._stop.set()
+        self.watchdog.stop()
+        if self.gate is not None:
+            self.gate.uninstall()
         self.loop.stop()
         if self._publisher.is_alive():
             self._publisher.join(2.0)
@@ -125,16 +153,44 @@ class DemoServer:
     # -- clients ----------------------------------------------------------------------------
 
     def _client_connected(self, client: viser.ClientHandle) -> None:
-        session = ClientSession(client, self.loop, self.ownership, self._mode_changed)
+        client_id = client.client_id
         with self._sessions_lock:
-            self.sessions[client.client_id] = session
-        session.show_control(self.ownership.driver)
-        self.ownership.connected(client.client_id)
+            if client_id in self._left_early:  # its disconnect ran first: it is gone
+                self._left_early.discard(client_id)
+                return
+            session = ClientSession(client, self.loop, self.seam, self.gate, self._mode_changed)
+            self.sessions[client_id] = session
+            session.show_control(self.ownership.driver)
+            self.ownership.connected(client_id)
 
     def _client_disconnected(self, client: viser.ClientHandle) -> None:
+        client_id = client.client_id
         with self._sessions_lock:
-            self.sessions.pop(client.client_id, None)
-        self.ownership.disconnected(client.client_id)
+            if self.sessions.pop(client_id, None) is None:
+                self._left_early.add(client_id)
+            self.ownership.disconnected(client_id)
+        self._clients_left = True
+        self.seam.forget(client_id)
+        if self.gate is not None:
+            self.gate.forget(client_id)
+
+    def notify(self, client_id: int, title: str, text: str, color: str = "orange") -> None:
+        """A notification in one browser (if it is still there)."""
+        if self.server is None:
+            return
+        client = self.server.get_clients().get(client_id)
+        if client is not None:
+            client.add_notification(title, text, auto_close_seconds=4.0, color=color)
+
+    def _watchdog_state(self, text: str) -> None:
+        self.status.show_watchdog(text)
+
+    def _loop_stalled(self, reason: str) -> None:
+        assert self.server is not None
+        for client in list(self.server.get_clients().values()):
+            client.add_notification(
+                "Control loop not running", f"{reason}: protective stop latched.", auto_close_seconds=8.0, color="red"
+            )
 
     def _control_changed(self, previous: int | None, new: int | None) -> None:
         """Tell every browser who drives; a handover or the driver leaving stops the robot (dead-man)."""
@@ -158,7 +214,7 @@ class DemoServer:
     def _publish(self) -> None:
         period = 1.0 / self.config.scene_hz
         next_frame = time.perf_counter()
-        last_status = last_plot = 0.0
+        last_status = last_plot = last_trim = 0.0
         while not self._stop.is_set():
             self.loop.refresh()
             report = self.loop.latest
@@ -180,6 +236,10 @@ class DemoServer:
                 if now - last_plot >= 1.0 / PLOT_HZ:
                     self.status.update_plots()
                     last_plot = now
+                if self._clients_left and now - last_trim >= TRIM_INTERVAL_S:
+                    self._clients_left = False
+                    return_freed_memory()
+                    last_trim = now
                 self.published_frames += 1
             if not self.loop.running and self.loop.error is not None:
                 log.error("control loop stopped: %r", self.loop.error)
@@ -221,6 +281,25 @@ class DemoServer:
         """Block until stopped (by :meth:`stop`, a signal handler, or a dead control loop)."""
         while not self._stop.wait(0.2):
             pass
+
+
+def _malloc_trim() -> Callable[[], None]:
+    """glibc's malloc_trim(0), or nothing elsewhere.
+
+    A browser's connection allocates a few megabytes (its GUI, its buffers, two zstd contexts) on
+    viser's threads; freed, glibc keeps them in per-thread arenas: 100 quick connects left the RSS
+    60 MB up, with no Python object left behind (tracemalloc). Trimming returns it to the system.
+    """
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        trim = libc.malloc_trim
+    except (OSError, AttributeError):
+        return lambda: None
+    return lambda: trim(0)
+
+
+return_freed_memory = _malloc_trim()
+TRIM_INTERVAL_S = 2.0  # after browsers leave, freed memory is returned at most this often
 
 
 def print_ready(url: str) -> None:

@@ -91,14 +91,42 @@ class RawClient:
     motion: list[float] = field(default_factory=list)  # client times of windows with an arm pose
     trials: list[Trial] = field(default_factory=list)
     _watching: Trial | None = None
+    elements: dict[str, str] = field(default_factory=dict)  # GUI label -> uuid (the first of that label)
+    values: dict[str, Any] = field(default_factory=dict)  # uuid -> the value the server last sent
+    notifications: list[tuple[str, str]] = field(default_factory=list)  # (title, body), in arrival order
     _ws: ClientConnection | None = None
     _decompressor: zstandard.ZstdDecompressor = field(default_factory=zstandard.ZstdDecompressor)
 
-    async def connect(self) -> None:
+    async def connect(self, **options: Any) -> None:
+        """Open the websocket (``options`` go to ``websockets.connect``, e.g. ``origin``) and say hello."""
         self._ws = await websockets.connect(
-            self.url, subprotocols=[SUBPROTOCOL], max_size=None, compression=None, open_timeout=20
+            self.url, subprotocols=[SUBPROTOCOL], max_size=None, compression=None, open_timeout=20, **options
         )
         await self.send(camera_message())
+
+    # -- the GUI, as a browser uses it ----------------------------------------------------------
+
+    async def wait_for_element(self, label: str, timeout: float = 20.0) -> str:
+        deadline = time.perf_counter() + timeout
+        while label not in self.elements:
+            assert time.perf_counter() < deadline, f"no GUI element {label!r} within {timeout} s"
+            await asyncio.sleep(0.01)
+        return self.elements[label]
+
+    async def click(self, label: str) -> None:
+        await self.set_value(label, True)
+
+    async def set_value(self, label: str, value: Any) -> None:
+        uuid = await self.wait_for_element(label)
+        await self.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": value}})
+
+    async def hold(self, label: str, hz: float = 10.0) -> None:
+        """One hold message of a held button (a browser sends them at ``hz`` while it is held)."""
+        uuid = await self.wait_for_element(label)
+        await self.send({"type": "GuiButtonHoldMessage", "uuid": uuid, "frequency": hz})
+
+    def notified(self, title: str) -> bool:
+        return any(t == title for t, _ in self.notifications)
 
     async def send(self, message: dict[str, Any]) -> None:
         assert self._ws is not None
@@ -130,6 +158,15 @@ class RawClient:
         moved = False
         for m in messages:
             kind, name = m.get("type"), m.get("name")
+            props = m.get("props")
+            if kind and kind.startswith("Gui") and isinstance(props, dict) and "label" in props:
+                self.elements.setdefault(props["label"], m["uuid"])
+                if "value" in m:
+                    self.values[m["uuid"]] = m["value"]
+            elif kind == "GuiUpdateMessage" and "value" in m.get("updates", {}):
+                self.values[m["uuid"]] = m["updates"]["value"]
+            elif kind in ("NotificationShowMessage", "NotificationUpdateMessage") and isinstance(props, dict):
+                self.notifications.append((props.get("title", ""), props.get("body", "")))
             if name == GIZMO:
                 if kind == "TransformControlsMessage":
                     self.gizmo_owner = m.get("owner", "")

@@ -39,6 +39,17 @@ class GizmoTarget:
 
 
 @dataclass(frozen=True)
+class HoldLost:
+    """The hold signal of a ``"jog"`` or a ``"drag"`` stopped arriving in time (the dead-man, in time).
+
+    The control loop sends it, from its clock, so that the dead-man counts seconds even when cycles
+    run late; as a command it is recorded, and a replay ends the motion at the same cycle.
+    """
+
+    motion: Literal["jog", "drag"]
+
+
+@dataclass(frozen=True)
 class Stop:
     """Halt now: end every motion, and refuse new ones until :class:`Resume` (a latched stop)."""
 
@@ -75,7 +86,7 @@ class GoToView:
     slot: int
 
 
-Command = SetMode | Jog | GizmoTarget | Stop | Resume | Home | SetSpeed | SetHorizon | StoreView | GoToView
+Command = SetMode | Jog | GizmoTarget | HoldLost | Stop | Resume | Home | SetSpeed | SetHorizon | StoreView | GoToView
 
 # Named jog directions per mode, one entry per DOF of MODE_DOFS (gaze frame: x image right, y image
 # up; zoom "in" moves the camera forward; rotate "left" is counter-clockwise about the line of sight).

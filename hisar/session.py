@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import typing
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,21 +37,7 @@ from hisar.tasks import Mode
 
 FORMAT = "hisar-session"
 VERSION = 1
-COMMAND_TYPES: dict[str, type] = {
-    t.__name__: t
-    for t in (
-        cmd.SetMode,
-        cmd.Jog,
-        cmd.GizmoTarget,
-        cmd.Stop,
-        cmd.Resume,
-        cmd.Home,
-        cmd.SetSpeed,
-        cmd.SetHorizon,
-        cmd.StoreView,
-        cmd.GoToView,
-    )
-}
+COMMAND_TYPES: dict[str, type] = {t.__name__: t for t in typing.get_args(cmd.Command)}
 
 
 class SessionFormatError(ValueError):

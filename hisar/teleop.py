@@ -60,6 +60,10 @@ class TeleopLimits:
     view_slots: int = 3
 
 
+HOLD_LOST = "jog stopped: the hold signal stopped arriving"
+DRAG_LOST = "drag stopped: no gizmo update arrived"
+
+
 @dataclass
 class _Jog:
     direction: NDArray[np.float64]  # unit 6-vector in the mode's frame
@@ -197,6 +201,8 @@ class Teleoperator:
             return self._jog_command(command)
         if isinstance(command, cmd.GizmoTarget):
             return self._gizmo_command(command)
+        if isinstance(command, cmd.HoldLost):
+            return self._hold_lost(command.motion)
         if self.stopped and isinstance(command, (cmd.Home, cmd.GoToView)):
             return self._stopped_refusal()
         if isinstance(command, cmd.Home):
@@ -241,6 +247,24 @@ class Teleoperator:
         self._end_motion()
         self._jog = _Jog(direction=six, last_hold=self.cycle_index)
         return None
+
+    @property
+    def held_motion(self) -> str | None:
+        """The motion that lives on hold signals now: "jog" (held, not released), "drag", or None."""
+        if self._jog is not None and not self._jog.released:
+            return "jog"
+        return "drag" if self._drag is not None else None
+
+    def _hold_lost(self, motion: str) -> str | None:
+        if motion not in ("jog", "drag"):
+            raise ValueError(f"no motion {motion!r}")
+        if motion != self.held_motion:
+            return None  # it ended meanwhile
+        if motion == "jog":
+            self._end_motion("no hold signal")
+            return HOLD_LOST
+        self._end_motion("no gizmo update arrived")
+        return DRAG_LOST
 
     def _gizmo_command(self, command: cmd.GizmoTarget) -> str | None:
         position = np.asarray(command.position, dtype=float)
@@ -314,7 +338,7 @@ class Teleoperator:
             jog = self._jog
             if self.cycle_index - jog.last_hold > self.limits.hold_timeout / self.dt and not jog.released:
                 self._end_motion("no hold signal")
-                return None, zero, "jog stopped: the hold signal stopped arriving"
+                return None, zero, HOLD_LOST
             top = self._mode_speed()
             accel = top * self.dt / self.limits.ramp_time
             if jog.released and jog.traveled >= self.limits.click_step[self.mode]:
@@ -332,7 +356,7 @@ class Teleoperator:
             drag = self._drag
             if self.cycle_index - drag.last_update > self.limits.drag_timeout / self.dt:
                 self._end_motion("no gizmo update arrived")
-                return None, zero, "drag stopped: no gizmo update arrived"
+                return None, zero, DRAG_LOST
             masked = self._mode_part(pose_displacement(self.gaze_pose(), drag.target))
             top = self._mode_speed() * self.limits.gizmo_speed_factor * self.dt
             part = masked[:3] if self.mode in (Mode.TRANSLATE_GAZE, Mode.ZOOM_GAZE) else masked[3:]

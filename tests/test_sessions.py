@@ -240,7 +240,9 @@ def test_a_replay_in_the_browser_has_a_timeline(tmp_path: Path, request) -> None
         page.wait_for_selector("svg.tabler-icon-cloud-check", timeout=60_000)
         page.get_by_text("Replay paused").first.wait_for(timeout=60_000)  # it waits for the viewer
         assert demo.loop.latest.cycle == 0  # the first cycle, shown
-        assert page.get_by_text("Nobody drives").count() >= 1  # a replay is watched, never driven
+        # The first browser controls the replay's timeline; the robot's controls stay disabled.
+        assert page.get_by_text("You control the replay").count() >= 1
+        assert page.get_by_role("button", name="→ Right").first.is_disabled()
         page.get_by_role("button", name="Play", exact=True).click()
         page.get_by_text("Replay playing").first.wait_for(timeout=10_000)
         page.get_by_role("button", name="Pause", exact=True).click()

@@ -1,0 +1,354 @@
+"""The server under attack: hostile or clumsy browsers, on loopback, over viser's own protocol.
+
+Each test runs the real server (its control process at its real rate) and talks to it as a browser
+would, with ``bench.wsclient.RawClient``: GUI clicks, hold messages, property updates, uploads and
+floods that a page could send. Floods are bounded in count and time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import gc
+import os
+import signal
+import time
+import urllib.error
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import websockets
+
+from app.control_process import ControlProcess
+from app.server import TRIM_INTERVAL_S, DemoConfig, DemoServer
+from bench.wsclient import RawClient
+
+pytestmark = pytest.mark.slow
+
+
+def start(**options: object) -> DemoServer:
+    server = DemoServer(DemoConfig(port=0, **options))  # type: ignore[arg-type]
+    server.start()
+    return server
+
+
+@pytest.fixture
+def demo(tmp_path: Path) -> Iterator[DemoServer]:
+    server = start(record_dir=tmp_path / "recordings")
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+async def connected(server: DemoServer, name: str) -> tuple[RawClient, asyncio.Task]:
+    """A raw client that has its panel (its own Stop button is the last of the Motion folder)."""
+    client = RawClient(f"ws://127.0.0.1:{server.port}", name)
+    await client.connect()
+    receiver = asyncio.create_task(client.receive())
+    await client.wait_for_element("Stop", timeout=30.0)
+    await client.wait_for_element("Resume", timeout=30.0)
+    return client, receiver
+
+
+async def eventually(condition, timeout: float, step: float = 0.005) -> float:  # type: ignore[no-untyped-def]
+    """Seconds until ``condition()`` held (fails after ``timeout``)."""
+    began = time.perf_counter()
+    while not condition():
+        assert time.perf_counter() - began < timeout, "not within the time allowed"
+        await asyncio.sleep(step)
+    return time.perf_counter() - began
+
+
+def rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    raise AssertionError("no VmRSS")
+
+
+# -- Stop first ------------------------------------------------------------------------------------
+
+
+def test_stop_from_a_watcher_halts_within_a_quarter_second_under_a_flood(demo: DemoServer) -> None:
+    from bench.flood import start_flood
+
+    async def scenario() -> tuple[float, float]:
+        driver, r1 = await connected(demo, "driver")
+        stopper, r2 = await connected(demo, "stopper")
+        flood = start_flood(f"ws://127.0.0.1:{demo.port}", seconds=30.0)  # a watcher, in its own process
+        holding = True
+
+        async def hold_up() -> None:  # the driver holds "↑ Up" (hold messages at 10 Hz)
+            while holding:
+                await driver.hold("↑ Up")
+                await asyncio.sleep(0.1)
+
+        holder = asyncio.create_task(hold_up())
+        await eventually(lambda: demo.loop.latest is not None and demo.loop.latest.motion == "jog", 10.0)
+        await eventually(lambda: len(demo.sessions) == 3, 30.0)
+        await asyncio.sleep(3.0)  # a sustained flood
+        assert demo.gate.counts.get("over budget", 0) > 0 and demo.loop.latest.motion == "jog"
+        stops = demo.loop.signals.stops
+        await stopper.click("Stop")
+        raised = await eventually(lambda: demo.loop.signals.stops > stops, 1.0, step=0.001)
+        latency = await eventually(lambda: demo.loop.latest.motion == "stopped", 2.0)
+        q = demo.loop.latest.cycle_report.q.copy()
+        await asyncio.sleep(0.3)
+        np.testing.assert_array_equal(demo.loop.latest.cycle_report.q, q)  # it stays stopped, flood or not
+        holding = False
+        await holder
+        flood.terminate()  # (closing politely would wait for the server to read through its backlog)
+        flood.join(10)
+        for client, receiver in ((driver, r1), (stopper, r2)):
+            receiver.cancel()
+            await client.close()
+        assert not driver.notified("Too many messages") and not stopper.notified("Too many messages")
+        return raised, latency
+
+    raised, latency = asyncio.run(scenario())
+    counts = demo.gate.counts
+    print(f"flood: {counts}; Stop raised {raised * 1e3:.0f} ms after the press, shown {latency * 1e3:.0f} ms later")
+    assert counts["told: Too many messages"] >= 1  # the flooder was told, and nobody else (above)
+    assert raised + latency < 0.25
+
+
+# -- same origin ---------------------------------------------------------------------------------------
+
+
+def test_another_page_cannot_connect_and_another_host_name_is_refused(demo: DemoServer) -> None:
+    url = f"ws://127.0.0.1:{demo.port}"
+
+    async def foreign() -> int:
+        with pytest.raises(websockets.InvalidStatus) as refused:
+            await RawClient(url, "evil").connect(origin="http://evil.example")
+        return refused.value.response.status_code
+
+    assert asyncio.run(foreign()) == 403
+
+    async def own_page() -> bool:
+        client = RawClient(url, "own")
+        await client.connect(origin=f"http://localhost:{demo.port}")
+        receiver = asyncio.create_task(client.receive())
+        await client.wait_for_element("Stop", timeout=30.0)
+        receiver.cancel()
+        await client.close()
+        return True
+
+    assert asyncio.run(own_page())
+    page = urllib.request.Request(f"http://127.0.0.1:{demo.port}/", headers={"Host": "evil.example"})
+    with pytest.raises(urllib.error.HTTPError) as refused:
+        urllib.request.urlopen(page, timeout=10)
+    assert refused.value.code == 403  # DNS rebinding: the page is not served under another name
+    assert urllib.request.urlopen(f"http://localhost:{demo.port}/", timeout=10).status == 200
+
+
+def test_a_name_given_for_a_proxy_is_served() -> None:
+    server = start(allowed_hosts=("hisar.example",))
+    try:
+        page = urllib.request.Request(f"http://127.0.0.1:{server.port}/", headers={"Host": "hisar.example"})
+        assert urllib.request.urlopen(page, timeout=10).status == 200
+    finally:
+        server.stop()
+
+
+# -- tokens ----------------------------------------------------------------------------------------------
+
+
+def test_a_non_ascii_token_works_and_wrong_ones_are_throttled_in_the_page() -> None:
+    token = "pässwört-手術-🔑"
+    server = start(control_token=token)
+    try:
+
+        async def scenario() -> tuple[list[str], RawClient]:
+            client, receiver = await connected(server, "guesser")
+            for guess in ("a", "b", "c", "d"):
+                await client.set_value("Control token", guess)
+                await client.click("Take control")
+                await asyncio.sleep(0.3)
+            refusals = [body for title, body in client.notifications if title == "Control refused"]
+            assert server.ownership.driver is None
+            field = client.elements["Control token"]
+            await asyncio.sleep(server.ownership.throttle.wait(0) + 0.1)
+            await client.set_value("Control token", token)
+            await eventually(lambda: client.values.get(field) == "•" * len(token), 5.0)  # masked on screen
+            await client.click("Take control")
+            await eventually(lambda: server.ownership.driver is not None, 5.0)
+            receiver.cancel()
+            await client.close()
+            return refusals, client
+
+        refusals, _ = asyncio.run(scenario())
+        assert refusals[:3] == ["wrong control token"] * 3
+        assert refusals[3].startswith("too many wrong tokens")
+    finally:
+        server.stop()
+
+
+def test_the_token_can_come_from_a_file_or_the_environment(tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    from app.cli import control_token
+
+    path = tmp_path / "token"
+    path.write_text("from-the-file\n", encoding="utf-8")
+    assert control_token(None, str(path)) == "from-the-file"
+    monkeypatch.setenv("HISAR_CONTROL_TOKEN", "from-the-environment")
+    assert control_token(None, None) == "from-the-environment"
+    with pytest.raises(SystemExit):
+        control_token(None, str(tmp_path / "missing"))
+
+
+# -- connection bookkeeping ---------------------------------------------------------------------------------
+
+
+def test_quick_connects_and_closes_leave_no_ghost_driver_and_no_leak(demo: DemoServer) -> None:
+    url = f"ws://127.0.0.1:{demo.port}"
+
+    async def churn(pairs: int) -> None:
+        async def one() -> None:
+            client = RawClient(url, "churn")
+            await client.connect()
+            await client.close()
+
+        for _ in range(pairs // 10):
+            await asyncio.gather(*(one() for _ in range(10)))
+
+    async def settle() -> None:
+        await eventually(lambda: not demo.server.get_clients() and not demo.sessions, 20.0, step=0.05)
+        await asyncio.sleep(TRIM_INTERVAL_S + 0.5)  # the server returns freed memory after clients leave
+
+    async def scenario() -> tuple[float, float, int | None, int]:
+        await churn(30)  # warm-up: first allocations, caches
+        await settle()
+        gc.collect()
+        before = rss_mb()
+        await churn(100)
+        await settle()
+        gc.collect()
+        after = rss_mb()
+        client, receiver = await connected(demo, "newcomer")
+        await eventually(lambda: demo.ownership.driver is not None, 10.0)
+        driver, sessions = demo.ownership.driver, set(demo.sessions)
+        await client.click("Resume")  # (the churned drivers' leaving latched a stop, as a driver leaving does)
+        await asyncio.sleep(0.2)
+        await client.hold("↑ Up")  # it drives
+        await eventually(lambda: demo.loop.latest.motion == "jog", 5.0)
+        receiver.cancel()
+        await client.close()
+        return before, after, driver, sessions
+
+    before, after, driver, sessions = asyncio.run(scenario())
+    print(f"RSS before 100 connect+close pairs {before:.0f} MB, after {after:.0f} MB")
+    assert sessions == {driver}  # the newcomer drives, and no ghost of the churn is left
+    assert after - before < 20.0
+
+
+# -- uploads and properties -----------------------------------------------------------------------------------
+
+
+def test_an_upload_is_refused_at_its_first_message(demo: DemoServer) -> None:
+    async def scenario() -> tuple[float, float, RawClient]:
+        client, receiver = await connected(demo, "uploader")
+        target = await client.wait_for_element("Take control")
+        gc.collect()
+        before = rss_mb()
+        transfer = "t-1"
+        part = b"\0" * 1_000_000
+        await client.send(
+            {
+                "type": "FileTransferStartUpload",
+                "source_component_uuid": target,
+                "transfer_uuid": transfer,
+                "filename": "huge.bin",
+                "mime_type": "application/octet-stream",
+                "part_count": 300,
+                "size_bytes": 300_000_000,
+            }
+        )
+        for index in range(60):  # 60 of its 300 MB
+            await client.send(
+                {
+                    "type": "FileTransferPart",
+                    "source_component_uuid": target,
+                    "transfer_uuid": transfer,
+                    "part_index": index,
+                    "content": part,
+                }
+            )
+        await eventually(lambda: client.notified("Upload refused"), 10.0)
+        await asyncio.sleep(0.5)
+        gc.collect()
+        after = rss_mb()
+        receiver.cancel()
+        await client.close()
+        return before, after, client
+
+    before, after, _ = asyncio.run(scenario())
+    assert after - before < 20.0
+    assert not demo.server.gui._current_file_upload_states
+    assert demo.gate.counts["refused type"] >= 61
+
+
+def test_a_watchers_property_and_value_messages_change_nothing(demo: DemoServer) -> None:
+    async def scenario() -> None:
+        driver, r1 = await connected(demo, "driver")
+        watcher, r2 = await connected(demo, "watcher")
+        record = await watcher.wait_for_element("Record")
+        # Empty the shared Record button's callbacks, relabel it, re-enable what is disabled for it.
+        await watcher.send({"type": "GuiUpdateMessage", "uuid": record, "updates": {"update_cb": []}})
+        await watcher.send({"type": "GuiUpdateMessage", "uuid": record, "updates": {"label": "pwned", "value": True}})
+        await watcher.click("Record")  # driver-only: dropped
+        await watcher.set_value("Mode", "Zoom")  # its own Mode buttons, driver-only: dropped
+        await watcher.set_value("Speed (%)", 100)
+        await asyncio.sleep(0.5)
+        assert demo.loop.recording is None
+        assert demo.loop.settings()["mode"] == "translate-gaze" and demo.loop.settings()["speed_fraction"] == 0.5
+        assert watcher.notified("You are watching")
+        handle = demo.session_panel.record
+        assert handle.label == "Record" and len(handle._impl.update_cb) == 1
+        await driver.set_value("Speed (%)", 1e9)  # the driver's value is checked against the slider's range
+        await driver.set_value("Mode", "Warp")
+        await asyncio.sleep(0.3)
+        assert demo.loop.settings()["speed_fraction"] == 0.5 and demo.loop.settings()["mode"] == "translate-gaze"
+        assert driver.notified("Value refused")
+        await driver.click("Record")
+        await eventually(lambda: demo.loop.recording is not None, 5.0)
+        await driver.click("Record")
+        await eventually(lambda: demo.loop.recording is None, 5.0)
+        for client, receiver in ((driver, r1), (watcher, r2)):
+            receiver.cancel()
+            await client.close()
+
+    asyncio.run(scenario())
+    assert demo.gate.counts["property"] == 2 and demo.gate.counts["watcher"] >= 3 and demo.gate.counts["value"] == 2
+
+
+# -- a hung control process -----------------------------------------------------------------------------------
+
+
+def test_a_stopped_control_process_is_shown_within_half_a_second_and_latches_a_stop(demo: DemoServer) -> None:
+    assert isinstance(demo.loop, ControlProcess) and demo.loop.pid is not None
+
+    async def scenario() -> float:
+        client, receiver = await connected(demo, "driver")
+        os.kill(demo.loop.pid, signal.SIGSTOP)
+        try:
+            shown = await eventually(lambda: client.notified("Control loop not running"), 2.0)
+            assert "not running" in demo.status.alarm.content
+        finally:
+            os.kill(demo.loop.pid, signal.SIGCONT)
+        await eventually(lambda: demo.watchdog.state == "ok", 2.0)
+        await eventually(lambda: "protective stop" in (demo.loop.latest.stopped or ""), 5.0)
+        await client.hold("→ Right")  # refused while latched: the driver must press Resume
+        await asyncio.sleep(0.3)
+        assert demo.loop.latest.motion == "stopped"
+        await client.click("Resume")
+        await eventually(lambda: demo.loop.latest.motion != "stopped", 5.0)
+        receiver.cancel()
+        await client.close()
+        return shown
+
+    shown = asyncio.run(scenario())
+    print(f"SIGSTOP shown in the page after {shown * 1e3:.0f} ms")
+    assert shown < 0.5 and demo.watchdog.stalls == 1
