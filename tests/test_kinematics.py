@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
+
 import numpy as np
 import pinocchio as pin
+import pytest
 
 from hisar.assets import asset
 from hisar.geometry import JOINT_NAMES, Geometry
@@ -55,9 +58,53 @@ def test_non_default_geometry_is_honoured(rng):
         np.testing.assert_allclose(robot.forward(q)["g"], eq5_frames(q, g)["g"], atol=1e-12)
 
 
+def _numbers(text: str) -> np.ndarray | None:
+    try:
+        return np.array(text.split(), dtype=float)
+    except ValueError:
+        return None
+
+
+def _assert_same_urdf(shipped: ET.Element, generated: ET.Element, path: str = "robot") -> None:
+    """The same elements and attributes; numbers equal to 1e-12, ``rpy`` as the rotation it encodes.
+
+    Floats written as text differ in the last digit across CPUs (numpy's SIMD paths), and an rpy of
+    (π, 0, π) may come out as (−π, 0, π): equal rotations, different strings.
+    """
+    stale = "assets/hisar.urdf is stale: run python -m hisar.urdf assets/hisar.urdf"
+    assert shipped.tag == generated.tag, f"{path}: {shipped.tag} != {generated.tag} ({stale})"
+    assert shipped.keys() == generated.keys(), f"{path}: attributes differ ({stale})"
+    for key, text in shipped.items():
+        a, b = _numbers(text), _numbers(generated.get(key))
+        if a is None or b is None or a.shape != b.shape:
+            assert text == generated.get(key), f"{path}@{key}: {text!r} != {generated.get(key)!r} ({stale})"
+        elif key == "rpy":
+            R = [pin.rpy.rpyToMatrix(*v) for v in (a, b)]
+            np.testing.assert_allclose(R[0], R[1], atol=1e-12, err_msg=f"{path}@rpy ({stale})")
+        else:
+            np.testing.assert_allclose(a, b, atol=1e-12, rtol=0, err_msg=f"{path}@{key} ({stale})")
+    assert len(shipped) == len(generated), f"{path}: children differ ({stale})"
+    for i, (s, g) in enumerate(zip(shipped, generated, strict=True)):
+        _assert_same_urdf(s, g, f"{path}/{s.tag}[{i}]")
+
+
+def test_urdf_comparison_tolerates_last_digit_differences_only():
+    text = build_urdf(Geometry())
+    # Another CPU's last digit, and the other branch of atan2 for a half-turn roll.
+    other_cpu = text.replace("-1.2217304763960306", "-1.2217304763960308", 1)
+    other_cpu = other_cpu.replace(
+        'rpy="3.141592653589793 0 3.141592653589793"', 'rpy="-3.141592653589793 0 3.141592653589793"', 1
+    )
+    assert other_cpu != text
+    _assert_same_urdf(ET.fromstring(other_cpu), ET.fromstring(text))
+    moved = text.replace('xyz="0 0 -0.3"', 'xyz="0 0 -0.3001"', 1)
+    assert moved != text
+    with pytest.raises(AssertionError):
+        _assert_same_urdf(ET.fromstring(moved), ET.fromstring(text))
+
+
 def test_shipped_urdf_is_the_generated_one_and_loads_in_pinocchio(rng, geometry):
-    text = asset("hisar.urdf").read_text()
-    assert text == build_urdf(Geometry()), "assets/hisar.urdf is stale: run python -m hisar.urdf assets/hisar.urdf"
+    _assert_same_urdf(ET.parse(asset("hisar.urdf")).getroot(), ET.fromstring(build_urdf(Geometry())))
     model = pin.buildModelFromUrdf(str(asset("hisar.urdf")))
     data = model.createData()
     assert tuple(model.names[1:]) == JOINT_NAMES
