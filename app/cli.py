@@ -171,6 +171,8 @@ def run(args: argparse.Namespace) -> int:
     if demo.loop.error is not None:
         print(f"control loop failed: {demo.loop.error!r}", file=sys.stderr)
         return 1
+    if stop_requested:  # Ctrl-C or a supervisor's SIGTERM: a clean stop
+        print(f"hisar-demo: stopped ({signal.Signals(stop_requested[0]).name})", file=sys.stderr)
     return 0
 
 

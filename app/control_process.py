@@ -204,7 +204,9 @@ def _raise_priority() -> str:
 
 
 def _child_main(recipe: LoopRecipe, conn: Connection, busy_wait: float, prepare_replay: bool) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group; the server stops us
+    # Ctrl-C, and a supervisor's SIGTERM, reach the whole process group; the server stops us.
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, signal.SIG_IGN)
     priority = _raise_priority()
     try:
         loop = recipe.build(busy_wait)
