@@ -9,8 +9,8 @@ import pinocchio as pin
 import pytest
 
 from hisar.assets import asset
+from hisar.eq5 import eq5_frames
 from hisar.geometry import JOINT_NAMES, Geometry
-from hisar.kinematics import eq5_frames
 from hisar.robot import Robot
 from hisar.transforms import rot, trans
 from hisar.urdf import FRAME_LINKS, build_urdf
