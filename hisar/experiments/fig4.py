@@ -3,10 +3,12 @@
 Each task runs ``steps`` iterations; the caption's increment is applied for the first half and its
 negative for the second, so every trajectory goes out and comes back. The commanded trajectory (thin
 lines) is the composition of those increments; the actual one (thick) is the gaze frame's displacement
-from its initial pose, both in the initial gaze frame. By default each step asks the controller for
-exactly the caption's increment, in the current gaze frame (camera frame for zoom), as the paper does;
-``--closed-loop`` instead asks for the displacement from the actual gaze frame to the next commanded
-pose, as a teleoperation loop tracking an integrated joystick target does.
+from its initial pose, both in the initial gaze frame. By default (closed loop) each step asks the
+controller for the displacement from the actual gaze frame to the next commanded pose, as a
+teleoperation loop tracking an integrated joystick target does; ``--open-loop`` instead asks for
+exactly the caption's increment, in the current gaze frame (camera frame for zoom). ``--low-weight``
+sets Appendix I's L (H = 1); the paper gives no number. The Section 4 statements are checked at the
+end (:mod:`hisar.experiments.section4`); the exit status is 1 if one fails.
 
 Outputs ``DIR/<task>.csv``, ``DIR/fig4.png``, and a table of RMS and final errors per DOF.
 """
@@ -15,17 +17,21 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from hisar.control.objectives import JointMotionObjective, TaskFrameObjective
+from hisar.experiments.columns import COLUMNS, DOF, Columns, errors_from_columns, read_csv
+from hisar.experiments.section4 import check_section4, gaze_equivalent_error, lambda_convergence
 from hisar.geometry import Geometry
 from hisar.simulation import Simulation, fulcrum_point_motion
-from hisar.tasks import Mode, build_task
+from hisar.tasks import L, Mode, ViewTask, build_task
 from hisar.transforms import make_pose, pose_displacement, rotation_from_vector
 
 MM, RAD = 1e-3, 1.0
@@ -36,13 +42,6 @@ CAPTION_INCREMENTS: dict[Mode, NDArray[np.float64]] = {
     Mode.ROTATE_VIEW: np.array([0, 0, 0, 0, 0, 0.01 * RAD]),
     Mode.PIVOT_GAZE: np.array([0, 0, 0, 0.01 * RAD, 0.01 * RAD, 0]),
 }
-DOF = ("x", "y", "z", "rx", "ry", "rz")
-COLUMNS = (
-    ["step"]
-    + [f"des_{d}" for d in DOF]
-    + [f"act_{d}" for d in DOF]
-    + ["fulcrum_x", "fulcrum_y", "fulcrum_z", "port_distance", "lambda_est", "lambda_true", "qp_status"]
-)
 DEFAULT_STEPS = 40
 DEFAULT_DT = 0.05  # s per iteration: the joint velocity limits allow the caption's increments
 
@@ -54,7 +53,10 @@ class TaskRun:
     mode: Mode
     des: list[NDArray[np.float64]] = field(default_factory=list)
     act: list[NDArray[np.float64]] = field(default_factory=list)
+    cmd: list[NDArray[np.float64]] = field(default_factory=list)
+    step: list[NDArray[np.float64]] = field(default_factory=list)
     fulcrum: list[NDArray[np.float64]] = field(default_factory=list)
+    axis_turn: list[float] = field(default_factory=list)
     port_distance: list[float] = field(default_factory=list)
     lambda_est: list[float] = field(default_factory=list)
     lambda_true: list[float] = field(default_factory=list)
@@ -77,7 +79,38 @@ def _gaze_to_camera(delta_g: NDArray[np.float64], geometry: Geometry) -> NDArray
     return np.concatenate([R @ delta_g[:3] - np.cross(w_c, p), w_c])
 
 
-def run_task(mode: Mode, steps: int, dt: float, lambda_error: float, open_loop: bool, solver: str) -> TaskRun:
+def _reweighted(weights: NDArray[np.float64], low_weight: float) -> NDArray[np.float64]:
+    return np.where(weights == L, low_weight, weights)
+
+
+def view_task(mode: Mode, command: ArrayLike, gaze_target: ArrayLike | None = None, low_weight: float = L) -> ViewTask:
+    """The Appendix I task for one step, with two things Fig. 4's runs vary.
+
+    ``gaze_target`` replaces zoom-gaze's Δᵍx_d = −Δᶜx_d, which holds only for a pure-z Δᶜx_d (the
+    two z axes are colinear and opposite, the x, y axes are not). ``low_weight`` replaces the weight
+    L wherever Appendix I has it (the task-frame rows and w_j = [L ... L]).
+    """
+    task = build_task(mode, command)
+    terms = []
+    for term in task.objectives:
+        if isinstance(term, TaskFrameObjective):
+            if term.frame == "g" and gaze_target is not None:
+                term = replace(term, delta_x_d=np.asarray(gaze_target, dtype=float))
+            term = replace(term, weights=_reweighted(term.weights, low_weight))
+        elif isinstance(term, JointMotionObjective):
+            term = replace(term, weights=_reweighted(term.weights, low_weight))
+        terms.append(term)
+    return replace(task, objectives=tuple(terms))
+
+
+def _axis_turn(before: NDArray[np.float64], after: NDArray[np.float64]) -> float:
+    """The angle between two instrument axes (the z columns of {r}), rad."""
+    return math.atan2(float(np.linalg.norm(np.cross(before, after))), float(before @ after))
+
+
+def run_task(
+    mode: Mode, steps: int, dt: float, lambda_error: float, open_loop: bool, solver: str, low_weight: float = L
+) -> TaskRun:
     sim = Simulation(dt=dt, lambda_error=lambda_error, solver=solver)
     geometry = sim.geometry
     increment = CAPTION_INCREMENTS[mode]
@@ -89,29 +122,39 @@ def run_task(mode: Mode, steps: int, dt: float, lambda_error: float, open_loop: 
     T_des = g0.copy()
     fulcrum = np.zeros(3)
 
-    def record(status: str) -> None:
+    def record(status: str, wanted_g: NDArray[np.float64], before: NDArray[np.float64], turn: float) -> None:
         pose = sim.kinematics().poses["g"]
         run.des.append(pose_displacement(g0, T_des))
         run.act.append(pose_displacement(g0, pose))
+        run.cmd.append(wanted_g)
+        run.step.append(pose_displacement(before, pose))
         run.fulcrum.append(fulcrum.copy())
+        run.axis_turn.append(turn)
         run.port_distance.append(sim.plant.port_distance())
         run.lambda_est.append(sim.estimator.lambda_hat)
         run.lambda_true.append(sim.plant.lambda_true)
         run.qp_status.append(status)
 
-    record("ok")
+    record("ok", np.zeros(6), g0, 0.0)
     for k in range(steps):
         sign = 1.0 if k < steps // 2 else -1.0
         step_g = sign * gaze_increment
         T_des = T_des @ make_pose(rotation_from_vector(step_g[3:]), step_g[:3])
+        before = sim.kinematics()
         if open_loop:
-            command = sign * increment
+            wanted_g = step_g
+            task = view_task(mode, sign * increment, low_weight=low_weight)
         else:
-            wanted_g = pose_displacement(sim.kinematics().poses["g"], T_des)
-            command = _gaze_to_camera(wanted_g, geometry) if mode is Mode.ZOOM_GAZE else wanted_g
-        report = sim.step(build_task(mode, command))
+            wanted_g = pose_displacement(before.poses["g"], T_des)
+            if mode is Mode.ZOOM_GAZE:
+                task = view_task(mode, _gaze_to_camera(wanted_g, geometry), wanted_g, low_weight)
+            else:
+                task = view_task(mode, wanted_g, low_weight=low_weight)
+        report = sim.step(task)
         fulcrum += fulcrum_point_motion(report)  # Fig. 4's dashed lines
-        record(report.qp.status if report.plant.status == "ok" else f"plant_{report.plant.status}")
+        turn = _axis_turn(before.axis_direction, report.kinematics_after.axis_direction)
+        status = report.qp.status if report.plant.status == "ok" else f"plant_{report.plant.status}"
+        record(status, wanted_g, before.poses["g"], turn)
     return run
 
 
@@ -123,28 +166,15 @@ def write_csv(run: TaskRun, path: Path) -> None:
             values = [
                 *run.des[k],
                 *run.act[k],
+                *run.cmd[k],
+                *run.step[k],
                 *run.fulcrum[k],
+                run.axis_turn[k],
                 run.port_distance[k],
                 run.lambda_est[k],
                 run.lambda_true[k],
             ]
             writer.writerow([k, *(repr(float(v)) for v in values), run.qp_status[k]])
-
-
-def read_csv(path: Path) -> dict[str, NDArray]:
-    """The CSV as columns: floats, and ``qp_status`` as strings."""
-    with path.open(newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    out: dict[str, NDArray] = {}
-    for name in COLUMNS:
-        values = [row[name] for row in rows]
-        out[name] = np.array(values) if name == "qp_status" else np.array(values, dtype=float)
-    return out
-
-
-def errors_from_columns(cols: dict[str, NDArray]) -> NDArray[np.float64]:
-    """act − des per row and DOF (m, rad)."""
-    return np.column_stack([cols[f"act_{d}"] - cols[f"des_{d}"] for d in DOF])
 
 
 def plot(runs: Sequence[TaskRun], path: Path) -> None:
@@ -192,7 +222,7 @@ def plot(runs: Sequence[TaskRun], path: Path) -> None:
     plt.close(fig)
 
 
-def error_table(columns: dict[str, dict[str, NDArray]]) -> str:
+def error_table(columns: dict[str, Columns]) -> str:
     """RMS and final act − des per DOF per task: mm for translation, mrad for rotation."""
     scale = np.array([1e3, 1e3, 1e3, 1e3, 1e3, 1e3])
     header = f"{'task':<15}{'':>7}" + "".join(f"{d + (' mm' if i < 3 else ' mrad'):>11}" for i, d in enumerate(DOF))
@@ -207,8 +237,6 @@ def error_table(columns: dict[str, dict[str, NDArray]]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from hisar.experiments.section4 import check_section4, gaze_equivalent_error
-
     parser = argparse.ArgumentParser(
         prog="hisar-fig4", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -223,14 +251,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--open-loop", action="store_true", help="feed the caption's raw increments instead of tracking the trajectory"
     )
+    parser.add_argument(
+        "--low-weight",
+        type=float,
+        default=L,
+        help=f"Appendix I's weight L, against H = 1 (default {L:g}, this project's choice; the paper gives no value)",
+    )
     parser.add_argument("--solver", default="piqp", help="qpsolvers backend (default piqp)")
     args = parser.parse_args(argv)
     if args.steps < 2:
         parser.error("--steps must be at least 2")
     if not args.dt > 0:
         parser.error("--dt must be positive")
+    if not 0 < args.low_weight < 1:
+        parser.error("--low-weight must be between 0 and H = 1")
     args.out.mkdir(parents=True, exist_ok=True)
-    runs = [run_task(mode, args.steps, args.dt, args.lambda_error, args.open_loop, args.solver) for mode in Mode]
+    runs = [
+        run_task(mode, args.steps, args.dt, args.lambda_error, args.open_loop, args.solver, args.low_weight)
+        for mode in Mode
+    ]
     columns = {}
     for run in runs:
         path = args.out / f"{run.mode.value}.csv"
@@ -244,6 +283,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "relative tracking error (rotations as arcs at the gaze distance): "
         + ", ".join(f"{k} {v:.3f}" for k, v in scores.items())
     )
+    convergence = lambda_convergence(columns)
+    if convergence:
+        print(convergence)
     checks = check_section4(columns)
     for check in checks:
         print(f"[{'PASS' if check.passed else 'FAIL'}] {check.statement}: {check.evidence}")
