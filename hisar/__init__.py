@@ -1,4 +1,14 @@
-"""HISAR: constrained Cartesian control of a 7-axis laparoscope robot (Funda et al., 1995)."""
+"""HISAR: constrained Cartesian control of a 7-axis laparoscope robot (Funda et al., 1995).
+
+The names a researcher needs without the server::
+
+    from hisar import Simulation, Mode, build_task, fulcrum_point_motion
+
+the geometry and its pinocchio model (``Geometry``, ``Robot``, ``Kinematics``), the passive-wrist
+``Plant``, the Section 2 ``Controller``, the Appendix I view tasks (``Mode``, ``build_task`` and one
+function per task, the weights ``H``, ``M``, ``L``), the Fig. 3 ``FulcrumEstimator``, one control
+cycle end to end (``Simulation``) and the command-driven ``Teleoperator``.
+"""
 
 from importlib.metadata import PackageNotFoundError, version
 
@@ -6,3 +16,62 @@ try:
     __version__ = version("hisar-teleop")
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0+unknown"
+
+# After __version__, so that a submodule that reads it (hisar.session) finds it set.
+from hisar.control import PAPER_LENGTH_UNIT, Controller, QPResult
+from hisar.eq5 import eq5_frames
+from hisar.estimator import FulcrumEstimator
+from hisar.geometry import JOINT_NAMES, Geometry
+from hisar.plant import PassiveWristError, Plant
+from hisar.robot import Kinematics, Robot
+from hisar.simulation import CycleReport, Simulation, fulcrum_point_motion
+from hisar.singularity import torso_axis_distance
+from hisar.tasks import (
+    MODE_DOFS,
+    H,
+    L,
+    M,
+    Mode,
+    ViewTask,
+    build_task,
+    joint_goal,
+    pivot_gaze,
+    rotate_view,
+    translate_gaze,
+    zoom_gaze,
+)
+from hisar.teleop import Teleoperator, TeleopLimits, TeleopReport
+
+__all__ = [
+    "JOINT_NAMES",
+    "MODE_DOFS",
+    "PAPER_LENGTH_UNIT",
+    "Controller",
+    "CycleReport",
+    "FulcrumEstimator",
+    "Geometry",
+    "H",
+    "Kinematics",
+    "L",
+    "M",
+    "Mode",
+    "PassiveWristError",
+    "Plant",
+    "QPResult",
+    "Robot",
+    "Simulation",
+    "TeleopLimits",
+    "TeleopReport",
+    "Teleoperator",
+    "ViewTask",
+    "__version__",
+    "build_task",
+    "eq5_frames",
+    "fulcrum_point_motion",
+    "joint_goal",
+    "pivot_gaze",
+    "rotate_view",
+    "torso_axis_distance",
+    "translate_gaze",
+    "zoom_gaze",
+]
