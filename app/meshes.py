@@ -1,15 +1,14 @@
 """Meshes for the scene, built with trimesh: the arm from the URDF's visuals, and the patient.
 
-The arm's link meshes come from the same ``assets/hisar.urdf`` that pinocchio loads, so what the
-browser shows is the model the controller uses.
+The arm's link meshes are the visuals of the URDF the robot model is built from, read by pinocchio
+(its visual GeometryModel), so what the browser shows is the model the controller uses.
 """
 
 from __future__ import annotations
 
-import xml.etree.ElementTree as ET
-from pathlib import Path
-
+import coal
 import numpy as np
+import pinocchio as pin
 import trimesh
 from numpy.typing import NDArray
 from PIL import Image
@@ -19,58 +18,37 @@ from hisar.transforms import Mat, make_pose
 Color = tuple[int, int, int]
 
 
-def _rpy_matrix(rpy: NDArray[np.float64]) -> NDArray[np.float64]:
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return Rz @ Ry @ Rx
-
-
-def _floats(text: str | None, default: str = "0 0 0") -> NDArray[np.float64]:
-    return np.array([float(v) for v in (text or default).split()])
-
-
 def _colored(mesh: trimesh.Trimesh, rgba: NDArray[np.float64]) -> trimesh.Trimesh:
     mesh.visual.face_colors = np.tile((np.clip(rgba, 0, 1) * 255).astype(np.uint8), (len(mesh.faces), 1))
     return mesh
 
 
-def link_meshes(urdf_path: Path) -> dict[str, trimesh.Trimesh]:
-    """One colored mesh per link with visuals, in the link's own frame (boxes and cylinders)."""
-    root = ET.parse(urdf_path).getroot()
-    materials = {
-        m.get("name"): _floats(m.find("color").get("rgba"))
-        for m in root.findall("material")
-        if m.find("color") is not None
-    }
-    out = {}
-    for link in root.findall("link"):
-        parts = []
-        for visual in link.findall("visual"):
-            origin = visual.find("origin")
-            T = make_pose(
-                _rpy_matrix(_floats(origin.get("rpy") if origin is not None else None)),
-                _floats(origin.get("xyz") if origin is not None else None),
-            )
-            geometry = visual.find("geometry")
-            box, cylinder = geometry.find("box"), geometry.find("cylinder")
-            if box is not None:
-                mesh = trimesh.creation.box(extents=_floats(box.get("size")))
-            elif cylinder is not None:
-                mesh = trimesh.creation.cylinder(
-                    radius=float(cylinder.get("radius")), height=float(cylinder.get("length")), sections=28
-                )
-            else:
-                continue
-            mesh.apply_transform(T)
-            material = visual.find("material")
-            rgba = materials.get(material.get("name") if material is not None else None, np.array([0.8, 0.8, 0.8, 1]))
-            parts.append(_colored(mesh, rgba))
-        if parts:
-            out[link.get("name")] = trimesh.util.concatenate(parts)
-    return out
+def _primitive(shape: coal.CollisionGeometry) -> trimesh.Trimesh | None:
+    """A URDF primitive (box or cylinder along z, centred) as a mesh; None for any other shape."""
+    if isinstance(shape, coal.Box):
+        return trimesh.creation.box(extents=2 * np.asarray(shape.halfSide))
+    if isinstance(shape, coal.Cylinder):
+        return trimesh.creation.cylinder(radius=shape.radius, height=2 * shape.halfLength, sections=28)
+    return None
+
+
+def link_meshes(model: pin.Model, urdf: str) -> dict[str, trimesh.Trimesh]:
+    """One coloured mesh per link with visuals, in the link's own frame (the frame of that name).
+
+    The visuals are pinocchio's visual GeometryModel of the URDF the model was built from, so the
+    scene draws the description the controller uses, placed as pinocchio places it. A visual's
+    placement is relative to its parent joint; the link frame's placement is too.
+    """
+    visuals = pin.buildGeomFromUrdfString(model, urdf, pin.GeometryType.VISUAL)
+    parts: dict[str, list[trimesh.Trimesh]] = {}
+    for visual in visuals.geometryObjects:
+        mesh = _primitive(visual.geometry)
+        if mesh is None:
+            continue
+        link = model.frames[visual.parentFrame]
+        mesh.apply_transform((link.placement.inverse() * visual.placement).homogeneous)
+        parts.setdefault(link.name, []).append(_colored(mesh, np.asarray(visual.meshColor, dtype=float)))
+    return {name: trimesh.util.concatenate(meshes) for name, meshes in parts.items()}
 
 
 def ellipsoid(radii: tuple[float, float, float], subdivisions: int = 3) -> trimesh.Trimesh:

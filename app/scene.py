@@ -12,7 +12,6 @@ import viser
 from numpy.typing import NDArray
 
 from app import meshes
-from hisar.assets import asset
 from hisar.geometry import Geometry
 from hisar.robot import Robot
 from hisar.teleop import TeleopReport
@@ -123,7 +122,7 @@ class SceneView:
 
     def _add_arm(self) -> None:
         model = self.robot.model
-        for link, mesh in meshes.link_meshes(asset("hisar.urdf")).items():
+        for link, mesh in meshes.link_meshes(model, self.robot.urdf).items():
             frame = self.server.scene.add_frame(f"/robot/{link}", show_axes=False)
             self.server.scene.add_mesh_trimesh(f"/robot/{link}/mesh", mesh)
             self._link_frames[link] = (model.getFrameId(link), frame)
