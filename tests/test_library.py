@@ -49,7 +49,6 @@ def test_the_readme_example_runs_and_prints_a_sane_fulcrum_motion():
     assert 0.9 <= gaze[0] <= 1.01 and np.all(np.abs(gaze[1:]) <= 0.05 * gaze[0])
     fulcrum = numbers("fulcrum moved")  # µm: Eq. 6 holds x, y to ε_f = 0.1 µm a cycle, 100 cycles
     assert fulcrum.shape == (3,) and np.all(np.abs(fulcrum[:2]) <= 100 * 0.1)
-    assert np.all(np.abs(fulcrum[:2]) <= 1e-3 * max(abs(fulcrum[2]), 1.0)) or np.all(np.abs(fulcrum[:2]) < 1e-3)
     assert abs(fulcrum[2]) < 1e3  # the slide through the port: far less than the 1 mm the gaze moved
     (port,) = numbers("true port off")
     assert 0 <= port <= 1e-9

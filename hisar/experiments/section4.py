@@ -64,8 +64,9 @@ def converged_from(cols: Columns) -> int | None:
 
 
 def _after_convergence(cols: Columns) -> Columns:
-    """The rows from λ̂'s convergence on; all of them if λ̂ never converges (the wrist moved less than
-    the 5 mm that Fig. 3's re-estimate waits for, so the axis hardly turned and λ̂ hardly mattered)."""
+    """The rows from λ̂'s convergence on; all of them if λ̂ never converges (in Fig. 4, rotate-view:
+    θ7 does the work, the wrist never moves the 5 mm Fig. 3's re-estimate waits for, and the axis
+    hardly turns, so λ̂ hardly matters)."""
     start = converged_from(cols) or 0
     return {name: values[start:] for name, values in cols.items()}
 
@@ -115,10 +116,11 @@ def check_section4(columns: dict[str, Columns], gaze_distance: float | None = No
     travel = {name: float(_rms(np.linalg.norm(group(cols, "des")[:, :3], axis=1))) for name, cols in after.items()}
 
     # θ7 alone gives the commanded rotation exactly (the gaze point is on its axis). What remains is
-    # the minimum-motion term's pull, a least-squares balance of H² e² against L² Δθ7², which leaves
-    # (L/H)² of each step: 1e-6 rad for a 0.01 rad step at L = 0.01, so summed over the run less
-    # than 1e-3 of the commanded rotation; and, in position, the solver's tolerance: 10 µm is 1 % of
-    # one of the caption's 1 mm steps.
+    # the minimum-motion term's pull, a least-squares balance of H² e² against L² Δq², which leaves
+    # (L/H)² of each step: 1e-6 rad for a 0.01 rad step at L = 0.01, so even summed over an open-loop
+    # run (40 steps: 4e-5 rad) less than 1e-3 of the commanded rotation. The same pull lends a sliver
+    # of the rotation to θ6, whose axis is 30° off the line of sight and so moves the gaze point:
+    # measured 0.3 µm closed-loop, 6 µm summed open-loop; "exact" allows 10 µm, 1 % of a caption step.
     e = errors_from_columns(after["rotate-view"])
     des_rz = float(np.max(np.abs(after["rotate-view"]["des_rz"]), initial=0.0))
     pos, rot = float(np.max(np.abs(e[:, :3]), initial=0.0)), float(np.max(np.abs(e[:, 3:]), initial=0.0))
