@@ -7,9 +7,10 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import viser
@@ -20,42 +21,76 @@ from app.ownership import ControlOwnership
 from app.scene import set_pose
 from hisar import commands as cmd
 from hisar.geometry import JOINT_NAMES, PASSIVE_JOINTS, Geometry
+from hisar.modes import DOF_NAMES, Mode, ModeSpec, mode_spec
 from hisar.monitor import InvariantMonitor
-from hisar.tasks import Mode
 from hisar.teleop import TeleopReport
 from hisar.transforms import quat_wxyz
 
-MODE_LABELS: dict[Mode, str] = {
-    Mode.TRANSLATE_GAZE: "Pan",
-    Mode.ZOOM_GAZE: "Zoom",
-    Mode.ROTATE_VIEW: "Rotate",
-    Mode.PIVOT_GAZE: "Pivot",
+# The UI's words per mode. The modes themselves (DOF, frame, jog directions, speeds) are the registry
+# in hisar.modes; a registered mode missing here still gets its controls, labelled with its name.
+_LABELS: dict[str, str] = {
+    "translate-gaze": "Pan",
+    "zoom-gaze": "Zoom",
+    "rotate-view": "Rotate",
+    "pivot-gaze": "Pivot",
 }
-MODE_HELP: dict[Mode, str] = {
-    Mode.TRANSLATE_GAZE: "Pan (translate-gaze): move the gaze point across the image.",
-    Mode.ZOOM_GAZE: "Zoom (zoom-gaze): move camera and gaze point along the line of sight.",
-    Mode.ROTATE_VIEW: "Rotate view: turn the image about the line of sight (camera head, θ7).",
-    Mode.PIVOT_GAZE: "Pivot (pivot-gaze): turn the line of sight about the gaze point. The port allows "
+_HELP: dict[str, str] = {
+    "translate-gaze": "Pan (translate-gaze): move the gaze point across the image.",
+    "zoom-gaze": "Zoom (zoom-gaze): move camera and gaze point along the line of sight.",
+    "rotate-view": "Rotate view: turn the image about the line of sight (camera head, θ7).",
+    "pivot-gaze": "Pivot (pivot-gaze): turn the line of sight about the gaze point. The port allows "
     "only part of it: the paper's least well tracked task.",
 }
-# Jog buttons per mode: label and direction (hisar.commands.JOG_DIRECTIONS names them).
-_JOG_LABELS: dict[Mode, dict[str, str]] = {
-    Mode.TRANSLATE_GAZE: {"left": "← Left", "right": "→ Right", "up": "↑ Up", "down": "↓ Down"},
-    Mode.ZOOM_GAZE: {"in": "Zoom in", "out": "Zoom out"},
-    Mode.ROTATE_VIEW: {"left": "↺ Rotate left", "right": "↻ Rotate right"},
-    Mode.PIVOT_GAZE: {"up": "Pivot ↑", "down": "Pivot ↓", "left": "Pivot ←", "right": "Pivot →"},
+# Jog button labels per mode, by the direction names of its spec (ModeSpec.jog).
+_JOG_LABELS: dict[str, dict[str, str]] = {
+    "translate-gaze": {"left": "← Left", "right": "→ Right", "up": "↑ Up", "down": "↓ Down"},
+    "zoom-gaze": {"in": "Zoom in", "out": "Zoom out"},
+    "rotate-view": {"left": "↺ Rotate left", "right": "↻ Rotate right"},
+    "pivot-gaze": {"up": "Pivot ↑", "down": "Pivot ↓", "left": "Pivot ←", "right": "Pivot →"},
 }
-JOG_BUTTONS: dict[Mode, tuple[tuple[str, tuple[float, ...]], ...]] = {
-    mode: tuple((_JOG_LABELS[mode][name], direction) for name, direction in cmd.JOG_DIRECTIONS[mode].items())
-    for mode in Mode
-}
+_V = TypeVar("_V")
+
+
+class _PerMode(Mapping[Mode, _V]):
+    """A table with an entry for every registered mode, read live: ``given`` by name, else ``default``."""
+
+    def __init__(self, given: Mapping[str, _V], default: Callable[[ModeSpec], _V]) -> None:
+        self._given = given
+        self._default = default
+
+    def __getitem__(self, mode: Mode | str) -> _V:
+        try:
+            spec = mode_spec(mode)
+        except ValueError:
+            raise KeyError(mode) from None
+        return self._given[spec.name] if spec.name in self._given else self._default(spec)
+
+    def __iter__(self) -> Iterator[Mode]:
+        return iter(Mode)
+
+    def __len__(self) -> int:
+        return len(Mode)
+
+
+def _jog_buttons(spec: ModeSpec) -> tuple[tuple[str, tuple[float, ...]], ...]:
+    labels = _JOG_LABELS.get(spec.name, {})
+    return tuple((labels.get(name, f"{MODE_LABELS[spec.name]} {name}"), d) for name, d in spec.jog.items())
+
+
+def _gizmo_handles(spec: ModeSpec) -> tuple[tuple[bool, bool, bool], bool]:
+    """The gizmo's handles for a mode: the axes of its DOF, and rotation rings if it turns."""
+    axes = {d % 3 for d in spec.dofs}
+    return (0 in axes, 1 in axes, 2 in axes), not spec.linear
+
+
+MODE_LABELS: Mapping[Mode, str] = _PerMode(_LABELS, lambda spec: spec.name)
+MODE_HELP: Mapping[Mode, str] = _PerMode(
+    _HELP, lambda spec: f"{spec.name}: moves {', '.join(DOF_NAMES[d] for d in spec.dofs)} of the {spec.frame} frame."
+)
+# Jog buttons per mode: label and direction.
+JOG_BUTTONS: Mapping[Mode, tuple[tuple[str, tuple[float, ...]], ...]] = _PerMode({}, _jog_buttons)
 # Which handles of the gizmo each mode offers: (translation axes, rotations enabled).
-GIZMO_AXES: dict[Mode, tuple[tuple[bool, bool, bool], bool]] = {
-    Mode.TRANSLATE_GAZE: ((True, True, False), False),
-    Mode.ZOOM_GAZE: ((False, False, True), False),
-    Mode.ROTATE_VIEW: ((False, False, True), True),
-    Mode.PIVOT_GAZE: ((True, True, False), True),
-}
+GIZMO_AXES: Mapping[Mode, tuple[tuple[bool, bool, bool], bool]] = _PerMode({}, _gizmo_handles)
 SPEED_MIN = 10  # %
 HOLD_HZ = 10.0  # hold-to-move messages per second (the browser caps GUI messages at ~20 Hz)
 

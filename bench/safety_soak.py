@@ -27,7 +27,7 @@ from app.loop import ControlLoop
 from hisar import commands as cmd
 from hisar.monitor import InvariantMonitor
 from hisar.simulation import Simulation
-from hisar.tasks import MODE_DOFS, Mode
+from hisar.tasks import Mode
 from hisar.teleop import Teleoperator
 
 GARBAGE = [math.nan, math.inf, -math.inf, 1e300, -7.0, 0.0]
@@ -45,7 +45,7 @@ def random_command(rng: random.Random, teleop: Teleoperator) -> list[cmd.Command
     mode = teleop.mode
     roll = rng.random()
     if roll < 0.45:  # a held jog for a while (the common case)
-        direction = rng.choice(list(cmd.JOG_DIRECTIONS[mode].values()))
+        direction = rng.choice(list(mode.spec.jog.values()))
         return [cmd.Jog(direction, "hold")] * rng.randint(1, 8)
     if roll < 0.55:
         return [cmd.SetMode(rng.choice(list(Mode)))]
@@ -58,7 +58,7 @@ def random_command(rng: random.Random, teleop: Teleoperator) -> list[cmd.Command
         phase = rng.choice(["start", "update", "update", "end"])
         return [cmd.GizmoTarget(position, (1.0, 0.0, 0.0, 0.0), phase)]
     if roll < 0.75:
-        return [cmd.Jog((1.0,) * len(MODE_DOFS[mode]), "hold")] * 100  # a flood of clicks
+        return [cmd.Jog((1.0,) * len(mode.spec.dofs), "hold")] * 100  # a flood of clicks
     if roll < 0.80:
         return [cmd.SetSpeed(rng.choice([*GARBAGE, 0.2, 0.5, 1.0]))]
     if roll < 0.85:

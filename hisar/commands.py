@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from hisar.tasks import Mode
+from hisar.modes import Mode
 
 
 @dataclass(frozen=True)
@@ -21,8 +21,9 @@ class SetMode:
 class Jog:
     """Hold-to-move: ``hold`` starts or keeps a jog alive, ``release`` ends it.
 
-    ``direction`` has one entry per DOF of the mode (``MODE_DOFS``), each -1, 0 or +1: e.g. (1, 0)
-    pans towards the image's right. A hold that is not renewed within the dead-man timeout stops.
+    ``direction`` has one entry per DOF of the mode (``ModeSpec.dofs``, in the mode's frame), each
+    -1, 0 or +1: e.g. (1, 0) pans towards the image's right. ``ModeSpec.jog`` names them. A hold
+    that is not renewed within the dead-man timeout stops.
     """
 
     direction: tuple[float, ...]
@@ -76,12 +77,3 @@ class GoToView:
 
 
 Command = SetMode | Jog | GizmoTarget | Stop | Resume | Home | SetSpeed | SetHorizon | StoreView | GoToView
-
-# Named jog directions per mode, one entry per DOF of MODE_DOFS (gaze frame: x image right, y image
-# up; zoom "in" moves the camera forward; rotate "left" is counter-clockwise about the line of sight).
-JOG_DIRECTIONS: dict[Mode, dict[str, tuple[float, ...]]] = {
-    Mode.TRANSLATE_GAZE: {"left": (-1, 0), "right": (1, 0), "up": (0, 1), "down": (0, -1)},
-    Mode.ZOOM_GAZE: {"in": (1,), "out": (-1,)},
-    Mode.ROTATE_VIEW: {"left": (1,), "right": (-1,)},
-    Mode.PIVOT_GAZE: {"up": (-1, 0), "down": (1, 0), "left": (0, -1), "right": (0, 1)},
-}

@@ -2,10 +2,10 @@
 
 One step per line; ``#`` starts a comment; times in seconds, lengths in mm, angles in degrees::
 
-    mode pan                      # pan | zoom | rotate | pivot
+    mode pan                      # a mode's script name (ModeSpec.script_name): pan | zoom | rotate | pivot
     speed 60                      # % of the mode's full speed
     horizon on                    # keep the image upright with θ7 (on | off)
-    jog right 1.5                 # hold a jog button for 1.5 s (names: hisar.commands.JOG_DIRECTIONS)
+    jog right 1.5                 # hold a jog button for 1.5 s (the mode's ModeSpec.jog names)
     wait 0.5                      # do nothing
     gizmo 10 0 0 0 0 0 1.0        # drag the gizmo by (x y z mm, rx ry rz deg) in the gaze frame over 1 s
     stop                          # latched stop ...
@@ -26,10 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from hisar import commands as cmd
-from hisar.tasks import Mode
+from hisar.modes import Mode, by_script_name
 from hisar.transforms import make_pose, quat_wxyz, rotation_from_vector
 
-MODE_NAMES = {"pan": Mode.TRANSLATE_GAZE, "zoom": Mode.ZOOM_GAZE, "rotate": Mode.ROTATE_VIEW, "pivot": Mode.PIVOT_GAZE}
 HOLD_PERIOD = 0.1  # s, as the browser's hold-to-move messages
 GIZMO_PERIOD = 1 / 30  # s, as the browser's drag updates
 ARRIVAL_TIMEOUT = 20.0  # s, for home and goto
@@ -84,11 +83,12 @@ def _check(step: Step, mode: Mode) -> Mode:
     """Validate one step (given the mode in force); returns the mode after it."""
     verb, args = step.verb, step.args
     if verb == "mode":
-        if len(args) != 1 or args[0] not in MODE_NAMES:
-            raise ValueError(f"mode takes one of {', '.join(MODE_NAMES)}")
-        return MODE_NAMES[args[0]]
+        chosen = by_script_name(args[0]) if len(args) == 1 else None
+        if chosen is None:
+            raise ValueError(f"mode takes one of {', '.join(m.spec.script_name for m in Mode)}")
+        return chosen
     if verb == "jog":
-        names = cmd.JOG_DIRECTIONS[mode]
+        names = mode.spec.jog
         if len(args) != 2 or args[0] not in names:
             raise ValueError(f"in {mode.value}, jog takes a direction ({', '.join(names)}) and seconds")
         if not float(args[1]) > 0:
@@ -149,7 +149,7 @@ class ScriptRunner:
             self.current_line = step.line
             verb, args = step.verb, step.args
             if verb == "mode":
-                mode = MODE_NAMES[args[0]]
+                mode = Mode(by_script_name(args[0]))
                 yield [cmd.SetMode(mode)]
             elif verb == "speed":
                 yield [cmd.SetSpeed(float(args[0]) / 100)]
@@ -165,7 +165,7 @@ class ScriptRunner:
                 for _ in range(self._cycles(float(args[0])) if float(args[0]) > 0 else 0):
                     yield []
             elif verb == "jog":
-                direction = cmd.JOG_DIRECTIONS[mode][args[0]]
+                direction = mode.spec.jog[args[0]]
                 total, every = self._cycles(float(args[1])), self._cycles(HOLD_PERIOD)
                 for k in range(total):
                     yield [cmd.Jog(direction, "hold")] if k % every == 0 else []

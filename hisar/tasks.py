@@ -1,9 +1,10 @@
-"""The four view-adjustment tasks of Appendix I, term by term.
+"""The view tasks of Appendix I, term by term, built from the mode registry (hisar.modes).
 
 Every task has the same constraints: the fulcrum constraint on {f} (Eq. 6) and the joint limits of
 {j}, plus two that a real scope holder needs and the paper leaves implicit: the insertion range of the
 scope along {f}'s z, and the joint velocity limits of one control period. And the same joint-space objective
-‖W_j Δq‖, w_j = [L ... L] (minimum motion). They differ in their task-frame objectives:
+‖W_j Δq‖, w_j = [L ... L] (minimum motion). They differ in their task-frame objectives, which each
+mode's spec lists: ‖W_f (Δᶠx − Δᶠx_d)‖ per task frame f, with the weights of Appendix I, e.g.
 
 ==============  =====  ==========================================================
 translate-gaze  {g}    ‖W_g (Δᵍx − Δᵍx_d)‖, w_g = [H H H L L H]
@@ -13,14 +14,15 @@ rotate-view     {g}    ‖W_g (Δᵍx − Δᵍx_d)‖, w_g = [L L L H H H]
 pivot-gaze      {g}    ‖W_g (Δᵍx − Δᵍx_d)‖, w_g = [L L L H H H]
 ==============  =====  ==========================================================
 
-Increments are per control cycle (m, rad), in the gaze frame, or for zoom in the camera frame: the
-gaze frame's z is the camera's, reversed, so Δᵍx_d = −Δᶜx_d for zoom's weighted rows.
+Increments are per control cycle (m, rad), in the mode's frame (the gaze frame, or for zoom the
+camera frame); each objective asks for the increment carried rigidly into its own frame
+(ModeSpec.in_frame), which for zoom's Δᶜx_d = [0, 0, dz, 0, 0, 0] is Appendix I's Δᵍx_d = −Δᶜx_d.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
-from enum import Enum
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -41,31 +43,20 @@ from hisar.control.objectives import (
     Objective,
     TaskFrameObjective,
 )
+from hisar.geometry import Geometry
+from hisar.modes import Mode, mode_spec
 
 # Weights of Appendix I. They weigh errors in mm and rad (see PAPER_LENGTH_UNIT): an H-weighted DOF
 # is tracked a hundred times more tightly than an L-weighted one. M weighs the horizon objective.
 H = 1.0
 M = 0.1
 L = 0.01
+WEIGHTS = {"H": H, "M": M, "L": L}
 # Weight of the joint-smoothness term that a fast teleoperation loop adds (see
 # JointSmoothnessObjective); 0 leaves the tasks exactly as Appendix I has them.
 TELEOP_SMOOTHING = 3.0
-
-
-class Mode(str, Enum):
-    TRANSLATE_GAZE = "translate-gaze"
-    ZOOM_GAZE = "zoom-gaze"
-    ROTATE_VIEW = "rotate-view"
-    PIVOT_GAZE = "pivot-gaze"
-
-
-# The DOF of the increment each mode takes (indices into (x, y, z, rx, ry, rz)), for GUIs and checks.
-MODE_DOFS: dict[Mode, tuple[int, ...]] = {
-    Mode.TRANSLATE_GAZE: (0, 1),
-    Mode.ZOOM_GAZE: (2,),
-    Mode.ROTATE_VIEW: (5,),
-    Mode.PIVOT_GAZE: (3, 4),
-}
+# The default geometry's gaze distance (m): how far the gaze frame is carried from the camera's.
+GAZE_DISTANCE = Geometry.gaze_distance
 
 
 @dataclass(frozen=True)
@@ -83,10 +74,11 @@ def _readonly(*values: float) -> NDArray[np.float64]:
     return a
 
 
-# The task-frame weights of the table above.
-W_HHHLLH = _readonly(H, H, H, L, L, H)
-W_LLHLLH = _readonly(L, L, H, L, L, H)
-W_LLLHHH = _readonly(L, L, L, H, H, H)
+@functools.cache
+def task_weights(letters: str) -> NDArray[np.float64]:
+    """A mode spec's weight letters (e.g. "HHHLLH") as the diagonal of W_f; one read-only array each."""
+    return _readonly(*(WEIGHTS[letter] for letter in letters))
+
 
 # The terms every task shares. They are immutable and read only the context, so one instance of
 # each serves every cycle.
@@ -111,42 +103,26 @@ def _common(mode: Mode | None, objectives: list[Objective], horizon: bool, smoot
     return ViewTask(mode, tuple(objectives), COMMON_CONSTRAINTS)
 
 
-def translate_gaze(delta_g_x_d: ArrayLike, *, horizon: bool = False, smoothing: float = 0.0) -> ViewTask:
-    """Pan: move the gaze point in the image plane (w_g = [HHHLLH])."""
-    g = TaskFrameObjective("g", W_HHHLLH, delta_g_x_d)
-    return _common(Mode.TRANSLATE_GAZE, [g], horizon, smoothing)
+def build_task(
+    mode: Mode | str,
+    delta_x_d: ArrayLike,
+    *,
+    horizon: bool = False,
+    smoothing: float = 0.0,
+    gaze_distance: float = GAZE_DISTANCE,
+) -> ViewTask:
+    """The task for ``mode`` with this cycle's increment, in the mode's frame (ModeSpec.frame).
 
-
-def zoom_gaze(delta_c_x_d: ArrayLike, *, horizon: bool = False, smoothing: float = 0.0) -> ViewTask:
-    """Zoom: move camera and gaze point together along the optical axis (w = [LLHLLH] on both)."""
-    delta_c_x_d = np.asarray(delta_c_x_d, dtype=float)
-    c = TaskFrameObjective("c", W_LLHLLH, delta_c_x_d)
-    g = TaskFrameObjective("g", W_LLHLLH, -delta_c_x_d)
-    return _common(Mode.ZOOM_GAZE, [c, g], horizon, smoothing)
-
-
-def rotate_view(delta_g_x_d: ArrayLike, *, smoothing: float = 0.0) -> ViewTask:
-    """Rotate the image about the optical axis (w_g = [LLLHHH]). No horizon term: it would fight."""
-    g = TaskFrameObjective("g", W_LLLHHH, delta_g_x_d)
-    return _common(Mode.ROTATE_VIEW, [g], False, smoothing)
-
-
-def pivot_gaze(delta_g_x_d: ArrayLike, *, horizon: bool = False, smoothing: float = 0.0) -> ViewTask:
-    """Pivot the camera about the gaze point (w_g = [LLLHHH])."""
-    g = TaskFrameObjective("g", W_LLLHHH, delta_g_x_d)
-    return _common(Mode.PIVOT_GAZE, [g], horizon, smoothing)
-
-
-def build_task(mode: Mode | str, delta_x_d: ArrayLike, *, horizon: bool = False, smoothing: float = 0.0) -> ViewTask:
-    """The task for ``mode`` with this cycle's increment (camera frame for zoom, gaze frame otherwise)."""
-    mode = mode if isinstance(mode, Mode) else Mode(mode)
-    if mode is Mode.TRANSLATE_GAZE:
-        return translate_gaze(delta_x_d, horizon=horizon, smoothing=smoothing)
-    if mode is Mode.ZOOM_GAZE:
-        return zoom_gaze(delta_x_d, horizon=horizon, smoothing=smoothing)
-    if mode is Mode.ROTATE_VIEW:
-        return rotate_view(delta_x_d, smoothing=smoothing)
-    return pivot_gaze(delta_x_d, horizon=horizon, smoothing=smoothing)
+    One objective per task frame of the mode's spec, each asking for the increment carried into its
+    frame; the horizon term only if asked for and the mode allows it (not rotate-view: it would fight).
+    """
+    spec = mode_spec(mode)
+    delta_x_d = np.asarray(delta_x_d, dtype=float)
+    objectives: list[Objective] = [
+        TaskFrameObjective(frame, task_weights(letters), spec.in_frame(delta_x_d, frame, gaze_distance))
+        for frame, letters in spec.objectives.items()
+    ]
+    return _common(spec.mode, objectives, horizon and spec.horizon, smoothing)
 
 
 def joint_goal(delta_q_d: ArrayLike, *, smoothing: float = 0.0) -> ViewTask:

@@ -8,7 +8,7 @@ control cycles, never read from a clock, so a recorded command sequence replays 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -17,9 +17,10 @@ from numpy.typing import NDArray
 from hisar import commands as cmd
 from hisar.control.constraints import PASSIVE_LIMIT_MARGIN, SingularityDamper
 from hisar.geometry import JOINT_NAMES, PASSIVE_JOINTS
+from hisar.modes import Mode, ModeSpec
 from hisar.simulation import CycleReport, Simulation, fulcrum_point_motion
 from hisar.singularity import eq9_measure
-from hisar.tasks import MODE_DOFS, TELEOP_SMOOTHING, Mode, ViewTask, build_task, joint_goal
+from hisar.tasks import TELEOP_SMOOTHING, ViewTask, build_task, joint_goal
 from hisar.transforms import Mat, make_pose, pose_displacement, rotation_from_quat_wxyz, rotation_from_vector
 
 DEG = np.pi / 180
@@ -29,26 +30,11 @@ MIN_JOG_ENTRY = 1e-6  # a jog direction whose largest entry is below this is no 
 
 @dataclass(frozen=True)
 class TeleopLimits:
-    """Speeds and timeouts of the operator interface (SI units)."""
+    """Speeds and timeouts of the operator interface (SI units).
 
-    # Full speed per mode: m/s for pan and zoom, rad/s for rotate and pivot.
-    max_speed: dict[Mode, float] = field(
-        default_factory=lambda: {
-            Mode.TRANSLATE_GAZE: 0.040,
-            Mode.ZOOM_GAZE: 0.030,
-            Mode.ROTATE_VIEW: 45 * DEG,
-            Mode.PIVOT_GAZE: 20 * DEG,
-        }
-    )
-    # A plain click (press and release) moves at least this far.
-    click_step: dict[Mode, float] = field(
-        default_factory=lambda: {
-            Mode.TRANSLATE_GAZE: 0.002,
-            Mode.ZOOM_GAZE: 0.002,
-            Mode.ROTATE_VIEW: 2 * DEG,
-            Mode.PIVOT_GAZE: 1 * DEG,
-        }
-    )
+    Each mode's full speed and click step are in its spec (ModeSpec.max_speed, .click_step).
+    """
+
     ramp_time: float = 0.15  # s from rest to the jog speed
     hold_timeout: float = 0.4  # s without a hold message before a jog stops (dead-man)
     drag_timeout: float = 0.6  # s without a gizmo update before a drag stops (dead-man)
@@ -217,7 +203,7 @@ class Teleoperator:
         return f"unknown command {type(command).__name__}"
 
     def _jog_command(self, command: cmd.Jog) -> str | None:
-        dofs = MODE_DOFS[self.mode]
+        dofs = self.spec.dofs
         direction = np.asarray(command.direction, dtype=float)
         if (
             direction.shape != (len(dofs),)
@@ -301,11 +287,16 @@ class Teleoperator:
 
     # -- the cycle --------------------------------------------------------------------------
 
+    @property
+    def spec(self) -> ModeSpec:
+        """The current mode's spec: its DOF, frame, speeds (hisar.modes)."""
+        return self.mode.spec
+
     def gaze_pose(self) -> Mat:
         return self.sim.kinematics().poses["g"]
 
     def _mode_speed(self) -> float:
-        return self.limits.max_speed[self.mode] * self.speed_fraction
+        return self.spec.max_speed * self.speed_fraction
 
     def _increment(self) -> tuple[ViewTask | None, NDArray[np.float64], str | None]:
         """This cycle's task, its commanded gaze displacement, and a refusal if a motion ended."""
@@ -317,7 +308,7 @@ class Teleoperator:
                 return None, zero, "jog stopped: the hold signal stopped arriving"
             top = self._mode_speed()
             accel = top * self.dt / self.limits.ramp_time
-            if jog.released and jog.traveled >= self.limits.click_step[self.mode]:
+            if jog.released and jog.traveled >= self.spec.click_step:
                 jog.speed = max(0.0, jog.speed - accel)  # released: ramp down as it ramped up
                 if jog.speed == 0.0:
                     self._end_motion()
@@ -327,7 +318,7 @@ class Teleoperator:
             distance = jog.speed * self.dt
             step = jog.direction * distance
             jog.traveled += distance
-            return self._task(step), self._as_gaze(step), None
+            return self._task(step), self.spec.to_gaze(step, self._gaze_distance), None
         if self._drag is not None:
             drag = self._drag
             if self.cycle_index - drag.last_update > self.limits.drag_timeout / self.dt:
@@ -335,11 +326,11 @@ class Teleoperator:
                 return None, zero, "drag stopped: no gizmo update arrived"
             masked = self._mode_part(pose_displacement(self.gaze_pose(), drag.target))
             top = self._mode_speed() * self.limits.gizmo_speed_factor * self.dt
-            part = masked[:3] if self.mode in (Mode.TRANSLATE_GAZE, Mode.ZOOM_GAZE) else masked[3:]
+            part = masked[:3] if self.spec.linear else masked[3:]
             size = np.linalg.norm(part)
             if size > top:
                 masked *= top / size
-            return self._task(self._as_gaze(masked)), masked, None  # the flip is its own inverse
+            return self._task(self.spec.from_gaze(masked, self._gaze_distance)), masked, None
         if self._goal is not None:
             goal = self._goal
             q = self.sim.plant.q
@@ -358,26 +349,32 @@ class Teleoperator:
             return joint_goal(step, smoothing=TELEOP_SMOOTHING), zero, None
         return None, zero, None
 
-    def _task(self, increment: NDArray[np.float64]) -> ViewTask:
-        return build_task(self.mode, increment, horizon=self.horizon, smoothing=TELEOP_SMOOTHING)
+    @property
+    def _gaze_distance(self) -> float:
+        return self.sim.geometry.gaze_distance
 
-    def _mode_part(self, displacement: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Only the current mode's DOF (MODE_DOFS) of a gaze-frame 6-vector; the others zeroed."""
+    def _task(
+        self, increment: NDArray[np.float64], horizon: bool | None = None, smoothing: float = TELEOP_SMOOTHING
+    ) -> ViewTask:
+        """This cycle's task for an increment in the mode's frame."""
+        horizon = self.horizon if horizon is None else horizon
+        return build_task(self.mode, increment, horizon=horizon, smoothing=smoothing, gaze_distance=self._gaze_distance)
+
+    def _mode_part(self, delta_g: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Only the mode's DOF (ModeSpec.dofs, in its frame) of a gaze-frame displacement, still in {g}."""
+        spec = self.spec
+        command = spec.from_gaze(delta_g, self._gaze_distance)
         part = np.zeros(6)
-        dofs = list(MODE_DOFS[self.mode])
-        part[dofs] = displacement[dofs]
-        return part
-
-    def _as_gaze(self, increment: NDArray[np.float64]) -> NDArray[np.float64]:
-        """A mode-frame increment as the gaze frame's displacement, and back (zoom: Appendix I)."""
-        return -increment if self.mode is Mode.ZOOM_GAZE else increment
+        dofs = list(spec.dofs)
+        part[dofs] = command[dofs]
+        return spec.to_gaze(part, self._gaze_distance)
 
     def cycle(self) -> TeleopReport:
         task, commanded, refusal = self._increment()
         if task is None and self.horizon and not self.stopped:
             # At rest the horizon still acts. Without the smoothing term, so that Stop and the
             # dead-man stops halt within this cycle.
-            task = build_task(self.mode, np.zeros(6), horizon=True, smoothing=0.0)
+            task = self._task(np.zeros(6), horizon=True, smoothing=0.0)
         before = self.gaze_pose()
         report = self.sim.step(task)
         after = report.kinematics_after.poses["g"]

@@ -12,7 +12,7 @@ from hisar.control.constraints import FULCRUM_EPSILON
 from hisar.control.controller import QP_INFEASIBLE, QP_NON_FINITE, stack
 from hisar.geometry import Geometry
 from hisar.simulation import Simulation
-from hisar.tasks import MODE_DOFS, TELEOP_SMOOTHING, H, L, Mode, build_task, rotate_view, translate_gaze, zoom_gaze
+from hisar.tasks import TELEOP_SMOOTHING, H, L, Mode, build_task
 
 increments = st.lists(st.floats(-1.0, 1.0, allow_nan=False), min_size=6, max_size=6)
 
@@ -20,7 +20,7 @@ increments = st.lists(st.floats(-1.0, 1.0, allow_nan=False), min_size=6, max_siz
 def scaled_increment(mode: Mode, raw: list[float], dt: float) -> np.ndarray:
     """A random increment in the mode's DOF, up to 50 mm/s or 1 rad/s."""
     inc = np.zeros(6)
-    for dof in MODE_DOFS[mode]:
+    for dof in mode.spec.dofs:
         inc[dof] = raw[dof] * (0.05 if dof < 3 else 1.0) * dt
     return inc
 
@@ -60,7 +60,7 @@ def test_commanded_dq_never_exceeds_joint_or_velocity_limits(mode, sequence):
 def test_rotate_view_is_done_by_theta7(robot, geometry):
     sim = Simulation(dt=0.01)
     want = np.array([0, 0, 0, 0, 0, 0.005])
-    report = sim.step(rotate_view(want))
+    report = sim.step(build_task(Mode.ROTATE_VIEW, want))
     dq = report.qp.dq
     np.testing.assert_allclose(report.kinematics.jacobians["g"] @ dq, want, rtol=0, atol=1e-5)  # 0.2% of the step
     # The gaze z axis is the camera's reversed, so +rz of {g} is -θ7; the rest barely moves.
@@ -71,26 +71,26 @@ def test_rotate_view_is_done_by_theta7(robot, geometry):
 def test_translate_gaze_tracks_its_high_weight_rows():
     sim = Simulation(dt=0.01)
     want = np.array([2e-4, -1e-4, 0, 0, 0, 0])
-    report = sim.step(translate_gaze(want))
+    report = sim.step(build_task(Mode.TRANSLATE_GAZE, want))
     predicted = report.kinematics.jacobians["g"] @ report.qp.dq
     np.testing.assert_allclose(predicted[[0, 1, 2, 5]], want[[0, 1, 2, 5]], atol=1e-7)
 
 
 def test_zoom_moves_camera_and_gaze_along_the_optical_axis():
     sim = Simulation(dt=0.01)
-    report = sim.step(zoom_gaze([0, 0, 5e-4, 0, 0, 0]))
+    report = sim.step(build_task(Mode.ZOOM_GAZE, [0, 0, 5e-4, 0, 0, 0]))
     J = report.kinematics.jacobians
     assert np.isclose((J["c"] @ report.qp.dq)[2], 5e-4, rtol=0.05)
     assert np.isclose((J["g"] @ report.qp.dq)[2], -5e-4, rtol=0.05)
 
 
 def test_weights_follow_appendix_one():
-    w_translate = translate_gaze(np.zeros(6)).objectives[0].weights
+    w_translate = build_task(Mode.TRANSLATE_GAZE, np.zeros(6)).objectives[0].weights
     np.testing.assert_array_equal(w_translate, [H, H, H, L, L, H])
-    zoom = zoom_gaze(np.array([0, 0, 1e-3, 0, 0, 0]))
+    zoom = build_task(Mode.ZOOM_GAZE, np.array([0, 0, 1e-3, 0, 0, 0]))
     assert [o.frame for o in zoom.objectives[:2]] == ["c", "g"]
     np.testing.assert_array_equal(zoom.objectives[1].delta_x_d, [0, 0, -1e-3, 0, 0, 0])
-    np.testing.assert_array_equal(rotate_view(np.zeros(6)).objectives[0].weights, [L, L, L, H, H, H])
+    np.testing.assert_array_equal(build_task(Mode.ROTATE_VIEW, np.zeros(6)).objectives[0].weights, [L, L, L, H, H, H])
     np.testing.assert_array_equal(zoom.objectives[-1].weights, np.full(7, L))  # minimum motion, [L ... L]
     assert H > L
 
@@ -100,7 +100,7 @@ def test_insertion_limits_stop_a_straight_scope_at_both_ends():
     lo, hi = sim.geometry.lambda_range
     for direction in (1.0, -1.0):  # all the way in, then all the way out
         for _ in range(600):  # 300 mm commanded at 50 mm/s
-            report = sim.step(zoom_gaze([0, 0, direction * 0.05 * sim.dt, 0, 0, 0]))
+            report = sim.step(build_task(Mode.ZOOM_GAZE, [0, 0, direction * 0.05 * sim.dt, 0, 0, 0]))
             assert report.qp.ok and report.plant.status == "ok"
             assert lo - 1e-6 <= sim.plant.lambda_true <= hi + 1e-6
         assert np.isclose(sim.plant.lambda_true, lo if direction > 0 else hi, atol=1e-4)
@@ -159,7 +159,7 @@ def test_non_finite_problem_is_a_status(robot, geometry):
 def test_solver_is_selectable_and_agrees(solver, robot, geometry):
     kin = robot.kinematics(Simulation().plant.q)
     ctx = ControlContext(kin, 0.2, 0.01, geometry)
-    task = translate_gaze([1e-4, 1e-4, 0, 0, 0, 0])
+    task = build_task(Mode.TRANSLATE_GAZE, [1e-4, 1e-4, 0, 0, 0, 0])
     reference = Controller("piqp").solve(ctx, task.objectives, task.constraints)
     result = Controller(solver).solve(ctx, task.objectives, task.constraints)
     assert result.ok
@@ -174,7 +174,7 @@ def test_unknown_solver_is_a_clear_error():
 def test_stack_is_eq4(robot, geometry):
     kin = robot.kinematics(geometry.q_home)
     ctx = ControlContext(kin, 0.2, 0.01, geometry, previous_dq=np.linspace(-1e-3, 1e-3, 7))
-    task = zoom_gaze([0, 0, 1e-3, 0, 0, 0], smoothing=TELEOP_SMOOTHING)
+    task = build_task(Mode.ZOOM_GAZE, [0, 0, 1e-3, 0, 0, 0], smoothing=TELEOP_SMOOTHING)
     problem = stack(ctx, task.objectives, task.constraints)
     assert problem.E.shape == (6 + 6, 7)  # {c}, {g}; the {j} terms (ʲJ = I) go to the diagonal
     assert problem.G.shape == (4 + 2, 7)  # Eq. (6) as ±x, ±y; the insertion range as ±z

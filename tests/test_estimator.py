@@ -6,7 +6,7 @@ import numpy as np
 
 from hisar.estimator import REESTIMATE_DISTANCE, Axis, FulcrumEstimator, closest_point_between
 from hisar.simulation import Simulation
-from hisar.tasks import translate_gaze, zoom_gaze
+from hisar.tasks import Mode, build_task
 
 
 def test_closest_point_of_two_skew_lines():
@@ -35,7 +35,7 @@ def test_parallel_lines_are_degenerate():
 def test_estimate_converges_from_20mm_off_during_an_ordinary_pan():
     sim = Simulation(dt=0.002, lambda_error=0.020)
     assert abs(sim.estimator.lambda_hat - sim.plant.lambda_true) >= 0.0199
-    pan = translate_gaze([0.02 * sim.dt, 0.01 * sim.dt, 0, 0, 0, 0])  # 22 mm/s diagonal pan
+    pan = build_task(Mode.TRANSLATE_GAZE, [0.02 * sim.dt, 0.01 * sim.dt, 0, 0, 0, 0])  # 22 mm/s diagonal pan
     errors = []
     for _ in range(2000):  # 4 s
         report = sim.step(pan)
@@ -52,7 +52,7 @@ def test_estimate_converges_from_20mm_off_during_an_ordinary_pan():
 def test_reestimation_waits_for_5mm_of_orthogonal_wrist_motion():
     sim = Simulation(dt=0.002, lambda_error=0.010)
     wrist0 = sim.kinematics().poses["wrist"][:3, 3]
-    pan = translate_gaze([0.01 * sim.dt, 0, 0, 0, 0, 0])
+    pan = build_task(Mode.TRANSLATE_GAZE, [0.01 * sim.dt, 0, 0, 0, 0, 0])
     while sim.estimator.reestimations == 0:
         sim.step(pan)
         kin = sim.kinematics()
@@ -67,7 +67,7 @@ def test_reestimation_waits_for_5mm_of_orthogonal_wrist_motion():
 def test_zooming_keeps_the_estimate_with_the_sliding_instrument():
     """Pure insertion never re-estimates (the axis barely turns), yet λ̂ follows λ."""
     sim = Simulation(dt=0.002)
-    zoom = zoom_gaze([0, 0, 0.02 * sim.dt, 0, 0, 0])
+    zoom = build_task(Mode.ZOOM_GAZE, [0, 0, 0.02 * sim.dt, 0, 0, 0])
     lambda0 = sim.plant.lambda_true
     for _ in range(500):  # 20 mm in
         sim.step(zoom)

@@ -9,7 +9,7 @@ from hisar.geometry import PASSIVE_JOINTS, Geometry
 from hisar.plant import Plant
 from hisar.simulation import Simulation
 from hisar.singularity import torso_axis_distance
-from hisar.tasks import MODE_DOFS, Mode, build_task
+from hisar.tasks import Mode, build_task
 
 
 def test_home_pose(robot, geometry):
@@ -29,7 +29,7 @@ def test_passive_angles_stay_inside_limits_over_the_demo_workspace(mode):
     sim = Simulation(dt=0.01)
     g = sim.geometry
     speed = {Mode.TRANSLATE_GAZE: 0.04, Mode.ZOOM_GAZE: 0.03, Mode.ROTATE_VIEW: 0.8, Mode.PIVOT_GAZE: 0.5}[mode]
-    for dof in MODE_DOFS[mode]:
+    for dof in mode.spec.dofs:
         for sign in (1.0, -1.0, -1.0, 1.0):  # out, back through home, out the other way, back
             for _ in range(100):  # 1 s at `speed` (m/s or rad/s)
                 inc = np.zeros(6)

@@ -11,6 +11,7 @@ import pytest
 
 from hisar.geometry import Geometry
 from hisar.modes import BUILT_IN, Mode, ModeSpec, by_script_name, gaze_in_camera, mode_spec
+from hisar.tasks import build_task
 from hisar.transforms import make_pose, pose_displacement, rotation_from_vector
 
 
@@ -113,3 +114,16 @@ def _spec(**changes: object) -> ModeSpec:
 def test_a_malformed_spec_is_refused_when_written(changes):
     with pytest.raises(ValueError, match="test-mode"):
         _spec(**changes)
+
+
+def test_zoom_task_asks_camera_and_gaze_for_one_rigid_motion(robot, geometry, rng):
+    """For any camera command (Fig. 4's closed loop sends all six DOF), the {g} objective asks for what
+    {g} does when {c} moves as the {c} objective asks: the two frames are one rigid body."""
+    kin = robot.kinematics(geometry.q_home)
+    command = rng.normal(size=6) * np.array([1e-4, 1e-4, 1e-3, 1e-3, 1e-3, 1e-3])
+    task = build_task(Mode.ZOOM_GAZE, command, gaze_distance=geometry.gaze_distance)
+    c_term, g_term = task.objectives[:2]
+    assert (c_term.frame, g_term.frame) == ("c", "g")
+    np.testing.assert_array_equal(c_term.delta_x_d, command)
+    gaze_did = pose_displacement(kin.poses["g"], _moved(kin.poses["c"], c_term.delta_x_d) @ geometry.c_T_g)
+    assert np.linalg.norm(g_term.delta_x_d - gaze_did) < 1e-3 * np.linalg.norm(gaze_did)

@@ -23,13 +23,12 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from hisar.geometry import Geometry
 from hisar.simulation import Simulation, fulcrum_point_motion
 from hisar.tasks import Mode, build_task
 from hisar.transforms import make_pose, pose_displacement, rotation_from_vector
 
 MM, RAD = 1e-3, 1.0
-# The caption's Δx_d per step (SI): gaze frame, or camera frame for zoom-gaze.
+# The caption's Δx_d per step (SI), in each mode's frame (ModeSpec.frame: the camera's for zoom-gaze).
 CAPTION_INCREMENTS: dict[Mode, NDArray[np.float64]] = {
     Mode.TRANSLATE_GAZE: np.array([MM, MM, 0, 0, 0, 0]),
     Mode.ZOOM_GAZE: np.array([0, 0, MM, 0, 0, 0]),
@@ -69,20 +68,12 @@ class TaskRun:
         }
 
 
-def _gaze_to_camera(delta_g: NDArray[np.float64], geometry: Geometry) -> NDArray[np.float64]:
-    """A gaze-frame displacement of the gaze frame, as the camera frame's (rigidly attached) displacement."""
-    R = geometry.c_T_g[:3, :3]
-    p = geometry.c_T_g[:3, 3]
-    w_c = R @ delta_g[3:]
-    return np.concatenate([R @ delta_g[:3] - np.cross(w_c, p), w_c])
-
-
 def run_task(mode: Mode, steps: int, dt: float, lambda_error: float, open_loop: bool, solver: str) -> TaskRun:
     sim = Simulation(dt=dt, lambda_error=lambda_error, solver=solver)
-    geometry = sim.geometry
+    spec, gaze_distance = mode.spec, sim.geometry.gaze_distance
     increment = CAPTION_INCREMENTS[mode]
     # The commanded motion of the gaze frame (zoom's is the camera's, reversed: Appendix I).
-    gaze_increment = -increment if mode is Mode.ZOOM_GAZE else increment
+    gaze_increment = spec.to_gaze(increment, gaze_distance)
     run = TaskRun(mode)
     kin = sim.kinematics()
     g0 = kin.poses["g"]
@@ -108,8 +99,8 @@ def run_task(mode: Mode, steps: int, dt: float, lambda_error: float, open_loop: 
             command = sign * increment
         else:
             wanted_g = pose_displacement(sim.kinematics().poses["g"], T_des)
-            command = _gaze_to_camera(wanted_g, geometry) if mode is Mode.ZOOM_GAZE else wanted_g
-        report = sim.step(build_task(mode, command))
+            command = spec.from_gaze(wanted_g, gaze_distance)
+        report = sim.step(build_task(mode, command, gaze_distance=gaze_distance))
         fulcrum += fulcrum_point_motion(report)  # Fig. 4's dashed lines
         record(report.qp.status if report.plant.status == "ok" else f"plant_{report.plant.status}")
     return run
@@ -230,7 +221,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.dt > 0:
         parser.error("--dt must be positive")
     args.out.mkdir(parents=True, exist_ok=True)
-    runs = [run_task(mode, args.steps, args.dt, args.lambda_error, args.open_loop, args.solver) for mode in Mode]
+    runs = [
+        run_task(mode, args.steps, args.dt, args.lambda_error, args.open_loop, args.solver)
+        for mode in CAPTION_INCREMENTS
+    ]
     columns = {}
     for run in runs:
         path = args.out / f"{run.mode.value}.csv"
@@ -247,7 +241,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     checks = check_section4(columns)
     for check in checks:
         print(f"[{'PASS' if check.passed else 'FAIL'}] {check.statement}: {check.evidence}")
-    print(f"wrote {', '.join(f'{m.value}.csv' for m in Mode)} and fig4.png to {args.out}")
+    print(f"wrote {', '.join(f'{m.value}.csv' for m in CAPTION_INCREMENTS)} and fig4.png to {args.out}")
     return 0 if all(c.passed for c in checks) else 1
 
 
