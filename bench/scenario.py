@@ -19,12 +19,12 @@ CONTROL_DT = 1e-3  # s: the 1 kHz loop that the load section runs
 SEGMENT_S = 1.0  # s of jogging in one direction
 HOLD_EVERY_S = 0.1  # s between hold messages (the GUI sends 10 Hz; the dead-man timeout is 0.4 s)
 
-JOG_SCHEDULE: dict[Mode, tuple[tuple[float, ...], ...]] = {
-    Mode.TRANSLATE_GAZE: ((1, 0), (-1, 0), (0, 1), (0, -1)),
-    Mode.ZOOM_GAZE: ((1,), (-1,)),
-    Mode.ROTATE_VIEW: ((1,), (-1,)),
-    Mode.PIVOT_GAZE: ((1, 0), (-1, 0), (0, 1), (0, -1)),
-}
+
+def jog_schedule(mode: Mode) -> tuple[tuple[int, ...], ...]:
+    """Each DOF of the mode (ModeSpec.dofs) forwards then back: pan (1, 0), (-1, 0), (0, 1), (0, -1)."""
+    n = len(mode.spec.dofs)
+    units = [tuple(int(i == k) for i in range(n)) for k in range(n)]
+    return tuple(d for unit in units for d in (unit, tuple(-v for v in unit)))
 
 
 @dataclass
@@ -39,11 +39,11 @@ class JogDriver:
         self.teleop.submit(cmd.SetMode(self.mode))
         self._segment = max(1, round(SEGMENT_S / self.dt))
         self._hold_every = max(1, round(HOLD_EVERY_S / self.dt))
+        self._directions = jog_schedule(self.mode)
 
     def before_cycle(self, i: int) -> None:
         if i % self._hold_every == 0 or i % self._segment == 0:
-            directions = JOG_SCHEDULE[self.mode]
-            direction = directions[(i // self._segment) % len(directions)]
+            direction = self._directions[(i // self._segment) % len(self._directions)]
             self.teleop.submit(cmd.Jog(direction, "hold"))
 
 
