@@ -5,8 +5,9 @@ The names a researcher needs without the server::
     from hisar import Simulation, Mode, build_task, fulcrum_point_motion
 
 the geometry and its pinocchio model (``Geometry``, ``Robot``, ``Kinematics``), the passive-wrist
-``Plant``, the Section 2 ``Controller``, the Appendix I view tasks (``Mode``, ``build_task`` and one
-function per task, the weights ``H``, ``M``, ``L``), the Fig. 3 ``FulcrumEstimator``, one control
+``Plant``, the Section 2 ``Controller``, the view modes (``Mode``, the registry of ``ModeSpec``:
+``mode_spec``, ``register``) and their Appendix I tasks (``build_task``, the weights ``H``, ``M``,
+``L``), the Fig. 3 ``FulcrumEstimator``, one control
 cycle end to end (``Simulation``) and the command-driven ``Teleoperator``.
 """
 
@@ -22,29 +23,16 @@ from hisar.control import PAPER_LENGTH_UNIT, Controller, QPResult
 from hisar.eq5 import eq5_frames
 from hisar.estimator import FulcrumEstimator
 from hisar.geometry import JOINT_NAMES, Geometry
+from hisar.modes import ModeSpec, mode_spec, register
 from hisar.plant import PassiveWristError, Plant
 from hisar.robot import Kinematics, Robot
 from hisar.simulation import CycleReport, Simulation, fulcrum_point_motion
 from hisar.singularity import torso_axis_distance
-from hisar.tasks import (
-    MODE_DOFS,
-    H,
-    L,
-    M,
-    Mode,
-    ViewTask,
-    build_task,
-    joint_goal,
-    pivot_gaze,
-    rotate_view,
-    translate_gaze,
-    zoom_gaze,
-)
+from hisar.tasks import H, L, M, Mode, ViewTask, build_task, joint_goal
 from hisar.teleop import Teleoperator, TeleopLimits, TeleopReport
 
 __all__ = [
     "JOINT_NAMES",
-    "MODE_DOFS",
     "PAPER_LENGTH_UNIT",
     "Controller",
     "CycleReport",
@@ -55,6 +43,7 @@ __all__ = [
     "L",
     "M",
     "Mode",
+    "ModeSpec",
     "PassiveWristError",
     "Plant",
     "QPResult",
@@ -69,9 +58,7 @@ __all__ = [
     "eq5_frames",
     "fulcrum_point_motion",
     "joint_goal",
-    "pivot_gaze",
-    "rotate_view",
+    "mode_spec",
+    "register",
     "torso_axis_distance",
-    "translate_gaze",
-    "zoom_gaze",
 ]

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from hisar.experiments.columns import COLUMNS, read_csv
-from hisar.experiments.fig4 import _gaze_to_camera, run_task, view_task
+from hisar.experiments.fig4 import run_task, view_task
 from hisar.experiments.section4 import check_section4
 from hisar.tasks import L, Mode
 
@@ -102,14 +103,15 @@ def test_a_first_order_fulcrum_leak_fails_the_fulcrum_check(fig4_dir):
 
 def test_zoom_gaze_target_is_the_rigid_transfer_of_the_camera_target(robot, geometry, rng):
     """Appendix I's Δᵍx_d = −Δᶜx_d holds for a pure-z Δᶜx_d only; the rigid transfer holds for any."""
+    spec, D = Mode.ZOOM_GAZE.spec, geometry.gaze_distance
     for _ in range(10):
         kin = robot.kinematics(rng.uniform(-0.5, 0.5, 7))
         dq = rng.normal(0, 1e-3, 7)
         d_g, d_c = kin.jacobians["g"] @ dq, kin.jacobians["c"] @ dq
-        np.testing.assert_allclose(_gaze_to_camera(d_g, geometry), d_c, atol=1e-12)
+        np.testing.assert_allclose(spec.to_gaze(d_c, D), d_g, atol=1e-12)
         assert np.linalg.norm(-d_c - d_g) > 1e-5  # the negation is wrong for a general motion
     pure_z = np.array([0, 0, 1e-3, 0, 0, 0])
-    np.testing.assert_allclose(_gaze_to_camera(-pure_z, geometry), pure_z, atol=1e-15)
+    np.testing.assert_allclose(spec.to_gaze(pure_z, D), -pure_z, atol=1e-15)
 
 
 def test_closed_loop_zoom_keeps_the_gaze_point_on_its_line(geometry):
@@ -128,7 +130,10 @@ def test_closed_loop_zoom_keeps_the_gaze_point_on_its_line(geometry):
         step = np.array([0, 0, -1e-3 if k < 25 else 1e-3, 0, 0, 0])
         T_des = T_des @ make_pose(rotation_from_vector(step[3:]), step[:3])
         wanted_g = pose_displacement(sim.kinematics().poses["g"], T_des)
-        sim.step(view_task(Mode.ZOOM_GAZE, _gaze_to_camera(wanted_g, geometry)))
+        command = Mode.ZOOM_GAZE.spec.from_gaze(wanted_g, geometry.gaze_distance)
+        task = view_task(Mode.ZOOM_GAZE, command)
+        negated = [replace(t, delta_x_d=-command) if getattr(t, "frame", None) == "g" else t for t in task.objectives]
+        sim.step(replace(task, objectives=tuple(negated)))
         errors.append(pose_displacement(g0, sim.kinematics().poses["g"])[1] - pose_displacement(g0, T_des)[1])
     assert np.sqrt(np.mean(np.square([0.0, *errors]))) > 2 * drift
 

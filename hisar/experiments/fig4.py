@@ -29,13 +29,12 @@ from numpy.typing import ArrayLike, NDArray
 from hisar.control.objectives import JointMotionObjective, TaskFrameObjective
 from hisar.experiments.columns import COLUMNS, DOF, Columns, errors_from_columns, read_csv
 from hisar.experiments.section4 import check_section4, gaze_equivalent_error, lambda_convergence
-from hisar.geometry import Geometry
 from hisar.simulation import Simulation, fulcrum_point_motion
-from hisar.tasks import L, Mode, ViewTask, build_task
+from hisar.tasks import GAZE_DISTANCE, L, Mode, ViewTask, build_task
 from hisar.transforms import make_pose, pose_displacement, rotation_from_vector
 
 MM, RAD = 1e-3, 1.0
-# The caption's Δx_d per step (SI): gaze frame, or camera frame for zoom-gaze.
+# The caption's Δx_d per step (SI), in each mode's frame (ModeSpec.frame: the camera's for zoom-gaze).
 CAPTION_INCREMENTS: dict[Mode, NDArray[np.float64]] = {
     Mode.TRANSLATE_GAZE: np.array([MM, MM, 0, 0, 0, 0]),
     Mode.ZOOM_GAZE: np.array([0, 0, MM, 0, 0, 0]),
@@ -71,33 +70,19 @@ class TaskRun:
         }
 
 
-def _gaze_to_camera(delta_g: NDArray[np.float64], geometry: Geometry) -> NDArray[np.float64]:
-    """A gaze-frame displacement of the gaze frame, as the camera frame's (rigidly attached) displacement."""
-    R = geometry.c_T_g[:3, :3]
-    p = geometry.c_T_g[:3, 3]
-    w_c = R @ delta_g[3:]
-    return np.concatenate([R @ delta_g[:3] - np.cross(w_c, p), w_c])
-
-
 def _reweighted(weights: NDArray[np.float64], low_weight: float) -> NDArray[np.float64]:
     return np.where(weights == L, low_weight, weights)
 
 
-def view_task(mode: Mode, command: ArrayLike, gaze_target: ArrayLike | None = None, low_weight: float = L) -> ViewTask:
-    """The Appendix I task for one step, with two things Fig. 4's runs vary.
-
-    ``gaze_target`` replaces zoom-gaze's Δᵍx_d = −Δᶜx_d, which holds only for a pure-z Δᶜx_d (the
-    two z axes are colinear and opposite, the x, y axes are not). ``low_weight`` replaces the weight
-    L wherever Appendix I has it (the task-frame rows and w_j = [L ... L]).
-    """
-    task = build_task(mode, command)
+def view_task(mode: Mode, command: ArrayLike, low_weight: float = L, gaze_distance: float = GAZE_DISTANCE) -> ViewTask:
+    """The Appendix I task for one step, with the weight L replaced by ``low_weight`` wherever
+    Appendix I has it (the task-frame rows and w_j = [L ... L]): the one thing Fig. 4's runs vary."""
+    task = build_task(mode, command, gaze_distance=gaze_distance)
+    if low_weight == L:
+        return task
     terms = []
     for term in task.objectives:
-        if isinstance(term, TaskFrameObjective):
-            if term.frame == "g" and gaze_target is not None:
-                term = replace(term, delta_x_d=np.asarray(gaze_target, dtype=float))
-            term = replace(term, weights=_reweighted(term.weights, low_weight))
-        elif isinstance(term, JointMotionObjective):
+        if isinstance(term, (TaskFrameObjective, JointMotionObjective)):
             term = replace(term, weights=_reweighted(term.weights, low_weight))
         terms.append(term)
     return replace(task, objectives=tuple(terms))
@@ -112,10 +97,10 @@ def run_task(
     mode: Mode, steps: int, dt: float, lambda_error: float, open_loop: bool, solver: str, low_weight: float = L
 ) -> TaskRun:
     sim = Simulation(dt=dt, lambda_error=lambda_error, solver=solver)
-    geometry = sim.geometry
+    spec, gaze_distance = mode.spec, sim.geometry.gaze_distance
     increment = CAPTION_INCREMENTS[mode]
     # The commanded motion of the gaze frame (zoom's is the camera's, reversed: Appendix I).
-    gaze_increment = -increment if mode is Mode.ZOOM_GAZE else increment
+    gaze_increment = spec.to_gaze(increment, gaze_distance)
     run = TaskRun(mode)
     kin = sim.kinematics()
     g0 = kin.poses["g"]
@@ -143,13 +128,10 @@ def run_task(
         before = sim.kinematics()
         if open_loop:
             wanted_g = step_g
-            task = view_task(mode, sign * increment, low_weight=low_weight)
+            task = view_task(mode, sign * increment, low_weight, gaze_distance)
         else:
             wanted_g = pose_displacement(before.poses["g"], T_des)
-            if mode is Mode.ZOOM_GAZE:
-                task = view_task(mode, _gaze_to_camera(wanted_g, geometry), wanted_g, low_weight)
-            else:
-                task = view_task(mode, wanted_g, low_weight=low_weight)
+            task = view_task(mode, spec.from_gaze(wanted_g, gaze_distance), low_weight, gaze_distance)
         report = sim.step(task)
         fulcrum += fulcrum_point_motion(report)  # Fig. 4's dashed lines
         turn = _axis_turn(before.axis_direction, report.kinematics_after.axis_direction)
@@ -268,7 +250,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     runs = [
         run_task(mode, args.steps, args.dt, args.lambda_error, args.open_loop, args.solver, args.low_weight)
-        for mode in Mode
+        for mode in CAPTION_INCREMENTS
     ]
     columns = {}
     for run in runs:
@@ -289,7 +271,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     checks = check_section4(columns)
     for check in checks:
         print(f"[{'PASS' if check.passed else 'FAIL'}] {check.statement}: {check.evidence}")
-    print(f"wrote {', '.join(f'{m.value}.csv' for m in Mode)} and fig4.png to {args.out}")
+    print(f"wrote {', '.join(f'{m.value}.csv' for m in CAPTION_INCREMENTS)} and fig4.png to {args.out}")
     return 0 if all(c.passed for c in checks) else 1
 
 
