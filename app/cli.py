@@ -12,7 +12,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from app import sessions
+from app import runs
 from app.server import (
     DEFAULT_HOST,
     DEFAULT_PORT,
@@ -147,9 +147,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
     try:
         if args.export_viser or args.export_csv:
-            return sessions.export(args)
+            return runs.export(args)
         if args.replay and args.headless:
-            return sessions.replay_headless_command(args)
+            return runs.replay_headless_command(args)
         return run(args)
     except (SessionFormatError, ScriptError) as error:
         print(f"hisar-demo: {error}", file=sys.stderr)
@@ -180,14 +180,14 @@ def run(args: argparse.Namespace) -> int:
         return not stop_requested and loop_alive and time.monotonic() < deadline
 
     if args.headless:
-        loop = sessions.loop_for(args, config)
+        loop = runs.loop_for(args, config)
         monitor = loop.monitor
         assert monitor is not None  # (LoopRecipe.build installs it)
         loop.start()
         while keep_running(loop.running):
             time.sleep(0.05)
         loop.stop()
-        summary = sessions.summary(loop, monitor)
+        summary = runs.summary(loop, monitor)
         text = json.dumps(summary, indent=2)
         print(text)
         if args.summary:
@@ -196,7 +196,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"hisar-demo: invariant broken: {problem}", file=sys.stderr)
         return 1 if loop.error or monitor.broken else 0
 
-    loop = serve_loop(sessions.recipe_for(args, config), config)
+    loop = serve_loop(runs.recipe_for(args, config), config)
     demo = DemoServer(config, loop=loop, replay=args.replay is not None)
     demo.start()
     print_ready(f"http://{'localhost' if args.host == '127.0.0.1' else args.host}:{demo.port}")

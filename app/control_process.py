@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import gc
 import logging
 import math
 import multiprocessing as mp
@@ -218,6 +219,10 @@ def _child_main(
     except Exception as error:
         conn.send(("error", f"{type(error).__name__}: {error}"))
         return
+    # The model, the solver and the imports are millions of objects that live as long as the process:
+    # frozen, the collector never scans them again (a full collection took 27 ms in a cycle before).
+    gc.collect()
+    gc.freeze()
     answerer = _Answerer(loop, conn)
     ready = {
         "geometry": loop.geometry,

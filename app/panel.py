@@ -24,6 +24,7 @@ from hisar import commands as cmd
 from hisar.geometry import JOINT_NAMES, PASSIVE_JOINTS, Geometry
 from hisar.modes import DOF_NAMES, Mode, ModeSpec, mode_spec
 from hisar.monitor import InvariantMonitor
+from hisar.session import default_recording_path
 from hisar.teleop import TeleopReport
 from hisar.transforms import quat_wxyz
 
@@ -153,7 +154,7 @@ class ViewDecorations:
         self.axis.points = np.array([[c[:3, 3], g[:3, 3]]])
 
 
-class ClientSession:
+class ClientControls:
     """One browser: its controls, its gizmo at the gaze frame, and its surgeon's-view camera.
 
     Every control hands its command to the input seam (``seam``), which passes only the driver's;
@@ -527,8 +528,8 @@ class StatusPanel:
 REPLAY_SPEEDS = {"0.25×": 0.25, "0.5×": 0.5, "1×": 1.0, "2×": 2.0, "4×": 4.0}
 
 
-class SessionPanel:
-    """Shared session controls: Record / Stop recording, or during a replay its timeline."""
+class RecordingPanel:
+    """The shared recorder: Record / Stop recording, or during a replay its timeline."""
 
     def __init__(
         self, server: viser.ViserServer, loop: ServedLoop, ownership: ControlOwnership, record_dir: Path | None
@@ -588,8 +589,6 @@ class SessionPanel:
             self.loop.stop_recording()
             self.record.label = "Record"
         else:
-            from app.sessions import default_recording_path
-
             try:
                 path = default_recording_path(self.record_dir)
             except OSError as error:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import gc
 import logging
 import queue
 import sys
@@ -23,7 +24,7 @@ import viser
 from app.control_process import ControlProcess, LoopRecipe, ServedLoop
 from app.gate import MessageGate, allowed_hosts, install_hooks
 from app.ownership import ControlOwnership
-from app.panel import ClientSession, SessionPanel, StatusPanel
+from app.panel import ClientControls, RecordingPanel, StatusPanel
 from app.scene import SceneView
 from app.seam import InputSeam
 from app.watchdog import LoopWatchdog
@@ -80,10 +81,10 @@ class DemoServer:
             raise ValueError(f"scene rate must be between 1 and 120 Hz, got {config.scene_hz}")
         self.config = config
         self.loop = loop or build_loop(config)
-        self.sessions: dict[int, ClientSession] = {}
+        self.clients: dict[int, ClientControls] = {}  # the controls of each connected browser
         # Connect and disconnect callbacks run concurrently on viser's pool, in either order: both
         # take this lock, and a disconnect that comes first leaves a mark so its connect is ignored.
-        self._sessions_lock = threading.RLock()
+        self._clients_lock = threading.RLock()
         self._left_early: set[int] = set()
         self._clients_left = False  # since the publisher last returned freed memory
         self._stop = threading.Event()
@@ -133,11 +134,12 @@ class DemoServer:
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         self.scene = SceneView(self.server, self.loop.geometry, self.loop.port)
         self.status = StatusPanel(self.server, self.loop, self.loop.geometry)
-        self.session_panel = SessionPanel(self.server, self.loop, self.ownership, self.config.record_dir)
+        self.recording_panel = RecordingPanel(self.server, self.loop, self.ownership, self.config.record_dir)
         self.server.on_client_connect(self._client_connected)
         self.server.on_client_disconnect(self._client_disconnected)
         self._publisher.start()
         self.watchdog.start()
+        gc.freeze()  # what start-up built lives as long as the server: later collections skip it (Stop's path too)
 
     def stop(self) -> None:
         self._stop.set()
@@ -154,19 +156,19 @@ class DemoServer:
 
     def _client_connected(self, client: viser.ClientHandle) -> None:
         client_id = client.client_id
-        with self._sessions_lock:
+        with self._clients_lock:
             if client_id in self._left_early:  # its disconnect ran first: it is gone
                 self._left_early.discard(client_id)
                 return
-            session = ClientSession(client, self.loop, self.seam, self.gate, self._mode_changed)
-            self.sessions[client_id] = session
-            session.show_control(self.ownership.driver)
+            controls = ClientControls(client, self.loop, self.seam, self.gate, self._mode_changed)
+            self.clients[client_id] = controls
+            controls.show_control(self.ownership.driver)
             self.ownership.connected(client_id)
 
     def _client_disconnected(self, client: viser.ClientHandle) -> None:
         client_id = client.client_id
-        with self._sessions_lock:
-            if self.sessions.pop(client_id, None) is None:
+        with self._clients_lock:
+            if self.clients.pop(client_id, None) is None:
                 self._left_early.add(client_id)
             self.ownership.disconnected(client_id)
         self._clients_left = True
@@ -197,17 +199,17 @@ class DemoServer:
         if previous is not None:
             why = "the driving browser left" if new is None else f"browser #{new} took control"
             self.loop.submit(cmd.Stop(why))
-        with self._sessions_lock:
-            sessions = list(self.sessions.values())
-        for session in sessions:
-            session.show_control(new)
+        with self._clients_lock:
+            clients = list(self.clients.values())
+        for controls in clients:
+            controls.show_control(new)
         log.info("control: %s -> %s", previous, new)
 
     def _mode_changed(self, mode: Mode) -> None:
-        with self._sessions_lock:
-            sessions = list(self.sessions.values())
-        for session in sessions:
-            session.show_mode(mode)
+        with self._clients_lock:
+            clients = list(self.clients.values())
+        for controls in clients:
+            controls.show_mode(mode)
 
     # -- publisher --------------------------------------------------------------------------
 
@@ -220,17 +222,17 @@ class DemoServer:
             report = self.loop.latest
             if report is not None:
                 self.scene.update(report)
-                with self._sessions_lock:
-                    sessions = list(self.sessions.values())
-                for session in sessions:
-                    session.update(report, self.loop.geometry)
+                with self._clients_lock:
+                    clients = list(self.clients.values())
+                for controls in clients:
+                    controls.update(report, self.loop.geometry)
                 # Send the frame now rather than after viser's 1/60 s batching window: the gizmo-to-scene
                 # latency p95 falls from 55 to 28 ms (bench/).
                 self.server.flush()
                 now = time.perf_counter()
                 if now - last_status >= 1.0 / STATUS_HZ:
                     self.status.update_text(report)
-                    self.session_panel.update(report)
+                    self.recording_panel.update(report)
                     self._show_refusals()
                     last_status = now
                 if now - last_plot >= 1.0 / PLOT_HZ:

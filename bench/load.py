@@ -202,7 +202,7 @@ def _publisher_overlap(
 ) -> dict[str, Any]:
     """Did late wake-ups coincide with the publisher thread's work? (Both need the GIL.)
 
-    A late wake-up counts if the publisher was inside scene.update, a ClientSession.update or a
+    A late wake-up counts if the publisher was inside scene.update, a ClientControls.update or a
     status update at the moment the cycle was due. A heuristic: it shows correlation, and the
     publisher's duty cycle is what chance alone would give.
     """
@@ -316,7 +316,7 @@ def run_load(
         )
         text = (
             f"publisher per frame: scene.update {publisher['scene_update_ms'].get('median', 0):.2f} ms median, "
-            f"{publisher['scene_update_ms'].get('p99', 0):.2f} ms p99; ClientSession.update "
+            f"{publisher['scene_update_ms'].get('p99', 0):.2f} ms p99; ClientControls.update "
             f"{publisher['session_update_ms'].get('median', 0):.2f} ms median (per client)"
         )
     n = latency["trials"] - latency["no_response"]

@@ -9,7 +9,7 @@ the one monotonic ``time.perf_counter`` clock that the clients compare against):
 * ``loop.submit``: when a gizmo command arrived from viser's callback pool;
 * with ``--thread-loop`` (the loop as a thread of the server, the baseline) also ``teleop.submit``:
   when the loop thread took it off the queue, and ``teleop.cycle``: the start of every cycle;
-* ``scene.update``, ``status.update_text/update_plots`` and ``ClientSession.update``: when the
+* ``scene.update``, ``status.update_text/update_plots`` and ``ClientControls.update``: when the
   publisher thread was busy (it shares the GIL with a loop thread);
 
 and a sampler thread reads the loop's period and cycle-time ring buffers (a control process sends
@@ -153,17 +153,17 @@ class Instruments:
         loop.submit = loop_submit  # type: ignore[method-assign]
         if isinstance(loop, ControlLoop):
             self._install_in_loop(loop)
-        session_update = panel.ClientSession.update
+        session_update = panel.ClientControls.update
         sessions_log = self.busy["sessions"]
 
-        def timed_session_update(session: panel.ClientSession, *args: Any) -> None:
+        def timed_session_update(session: panel.ClientControls, *args: Any) -> None:
             start = time.perf_counter()
             try:
                 session_update(session, *args)
             finally:
                 sessions_log.append((start, time.perf_counter()))
 
-        panel.ClientSession.update = timed_session_update  # type: ignore[method-assign]
+        panel.ClientControls.update = timed_session_update  # type: ignore[method-assign]
 
     def _install_in_loop(self, loop: ControlLoop) -> None:
         teleop_submit, cycle = loop.teleop.submit, loop.teleop.cycle

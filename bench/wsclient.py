@@ -32,7 +32,7 @@ from websockets.typing import Subprotocol
 from hisar.transforms import rotation_from_quat_wxyz
 
 SUBPROTOCOL = Subprotocol(f"viser-v{viser.__version__}")
-GIZMO = "/gizmo"  # app.panel.ClientSession's per-browser transform controls
+GIZMO = "/gizmo"  # app.panel.ClientControls's per-browser transform controls
 MOVING_PREFIXES = ("/robot/", "/camera")  # nodes app.scene.SceneView moves with the arm
 POSE_TYPES = ("SetPositionMessage", "SetOrientationMessage")
 

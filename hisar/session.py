@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import time
 import typing
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -212,3 +213,9 @@ def _numbered(lines: list[str]) -> Iterator[tuple[int, str]]:
     for number, line in enumerate(lines, start=1):
         if line.strip():
             yield number, line
+
+
+def default_recording_path(directory: Path) -> Path:
+    """A new session file in ``directory`` (made if needed), named by the local time."""
+    directory.mkdir(parents=True, exist_ok=True)
+    return directory / time.strftime("session-%Y%m%d-%H%M%S.jsonl")

@@ -102,7 +102,7 @@ def test_mode_and_jog_move_the_arm_and_update_the_status(page, demo, label, mode
 
 
 def test_surgeons_view_follows_the_scope_and_restores_the_camera(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
-    session = next(iter(demo.sessions.values()))
+    session = next(iter(demo.clients.values()))
     client = session.client
     overview = np.array(client.camera.position)
     page.get_by_role("checkbox", name=SURGEON).check()
@@ -142,7 +142,7 @@ def test_a_session_recorded_in_the_browser_replays_identically(page, demo: DemoS
     from hisar.replay import replay_headless
     from hisar.session import read_session
 
-    demo.session_panel.record_dir = tmp_path
+    demo.recording_panel.record_dir = tmp_path
     page.get_by_text("Session").first.click()  # the folder starts collapsed
     page.get_by_role("button", name="Record", exact=True).click()
     deadline = time.monotonic() + CHANGE_S

@@ -88,7 +88,7 @@ def test_stop_from_a_watcher_halts_within_a_quarter_second_under_a_flood(demo: D
 
         holder = asyncio.create_task(hold_up())
         await eventually(lambda: demo.loop.latest is not None and demo.loop.latest.motion == "jog", 10.0)
-        await eventually(lambda: len(demo.sessions) == 3, 30.0)
+        await eventually(lambda: len(demo.clients) == 3, 30.0)
         await asyncio.sleep(3.0)  # a sustained flood
         assert demo.gate.counts.get("over budget", 0) > 0 and demo.loop.latest.motion == "jog"
         stops = demo.loop.signals.stops
@@ -215,7 +215,7 @@ def test_quick_connects_and_closes_leave_no_ghost_driver_and_no_leak(demo: DemoS
             await asyncio.gather(*(one() for _ in range(10)))
 
     async def settle() -> None:
-        await eventually(lambda: not demo.server.get_clients() and not demo.sessions, 20.0, step=0.05)
+        await eventually(lambda: not demo.server.get_clients() and not demo.clients, 20.0, step=0.05)
         await asyncio.sleep(TRIM_INTERVAL_S + 0.5)  # the server returns freed memory after clients leave
 
     async def scenario() -> tuple[float, float, int | None, int]:
@@ -229,7 +229,7 @@ def test_quick_connects_and_closes_leave_no_ghost_driver_and_no_leak(demo: DemoS
         after = rss_mb()
         client, receiver = await connected(demo, "newcomer")
         await eventually(lambda: demo.ownership.driver is not None, 10.0)
-        driver, sessions = demo.ownership.driver, set(demo.sessions)
+        driver, sessions = demo.ownership.driver, set(demo.clients)
         await client.click("Resume")  # (the churned drivers' leaving latched a stop, as a driver leaving does)
         await asyncio.sleep(0.2)
         await client.hold("↑ Up")  # it drives
@@ -305,7 +305,7 @@ def test_a_watchers_property_and_value_messages_change_nothing(demo: DemoServer)
         assert demo.loop.recording is None
         assert demo.loop.settings()["mode"] == "translate-gaze" and demo.loop.settings()["speed_fraction"] == 0.5
         assert watcher.notified("You are watching")
-        handle = demo.session_panel.record
+        handle = demo.recording_panel.record
         assert handle.label == "Record" and len(handle._impl.update_cb) == 1
         await driver.set_value("Speed (%)", 1e9)  # the driver's value is checked against the slider's range
         await driver.set_value("Mode", "Warp")

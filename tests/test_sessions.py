@@ -223,8 +223,8 @@ def test_a_viser_export_plays_back_from_a_static_server(tmp_path: Path, request)
 def test_a_replay_in_the_browser_has_a_timeline(tmp_path: Path, request) -> None:  # type: ignore[no-untyped-def]
     import argparse
 
+    from app.runs import recipe_for
     from app.server import DemoConfig, DemoServer, serve_loop
-    from app.sessions import recipe_for
 
     browser = request.getfixturevalue("browser")
     path = tmp_path / "session.jsonl"

@@ -1,11 +1,9 @@
-"""hisar-demo's session commands: record, replay, scripts, summaries and exports."""
+"""What hisar-demo runs, from its command line: the loop's recipe, headless runs and replays, exports."""
 
 from __future__ import annotations
 
 import argparse
 import sys
-import time
-from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
@@ -151,8 +149,3 @@ class _Idle:
 
     def commands(self, cycle: int, teleop: Teleoperator) -> list:  # type: ignore[type-arg]
         return []
-
-
-def default_recording_path(directory: Path) -> Path:
-    directory.mkdir(parents=True, exist_ok=True)
-    return directory / time.strftime("session-%Y%m%d-%H%M%S.jsonl")
