@@ -28,6 +28,7 @@ import queue
 import select
 import signal
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -36,7 +37,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from app.loop import HISTORY_SECONDS, STATS_WINDOW, ControlLoop, LoopSignals, LoopStats, RingBuffer, timing_stats
+from app.loop import ControlLoop, LoopRings, LoopSignals, LoopStats, timing_stats
 from hisar import commands as cmd
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.geometry import Geometry
@@ -112,10 +113,6 @@ class LoopRecipe:
         return loop
 
 
-# The rings whose new rows each answer carries: the server keeps copies (plots, LoopStats).
-RINGS = ("tracking_history", "fulcrum_history", "_periods", "_cycle_times", "_qp_times")
-
-
 def for_the_server(report: TeleopReport) -> TeleopReport:
     """The report without what only the controller reads, which is most of its pickling time.
 
@@ -128,6 +125,119 @@ def for_the_server(report: TeleopReport) -> TeleopReport:
     return dataclasses.replace(report, cycle_report=lean)
 
 
+# -- the pipe's messages, server to loop ------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Submit:
+    command: cmd.Command
+
+
+@dataclass(frozen=True)
+class Want:
+    """Answer with a Readout after the next period's cycles."""
+
+
+@dataclass(frozen=True)
+class SetPaused:
+    paused: bool
+
+
+@dataclass(frozen=True)
+class SetSpeed:
+    speed: float
+
+
+@dataclass(frozen=True)
+class Record:
+    path: str
+
+
+@dataclass(frozen=True)
+class StopRecording:
+    pass
+
+
+@dataclass(frozen=True)
+class Shutdown:
+    pass
+
+
+ToLoop = Submit | Want | SetPaused | SetSpeed | Record | StopRecording | Shutdown
+
+
+# -- loop to server ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Readout:
+    """What the server mirrors of the loop, as of one answer; each field has a ControlLoop namesake.
+
+    A new readout is a field here (and its attribute on ControlLoop): :meth:`of` reads it there, and
+    ControlProcess sets its own attribute of the same name.
+    """
+
+    latest: TeleopReport | None
+    refusals: tuple[tuple[int, str], ...]
+    rows: dict[str, NDArray[np.float64]]  # the new rows of each of LoopRings
+    cycles: int
+    overruns: int
+    settings: dict[str, Any]
+    recording: Path | None
+    paused: bool
+    source_finished: bool
+    monitor: InvariantMonitor | None
+
+    @classmethod
+    def of(cls, loop: ControlLoop, rows: dict[str, NDArray[np.float64]]) -> Readout:
+        refusals = []
+        while True:
+            try:
+                refusals.append(loop.refusals.get_nowait())
+            except queue.Empty:
+                break
+        return cls(
+            latest=for_the_server(loop.latest) if loop.latest is not None else None,
+            refusals=tuple(refusals),
+            rows=rows,
+            cycles=loop.cycles,
+            overruns=loop.overruns,
+            settings=loop.settings(),
+            recording=loop.recording,
+            paused=loop.paused,
+            source_finished=loop.source_finished,
+            monitor=dataclasses.replace(loop.monitor, last=None) if loop.monitor else None,  # (no report kept)
+        )
+
+
+@dataclass(frozen=True)
+class Ready:
+    geometry: Geometry
+    port: NDArray[np.float64]
+    rate_hz: float
+    replay_length: int | None
+    priority: str
+    readout: Readout
+
+
+@dataclass(frozen=True)
+class Answer:
+    readout: Readout
+
+
+@dataclass(frozen=True)
+class Failed:
+    reason: str
+
+
+@dataclass(frozen=True)
+class Stopped:
+    pass
+
+
+FromLoop = Ready | Answer | Failed | Stopped
+
+
 class _Answerer:
     """In the child: reads the server's messages once per period and answers its requests."""
 
@@ -135,65 +245,42 @@ class _Answerer:
         self.loop = loop
         self.conn = conn
         self._wanted = False
-        self._sent_rows = dict.fromkeys(RINGS, 0)
+        self._sent_rows = dict.fromkeys(LoopRings.names(), 0)
         # Connection.poll builds a selector per call (~40 µs, every period); one poll object is ~1 µs.
         self._poller = select.poll()
         self._poller.register(conn.fileno(), select.POLLIN)
+        # One entry per message the server sends.
+        self._handlers: dict[type, Callable[[Any], None]] = {
+            Submit: lambda m: loop.submit(m.command),
+            Want: lambda m: setattr(self, "_wanted", True),
+            SetPaused: lambda m: setattr(loop, "paused", bool(m.paused)),
+            SetSpeed: lambda m: setattr(loop, "speed", float(m.speed)),
+            Record: lambda m: loop.record(m.path),
+            StopRecording: lambda m: loop.stop_recording(),
+            Shutdown: lambda m: loop.request_stop(),
+        }
 
     def _readable(self) -> bool:
         return bool(self._poller.poll(0))
 
     def __call__(self) -> None:
-        loop = self.loop
         try:
             while self._readable():
-                kind, value = self.conn.recv()
-                if kind == "command":
-                    loop.submit(value)
-                elif kind == "want":
-                    self._wanted = True
-                elif kind == "paused":
-                    loop.paused = bool(value)
-                elif kind == "speed":
-                    loop.speed = float(value)
-                elif kind == "record":
-                    loop.record(value)
-                elif kind == "stop_recording":
-                    loop.stop_recording()
-                elif kind == "stop":
-                    loop.request_stop()
+                message = self.conn.recv()
+                self._handlers[type(message)](message)
             if self._wanted:
-                self.conn.send(("update", self.update()))
+                self.conn.send(Answer(self.readout()))
                 self._wanted = False
         except (EOFError, OSError):  # the server is gone: nobody can watch or stop the robot any more
-            loop.request_stop()
+            self.loop.request_stop()
 
-    def _new_rows(self, name: str) -> NDArray[np.float64]:
-        ring: RingBuffer = getattr(self.loop, name)
-        new = ring.count - self._sent_rows[name]
-        self._sent_rows[name] = ring.count
-        return ring.latest(new)
-
-    def update(self) -> dict[str, Any]:
-        loop = self.loop
-        refusals = []
-        while True:
-            try:
-                refusals.append(loop.refusals.get_nowait())
-            except queue.Empty:
-                break
-        return {
-            "report": for_the_server(loop.latest) if loop.latest is not None else None,
-            "refusals": refusals,
-            "rows": {name: self._new_rows(name) for name in RINGS},
-            "cycles": loop.cycles,
-            "overruns": loop.overruns,
-            "settings": loop.settings(),
-            "recording": loop.recording,
-            "paused": loop.paused,
-            "source_finished": loop.source_finished,
-            "monitor": dataclasses.replace(loop.monitor, last=None) if loop.monitor else None,
-        }
+    def readout(self) -> Readout:
+        rows = {}
+        for name in LoopRings.names():
+            ring = getattr(self.loop.rings, name)
+            rows[name] = ring.latest(ring.count - self._sent_rows[name])
+            self._sent_rows[name] = ring.count
+        return Readout.of(self.loop, rows)
 
 
 def _raise_priority() -> str:
@@ -217,35 +304,32 @@ def _child_main(
         if prepare_replay:
             loop.prepare_replay()
     except Exception as error:
-        conn.send(("error", f"{type(error).__name__}: {error}"))
+        conn.send(Failed(f"{type(error).__name__}: {error}"))
         return
     # The model, the solver and the imports are millions of objects that live as long as the process:
     # frozen, the collector never scans them again (a full collection took 27 ms in a cycle before).
     gc.collect()
     gc.freeze()
     answerer = _Answerer(loop, conn)
-    ready = {
-        "geometry": loop.geometry,
-        "port": loop.port,
-        "rate_hz": loop.rate_hz,
-        "replay_length": loop.replay_length,
-        "priority": priority,
-    }
-    conn.send(("ready", {**ready, "update": answerer.update()}))
+    conn.send(Ready(loop.geometry, loop.port, loop.rate_hz, loop.replay_length, priority, answerer.readout()))
     loop.service = answerer
     try:
         loop.run_here()
     except BaseException as error:
         with contextlib.suppress(OSError):
-            conn.send(("error", f"{type(error).__name__}: {error}"))
+            conn.send(Failed(f"{type(error).__name__}: {error}"))
     finally:
         loop.close_recording()
         with contextlib.suppress(OSError):
-            conn.send(("stopped", None))
+            conn.send(Stopped())
 
 
 class ControlProcess:
-    """The server's handle on a control loop running in a child process (the interface of ControlLoop)."""
+    """The server's handle on a control loop running in a child process (a ServedLoop, as ControlLoop).
+
+    Between answers it mirrors the loop: each field of the last :class:`Readout` is an attribute of
+    the same name here (``recording``, ``paused`` and the rings' rows are kept as the loop has them).
+    """
 
     def __init__(self, recipe: LoopRecipe, busy_wait: float | None = None) -> None:
         self.recipe = recipe
@@ -264,30 +348,32 @@ class ControlProcess:
         self._want_outstanding = False
         self._stopped = False
         self.error: BaseException | None = None
-        self.latest: TeleopReport | None = None
         self.refusals: queue.SimpleQueue[tuple[int, str]] = queue.SimpleQueue()
-        self._settings: dict[str, Any] = {}
-        self._paused = False
         self._speed = 1.0
-        self._recording: Path | None = None
-        self._source_finished = False
         self.replay_length: int | None = None
         self.priority = "not started"  # what the scheduler granted the child
-        self.monitor: InvariantMonitor | None = None  # the child's, as of the last answer (no report kept)
         self.geometry: Geometry = Geometry()
         self.port: NDArray[np.float64] = self.geometry.port
+        # The mirror of the last Readout.
+        self.latest: TeleopReport | None = None
         self.cycles = self.overruns = 0
-        self._periods = RingBuffer(STATS_WINDOW)
-        self._cycle_times = RingBuffer(STATS_WINDOW)
-        self._qp_times = RingBuffer(STATS_WINDOW)
+        self._settings: dict[str, Any] = {}
+        self._recording: Path | None = None
+        self._paused = False
+        self.source_finished = False
+        self.monitor: InvariantMonitor | None = None  # the child's, as of the last answer
         self._set_rate(recipe.rate_hz)
+        # One entry per message the loop sends.
+        self._handlers: dict[type, Callable[[Any], None]] = {
+            Answer: self._answered,
+            Failed: lambda m: setattr(self, "error", RuntimeError(m.reason)),
+            Stopped: lambda m: setattr(self, "_stopped", True),
+        }
 
     def _set_rate(self, rate_hz: float) -> None:
         self.rate_hz = float(rate_hz)
         self.period = 1.0 / self.rate_hz
-        history = int(HISTORY_SECONDS * self.rate_hz)
-        self.tracking_history = RingBuffer(history, 6)
-        self.fulcrum_history = RingBuffer(history, 3)
+        self.rings = LoopRings.for_rate(self.rate_hz)
 
     # -- life -------------------------------------------------------------------------------
 
@@ -311,22 +397,21 @@ class ControlProcess:
         if not self._conn.poll(START_TIMEOUT_S):
             self._process.kill()
             raise RuntimeError(f"the control process did not start within {START_TIMEOUT_S:.0f} s")
-        kind, value = self._conn.recv()
-        if kind != "ready":
+        ready = self._conn.recv()
+        if not isinstance(ready, Ready):
             self._process.join(2.0)
-            raise RuntimeError(f"the control process could not start: {value}")
-        self.geometry, self.port = value["geometry"], value["port"]
-        self.replay_length = value["replay_length"]
-        self.priority = value["priority"]
-        log.info("control loop at %.0f Hz in process %d, %s", value["rate_hz"], self._process.pid, self.priority)
-        if value["rate_hz"] != self.rate_hz:  # a replay runs at its recording's rate
-            self._set_rate(value["rate_hz"])
-        self._apply_update(value["update"])
+            raise RuntimeError(f"the control process could not start: {getattr(ready, 'reason', ready)}")
+        self.geometry, self.port = ready.geometry, ready.port
+        self.replay_length, self.priority = ready.replay_length, ready.priority
+        log.info("control loop at %.0f Hz in process %d, %s", ready.rate_hz, self._process.pid, self.priority)
+        if ready.rate_hz != self.rate_hz:  # a replay runs at its recording's rate
+            self._set_rate(ready.rate_hz)
+        self._mirror(ready.readout)
 
     def stop(self, timeout: float = 2.0) -> None:
         if self._process is None:
             return
-        self._send("stop", None)
+        self._send(Shutdown())
         self._process.join(timeout)
         if self._process.is_alive():
             log.warning("the control process did not stop within %.1f s; killing it", timeout)
@@ -350,26 +435,26 @@ class ControlProcess:
 
     # -- what the GUI sends -----------------------------------------------------------------
 
-    def _send(self, kind: str, value: object) -> bool:
+    def _send(self, message: ToLoop) -> bool:
         """Whether it was sent. If the child is gone, ``running`` says so and the server shuts down."""
-        if self.stalled and kind != "stop":
+        if self.stalled and not isinstance(message, Shutdown):
             return False  # a protective stop is latched; nothing queued now could run before it
         with self._send_lock:
             try:
-                self._conn.send((kind, value))
+                self._conn.send(message)
             except OSError:
                 return False
         return True
 
     def submit(self, command: cmd.Command) -> None:
-        self._send("command", command)
+        self._send(Submit(command))
 
     def record(self, path: Path | str) -> None:
-        self._send("record", str(path))
+        self._send(Record(str(path)))
         self._recording = Path(path)  # shown at once; the next answer says whether it started
 
     def stop_recording(self) -> None:
-        self._send("stop_recording", None)  # ``recording`` is None once an answer says the file is closed
+        self._send(StopRecording())  # ``recording`` is None once an answer says the file is closed
 
     @property
     def recording(self) -> Path | None:
@@ -382,7 +467,7 @@ class ControlProcess:
     @paused.setter
     def paused(self, value: bool) -> None:
         self._paused = bool(value)
-        self._send("paused", self._paused)
+        self._send(SetPaused(self._paused))
 
     @property
     def speed(self) -> float:
@@ -391,7 +476,7 @@ class ControlProcess:
     @speed.setter
     def speed(self, value: float) -> None:
         self._speed = float(value)
-        self._send("speed", self._speed)
+        self._send(SetSpeed(self._speed))
 
     # -- what the server reads --------------------------------------------------------------
 
@@ -402,11 +487,12 @@ class ControlProcess:
                 return
             try:
                 if not self._want_outstanding:
-                    self._want_outstanding = self._send("want", None)
+                    self._want_outstanding = self._send(Want())
                 if not self._conn.poll(ANSWER_TIMEOUT_S):
                     return  # the answer comes with a later refresh
                 while self._conn.poll():
-                    self._receive(*self._conn.recv())
+                    message = self._conn.recv()
+                    self._handlers[type(message)](message)
             except (EOFError, OSError):  # the child is gone without saying "stopped": it died
                 self._died()
 
@@ -416,38 +502,27 @@ class ControlProcess:
             self._process.join(1.0)
             self.error = RuntimeError(f"the control process died (exit code {self._process.exitcode})")
 
-    def _receive(self, kind: str, value: Any) -> None:
-        if kind == "update":
-            self._want_outstanding = False
-            self._apply_update(value)
-        elif kind == "error":
-            self.error = RuntimeError(value)
-        elif kind == "stopped":
-            self._stopped = True
+    def _answered(self, answer: Answer) -> None:
+        self._want_outstanding = False
+        self._mirror(answer.readout)
 
-    def _apply_update(self, update: dict[str, Any]) -> None:
-        self.latest = update["report"]
-        for refusal in update["refusals"]:
-            self.refusals.put(refusal)
-        for name, rows in update["rows"].items():
-            getattr(self, name).extend(rows)
-        self.cycles, self.overruns = update["cycles"], update["overruns"]
-        self._settings = update["settings"]
-        recording = update["recording"]
-        self._recording = Path(recording) if recording is not None else None
-        self._paused = update["paused"]
-        self._source_finished = update["source_finished"]
-        self.monitor = update["monitor"]
+    def _mirror(self, readout: Readout) -> None:
+        for field in dataclasses.fields(readout):
+            value = getattr(readout, field.name)
+            if field.name == "refusals":
+                for refusal in value:
+                    self.refusals.put(refusal)
+            elif field.name == "rows":
+                for name, rows in value.items():
+                    getattr(self.rings, name).extend(rows)
+            else:  # (settings, recording and paused have read-only views or setters that send: set behind them)
+                setattr(self, _MIRRORED.get(field.name, field.name), value)
 
     def stats(self) -> LoopStats:
-        return timing_stats(self, self.period)
+        return timing_stats(self.rings, self.cycles, self.overruns, self.period)
 
     def settings(self) -> dict[str, Any]:
         return dict(self._settings)
 
-    @property
-    def source_finished(self) -> bool:
-        return self._source_finished
 
-
-ServedLoop = ControlLoop | ControlProcess  # what the server and its panels drive
+_MIRRORED = {"settings": "_settings", "recording": "_recording", "paused": "_paused"}

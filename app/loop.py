@@ -12,6 +12,7 @@ so a stall never turns into a catch-up jump.
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import multiprocessing as mp
 import queue
 import threading
@@ -112,6 +113,28 @@ class RingBuffer:
 
 
 @dataclass(frozen=True)
+class LoopRings:
+    """The loop's per-cycle traces and timings: written by the loop, their new rows copied to the
+    server with each answer of a control process (a new trace is one field here)."""
+
+    periods: RingBuffer  # s from one period's start to the next
+    cycle_times: RingBuffer  # s of the cycles run in a period
+    qp_times: RingBuffer  # s of each solve (NaN for a cycle at rest, which solves nothing)
+    tracking: RingBuffer  # the gaze tracking error (m, rad: 6), for the plots
+    fulcrum: RingBuffer  # the fulcrum's motion per cycle (m: 3), for the plots
+
+    @classmethod
+    def for_rate(cls, rate_hz: float) -> LoopRings:
+        history = int(HISTORY_SECONDS * rate_hz)
+        timing = {name: RingBuffer(STATS_WINDOW) for name in ("periods", "cycle_times", "qp_times")}
+        return cls(**timing, tracking=RingBuffer(history, 6), fulcrum=RingBuffer(history, 3))
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+
+@dataclass(frozen=True)
 class LoopStats:
     """Timing figures over the last STATS_WINDOW cycles (seconds unless noted)."""
 
@@ -127,19 +150,11 @@ class LoopStats:
     qp_p99: float
 
 
-class TimedLoop(Protocol):
-    cycles: int
-    overruns: int
-    _periods: RingBuffer
-    _cycle_times: RingBuffer
-    _qp_times: RingBuffer
-
-
-def timing_stats(loop: TimedLoop, nominal_period: float) -> LoopStats:
+def timing_stats(rings: LoopRings, cycles: int, overruns: int, nominal_period: float) -> LoopStats:
     """LoopStats from a loop's timing rings (a ControlLoop's, or the copies a ControlProcess keeps)."""
-    periods = loop._periods.latest()[:, 0]
-    cycles = loop._cycle_times.latest()[:, 0]
-    qps = loop._qp_times.latest()[:, 0]
+    periods = rings.periods.latest()[:, 0]
+    cycle_times = rings.cycle_times.latest()[:, 0]
+    qps = rings.qp_times.latest()[:, 0]
 
     def pct(x: NDArray[np.float64], p: float) -> float:
         x = x[np.isfinite(x)]
@@ -149,18 +164,60 @@ def timing_stats(loop: TimedLoop, nominal_period: float) -> LoopStats:
     finite = periods[np.isfinite(periods)]
     mean_period = float(finite.mean()) if finite.size else float("nan")
     return LoopStats(
-        cycles=loop.cycles,
-        overruns=loop.overruns,
+        cycles=cycles,
+        overruns=overruns,
         # Periods actually run per second: the mean, not the median, so that lost cycles show.
         rate_hz=1.0 / mean_period if mean_period > 0 else float("nan"),
         period_median=median_period,
         period_p99=pct(periods, 99),
         jitter_p99=pct(np.abs(periods - nominal_period), 99),
-        cycle_median=pct(cycles, 50),
-        cycle_p99=pct(cycles, 99),
+        cycle_median=pct(cycle_times, 50),
+        cycle_p99=pct(cycle_times, 99),
         qp_median=pct(qps, 50),
         qp_p99=pct(qps, 99),
     )
+
+
+class ServedLoop(Protocol):
+    """What the server and its panels use of a control loop: a ControlLoop (a thread of the server)
+    or a ControlProcess (the loop in a process of its own) alike."""
+
+    rate_hz: float
+    priority: str
+    signals: LoopSignals
+    stalled: bool
+    rings: LoopRings
+    latest: TeleopReport | None
+    refusals: queue.SimpleQueue[tuple[int, str]]
+    monitor: InvariantMonitor | None
+    error: BaseException | None
+    cycles: int
+    overruns: int
+    paused: bool
+    speed: float
+
+    @property
+    def geometry(self) -> Geometry: ...
+    @property
+    def port(self) -> NDArray[np.float64]: ...
+    @property
+    def running(self) -> bool: ...
+    @property
+    def recording(self) -> Path | None: ...
+    @property
+    def source_finished(self) -> bool: ...
+    @property
+    def replay_length(self) -> int | None: ...
+
+    def start(self) -> None: ...
+    def stop(self, timeout: float = 2.0) -> None: ...
+    def submit(self, command: cmd.Command) -> None: ...
+    def refresh(self) -> None: ...
+    def settings(self) -> dict[str, Any]: ...
+    def stats(self) -> LoopStats: ...
+    def record(self, path: Path | str) -> None: ...
+    def stop_recording(self) -> None: ...
+    def prepare_replay(self) -> None: ...
 
 
 def _droppable(command: cmd.Command) -> bool:
@@ -205,12 +262,7 @@ class ControlLoop:
         self.refusals: queue.SimpleQueue[tuple[int, str]] = queue.SimpleQueue()
         self.overruns = 0
         self.cycles = 0
-        self._periods = RingBuffer(STATS_WINDOW)
-        self._cycle_times = RingBuffer(STATS_WINDOW)
-        self._qp_times = RingBuffer(STATS_WINDOW)
-        history = int(HISTORY_SECONDS * rate_hz)
-        self.tracking_history = RingBuffer(history, 6)
-        self.fulcrum_history = RingBuffer(history, 3)
+        self.rings = LoopRings.for_rate(rate_hz)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="hisar-control-loop", daemon=True)
         self.error: BaseException | None = None
@@ -294,7 +346,7 @@ class ControlLoop:
         self.pause_when_source_ends = True
 
     def stats(self) -> LoopStats:
-        return timing_stats(self, self.period)
+        return timing_stats(self.rings, self.cycles, self.overruns, self.period)
 
     # -- the loop ---------------------------------------------------------------------------
 
@@ -414,11 +466,11 @@ class ControlLoop:
             cycle = report.cycle_report
             self.recorder.cycle_done(report.cycle - self._record_start, cycle.q, cycle.estimator.lambda_hat)
         qp = report.cycle_report.qp
-        self._qp_times.push(qp.solve_time if qp.detail != HOLDING_STILL else np.nan)  # only cycles that solved
+        self.rings.qp_times.push(qp.solve_time if qp.detail != HOLDING_STILL else np.nan)  # only cycles that solved
         if qp.detail != HOLDING_STILL:
             self._spin_until = time.perf_counter() + SPIN_AFTER_MOTION_S
-        self.tracking_history.push(report.tracking_error)
-        self.fulcrum_history.push(report.fulcrum_motion)
+        self.rings.tracking.push(report.tracking_error)
+        self.rings.fulcrum.push(report.fulcrum_motion)
         if self.on_cycle is not None:
             self.on_cycle(report)
         if self.monitor is not None:
@@ -460,10 +512,10 @@ class ControlLoop:
                 began = clock()
                 self.signals.beat(began)
                 if last_start is not None:
-                    self._periods.push(began - last_start)
+                    self.rings.periods.push(began - last_start)
                 last_start = began
                 self._paced_cycles()
-                self._cycle_times.push(clock() - began)
+                self.rings.cycle_times.push(clock() - began)
                 if self.service is not None:
                     self.service()
                 ended = clock()

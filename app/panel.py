@@ -14,9 +14,8 @@ from typing import TypeVar
 import numpy as np
 import viser
 
-from app.control_process import ServedLoop
 from app.gate import MessageGate
-from app.loop import LoopStats
+from app.loop import LoopStats, ServedLoop
 from app.ownership import ControlOwnership
 from app.scene import set_pose
 from app.seam import InputSeam
@@ -511,8 +510,8 @@ class StatusPanel:
 
     def update_plots(self, points: int = 150) -> None:
         """The last seconds of the traces, thinned to ``points`` and sent as float32 (bandwidth: bench/)."""
-        tracking = self.loop.tracking_history.latest()
-        fulcrum = self.loop.fulcrum_history.latest()
+        tracking = self.loop.rings.tracking.latest()
+        fulcrum = self.loop.rings.fulcrum.latest()
         n = len(tracking)
         if n < 2:
             return

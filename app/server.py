@@ -21,8 +21,9 @@ from pathlib import Path
 
 import viser
 
-from app.control_process import ControlProcess, LoopRecipe, ServedLoop
+from app.control_process import ControlProcess, LoopRecipe
 from app.gate import MessageGate, allowed_hosts, install_hooks
+from app.loop import ServedLoop
 from app.ownership import ControlOwnership
 from app.panel import ClientControls, RecordingPanel, StatusPanel
 from app.scene import SceneView

@@ -128,8 +128,8 @@ class Instruments:
         self.cycle_starts: list[float] = []
         self.busy: dict[str, list[tuple[float, float]]] = {"scene": [], "sessions": [], "status": []}
         self.samples: list[dict[str, float]] = []
-        self.periods = RingReader(loop._periods, keep=detail)
-        self.cycle_times = RingReader(loop._cycle_times, keep=detail)
+        self.periods = RingReader(loop.rings.periods, keep=detail)
+        self.cycle_times = RingReader(loop.rings.cycle_times, keep=detail)
         self.flushed = False
         self._stop = threading.Event()
         self._sampler = threading.Thread(target=self._sample, name="bench-sampler", daemon=True)

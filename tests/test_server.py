@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.control_process import ControlProcess, ServedLoop
+from app.control_process import ControlProcess
+from app.loop import ServedLoop
 from app.server import DemoConfig, DemoServer
 from hisar import commands as cmd
 from hisar.tasks import Mode
