@@ -6,10 +6,10 @@ Every control only submits a command to the loop's queue; nothing here touches r
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Coroutine, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 import viser
@@ -311,11 +311,23 @@ class ClientControls:
             self.gizmo.visible = robot and not self.surgeon_view
             self._shown_driving = driving
 
-    def _hold(self, direction: tuple[float, ...]) -> Callable[[viser.GuiEvent], None]:
-        return lambda _: self._submit(cmd.Jog(direction, "hold"))
+    # A button's holds and its click (the release), and the gizmo's start, updates and end, must reach
+    # the loop in the order the browser sent them. viser runs a plain callback on its thread pool,
+    # where a release could overtake the hold before it (the jog then started after its release and
+    # ran into the dead-man: "the hold signal stopped arriving" after every click); a coroutine it
+    # awaits on its event loop, in message order. These only hand a command to the seam.
 
-    def _release(self, direction: tuple[float, ...]) -> Callable[[viser.GuiEvent], None]:
-        return lambda _: self._submit(cmd.Jog(direction, "release"))
+    def _hold(self, direction: tuple[float, ...]) -> Callable[[viser.GuiEvent], Coroutine[Any, Any, None]]:
+        async def hold(_: viser.GuiEvent) -> None:
+            self._submit(cmd.Jog(direction, "hold"))
+
+        return hold
+
+    def _release(self, direction: tuple[float, ...]) -> Callable[[viser.GuiEvent], Coroutine[Any, Any, None]]:
+        async def release(_: viser.GuiEvent) -> None:
+            self._submit(cmd.Jog(direction, "release"))
+
+        return release
 
     def _speed_changed(self, event: viser.GuiEvent) -> None:
         if event.client is None:
@@ -336,7 +348,7 @@ class ClientControls:
         if not self._submit(cmd.SetHorizon(bool(self.horizon.value))):
             self.horizon.value = self.loop.settings()["horizon"]
 
-    def _gizmo_moved(self, event: viser.TransformControlsEvent) -> None:
+    async def _gizmo_moved(self, event: viser.TransformControlsEvent) -> None:
         self.dragging = event.phase != "end"
         if not self.dragging:
             self._snap_gizmo = True  # released: back to the actual gaze pose, moved or not

@@ -22,8 +22,10 @@ class Jog:
     """Hold-to-move: ``hold`` starts or keeps a jog alive, ``release`` ends it.
 
     ``direction`` has one entry per DOF of the mode (``ModeSpec.dofs``, in the mode's frame), each
-    -1, 0 or +1: e.g. (1, 0) pans towards the image's right. ``ModeSpec.jog`` names them. A hold
-    that is not renewed within the dead-man timeout stops.
+    in [-1, 1]: e.g. (1, 0) pans towards the image's right at the jog speed, and (0.5, 0) at half of
+    it: an analog stick's deflection, whose length (up to 1) is the fraction of the jog speed.
+    ``ModeSpec.jog`` names the buttons' ones. A hold that is not renewed within the dead-man timeout
+    stops; renewed with a direction less than 30° away, the motion goes on in the new direction.
     """
 
     direction: tuple[float, ...]

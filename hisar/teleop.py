@@ -47,6 +47,7 @@ class TeleopLimits:
 
 
 HOLD_LOST = "jog stopped: the hold signal stopped arriving"
+STEER_COS = float(np.cos(np.deg2rad(30)))  # a jog whose direction turns less than this goes on
 DRAG_LOST = "drag stopped: no gizmo update arrived"
 
 
@@ -57,6 +58,7 @@ class _Jog:
     speed: float = 0.0  # current, ramping up
     traveled: float = 0.0
     released: bool = False
+    scale: float = 1.0  # fraction of the mode's jog speed (an analog deflection; 1 for a button)
 
 
 @dataclass
@@ -225,13 +227,21 @@ class Teleoperator:
             return self._stopped_refusal()
         six = np.zeros(6)
         six[list(dofs)] = np.clip(direction, -1.0, 1.0)
-        six /= np.linalg.norm(six)
-        if self._jog is not None and np.allclose(self._jog.direction, six):
-            self._jog.last_hold = self.cycle_index
-            self._jog.released = False
+        # An analog device's deflection, the length of the direction (up to 1), is the fraction of the
+        # jog speed; a button's ±1 gives exactly 1.0, so a digital jog runs exactly as before.
+        length = float(np.linalg.norm(six))
+        scale = min(1.0, length)
+        six /= length
+        jog = self._jog
+        if jog is not None and np.allclose(jog.direction, six):
+            jog.last_hold, jog.released, jog.scale = self.cycle_index, False, scale
+            return None
+        if jog is not None and not jog.released and float(jog.direction @ six) > STEER_COS:
+            # A stick turning a little keeps the motion going (a button's new direction is ≥ 45° away).
+            jog.direction, jog.last_hold, jog.scale = six, self.cycle_index, scale
             return None
         self._end_motion()
-        self._jog = _Jog(direction=six, last_hold=self.cycle_index)
+        self._jog = _Jog(direction=six, last_hold=self.cycle_index, scale=scale)
         return None
 
     @property
@@ -330,13 +340,16 @@ class Teleoperator:
             if self.cycle_index - jog.last_hold > self.limits.hold_timeout / self.dt and not jog.released:
                 self._end_motion("no hold signal")
                 return None, zero, HOLD_LOST
-            top = self._mode_speed()
-            accel = top * self.dt / self.limits.ramp_time
+            full = self._mode_speed()
+            accel = full * self.dt / self.limits.ramp_time
+            top = full * jog.scale
             if jog.released and jog.traveled >= self.spec.click_step:
                 jog.speed = max(0.0, jog.speed - accel)  # released: ramp down as it ramped up
                 if jog.speed == 0.0:
                     self._end_motion()
                     return None, zero, None
+            elif jog.speed > top:  # the deflection was eased: slow down at the ramp's rate
+                jog.speed = max(top, jog.speed - accel)
             else:
                 jog.speed = min(top, jog.speed + accel)
             distance = jog.speed * self.dt

@@ -24,6 +24,7 @@ import websockets
 from app.control_process import ControlProcess
 from app.server import TRIM_INTERVAL_S, DemoConfig, DemoServer
 from bench.wsclient import RawClient
+from hisar.tasks import Mode
 
 pytestmark = pytest.mark.slow
 
@@ -352,3 +353,34 @@ def test_a_stopped_control_process_is_shown_within_half_a_second_and_latches_a_s
     shown = asyncio.run(scenario())
     print(f"SIGSTOP shown in the page after {shown * 1e3:.0f} ms")
     assert shown < 0.5 and demo.watchdog.stalls == 1
+
+
+# -- the order of a button's messages ----------------------------------------------------------------------------
+
+
+def test_a_click_on_a_jog_button_moves_one_step_and_warns_nothing(demo: DemoServer) -> None:
+    """A click is a hold message and, milliseconds later, the click (the release), as a browser sends them."""
+    from hisar.transforms import pose_displacement
+
+    async def scenario() -> tuple[list[float], RawClient]:
+        client, receiver = await connected(demo, "clicker")
+        steps = []
+        for _ in range(5):
+            await eventually(lambda: demo.loop.latest is not None and demo.loop.latest.motion == "idle", 5.0)
+            await asyncio.sleep(0.1)
+            before = demo.loop.latest.cycle_report.kinematics_after.poses["g"]
+            await client.hold("→ Right")
+            await client.click("→ Right")
+            await asyncio.sleep(0.2)
+            await eventually(lambda: demo.loop.latest.motion == "idle", 5.0)
+            after = demo.loop.latest.cycle_report.kinematics_after.poses["g"]
+            steps.append(float(pose_displacement(before, after)[0]))
+        await asyncio.sleep(1.0)  # a late dead-man warning would have arrived by now
+        receiver.cancel()
+        await client.close()
+        return steps, client
+
+    steps, client = asyncio.run(scenario())
+    click_step = Mode.TRANSLATE_GAZE.spec.click_step
+    assert all(0.9 * click_step < step < 2.5 * click_step for step in steps), steps
+    assert not client.notified("Motion refused"), client.notifications
