@@ -1,7 +1,7 @@
 """Section 1: where one control cycle's time goes, per view task.
 
 :class:`TimedSimulation` reproduces :meth:`hisar.simulation.Simulation.step` line for line with a
-clock read between the stages (``Controller.solve`` is ``stack`` + ``solve_stacked``, so the QP is
+clock read between the stages (``Controller.solve`` is ``fill`` + ``solve_tableau``, so the QP is
 split the same way). :func:`check_reproduction` runs it beside the real ``Simulation`` and fails if
 their trajectories differ, so a change to ``Simulation.step`` cannot silently make these figures
 measure something else. The headline "whole cycle" comes from a separate, uninstrumented run of the
@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from bench.common import Row, percentile, summary
 from bench.scenario import CONTROL_DT, make_teleop
 from hisar.control.context import ControlContext
-from hisar.control.controller import QP_OK, QPResult, stack
+from hisar.control.controller import QP_OK, QPResult
 from hisar.simulation import CycleReport, Simulation
 from hisar.tasks import Mode, ViewTask
 
@@ -70,9 +70,9 @@ class TimedSimulation(Simulation):
             t1 = clock()
             qp = QPResult(np.zeros(len(kinematics.q)), QP_OK, 0.0, 0.0, "holding still")
         else:
-            problem = stack(ctx, task.objectives, task.constraints)
+            tableau = self.controller.fill(ctx, (*task.objectives, *task.constraints))
             t1 = clock()
-            qp = self.controller.solve_stacked(problem)
+            qp = self.controller.solve_tableau(tableau)
         t2 = clock()
         plant_step = self.plant.step(qp.dq)
         self._previous_dq = plant_step.applied_dq

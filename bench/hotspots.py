@@ -19,7 +19,7 @@ import qpsolvers
 from bench.common import Row
 from bench.scenario import make_teleop
 from hisar.control.context import ControlContext
-from hisar.control.controller import DEFAULT_SOLVER, SOLVER_OPTIONS, max_violation, stack
+from hisar.control.controller import DEFAULT_SOLVER, SOLVER_OPTIONS
 from hisar.simulation import fulcrum_point_motion
 from hisar.singularity import eq9_measure
 from hisar.tasks import TELEOP_SMOOTHING, Mode, build_task
@@ -47,16 +47,17 @@ def run(number: int = 2000) -> tuple[list[Row], str, dict[str, object]]:
     increment = report.delta_g_x_d
     task = build_task(Mode.TRANSLATE_GAZE, increment, smoothing=TELEOP_SMOOTHING)
     ctx = ControlContext(kin, sim.estimator.lambda_hat, sim.dt, sim.geometry, previous_dq=cycle.plant.applied_dq)
-    problem = stack(ctx, task.objectives, task.constraints)
-    dq = controller.solve_stacked(problem).dq
+    terms = (*task.objectives, *task.constraints)
+    problem = controller.fill(ctx, terms)
+    dq = controller.solve_tableau(problem).dq
     P, c = problem.cost()
     qp = qpsolvers.Problem(P, c, -problem.G, -problem.h, lb=problem.lb, ub=problem.ub)
     options = SOLVER_OPTIONS.get(DEFAULT_SOLVER, {})
     model, pin_data = robot.model, robot.data
     a2, b2 = np.ones((2, 7)), np.ones((2, 7))
 
-    def finiteness() -> bool:  # what Controller.solve_stacked checks before solving (the finite case)
-        finite = math.isfinite(np.concatenate((P.ravel(), c, problem.G.ravel(), problem.h)).sum())
+    def finiteness() -> bool:  # what Controller.solve_tableau checks before solving (the finite case)
+        finite = math.isfinite(P.sum() + c.sum() + problem.G.sum() + problem.h.sum())
         return finite and all(map(operator.le, problem.lb.tolist(), problem.ub.tolist()))
 
     cycles = [SETTLE_CYCLES]
@@ -74,22 +75,21 @@ def run(number: int = 2000) -> tuple[list[Row], str, dict[str, object]]:
         ("kinematics: Robot.kinematics", lambda: robot.kinematics(q)),
         ("  pinocchio joint Jacobians + frame placements (floor)", raw_kinematics),
         ("QP build: ControlContext(...)", lambda: ControlContext(kin, 0.1, sim.dt, sim.geometry)),
-        ("QP build: stack(ctx, objectives, constraints)", lambda: stack(ctx, task.objectives, task.constraints)),
+        ("QP build: Controller.fill(ctx, terms) (the tableau, P and c)", lambda: controller.fill(ctx, terms)),
         ("  Kinematics.fulcrum_jacobian (once per cycle, cached on ctx)", lambda: kin.fulcrum_jacobian(0.1)),
     ]
-    for term in (*task.objectives, *task.constraints):
-        method = next(m for m in ("joint_weights", "objective_rows", "constraint_rows", "bounds") if hasattr(term, m))
-        calls.append((f"  {type(term).__name__}.{method}", lambda t=term, m=method: getattr(t, m)(ctx)))
+    for term, (A, b) in zip(terms, problem.views, strict=True):
+        calls.append((f"  {type(term).__name__}.fill", lambda t=term, A=A, b=b: t.fill(ctx, A, b)))
     calls += [
-        ("QP: Controller.solve_stacked", lambda: controller.solve_stacked(problem)),
+        ("QP: Controller.solve_tableau", lambda: controller.solve_tableau(problem)),
         ("  finiteness and bound checks", finiteness),
-        ("  StackedProblem.cost (P, c)", problem.cost),
-        (f"  Controller backend call ({DEFAULT_SOLVER})", lambda: controller._backend(P, c, problem)),
+        (f"  Controller backend call ({DEFAULT_SOLVER})", lambda: controller._backend(problem)),
         (
             f"  for comparison: qpsolvers.solve_problem ({DEFAULT_SOLVER})",
             lambda: qpsolvers.solve_problem(qp, DEFAULT_SOLVER, **options),
         ),
-        ("  max_violation", lambda: max_violation(problem, dq)),
+        ("  Tableau.violation", lambda: problem.violation(dq)),
+        ("  Tableau.binding", lambda: problem.binding(dq)),
         ("plant: Plant.step (Δq = 0)", lambda: plant.step(np.zeros(7))),
         ("  Plant.solve_passive", lambda: plant.solve_passive(q, (q[3], q[4]))),
         ("    Robot.in_frame(q, 'wrist', port) (an FK pass)", lambda: robot.in_frame(q, "wrist", plant.port)),

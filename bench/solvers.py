@@ -12,7 +12,7 @@ their defaults). Per backend:
 * the plant's port distance, and how much of the commanded gaze motion was achieved.
 
 Then a micro-benchmark on problems captured from the default backend's run: the controller's
-``solve_stacked`` against qpsolvers and against piqp's and daqp's own APIs, to size the glue.
+``solve_tableau`` against qpsolvers and against piqp's and daqp's own APIs, to size the glue.
 """
 
 from __future__ import annotations
@@ -29,7 +29,8 @@ from numpy.typing import NDArray
 from bench.common import Row, percentile, summary
 from bench.scenario import make_teleop
 from hisar.control.constraints import FULCRUM_EPSILON
-from hisar.control.controller import DEFAULT_SOLVER, SOLVER_OPTIONS, Controller, QPResult, StackedProblem
+from hisar.control.controller import DEFAULT_SOLVER, SOLVER_OPTIONS, Controller, QPResult
+from hisar.control.tableau import Tableau
 from hisar.simulation import fulcrum_point_motion
 from hisar.tasks import Mode
 from hisar.teleop import TeleopReport
@@ -89,7 +90,7 @@ class SolverRun:
     max_port_distance: float = 0.0  # m
     achieved: float = 0.0
     commanded: float = 0.0
-    problems: list[StackedProblem] = field(default_factory=list)
+    problems: list[Tableau] = field(default_factory=list)
 
     @property
     def progress(self) -> float:
@@ -134,24 +135,24 @@ def run_variants(chosen: list[Variant], cycles_per_mode: int) -> list[SolverRun]
     return runs
 
 
-def _capture(controller: Controller, problems: list[StackedProblem]) -> None:
-    """Keep every CAPTURE_EVERY-th stacked problem the controller solves."""
-    original = controller.solve_stacked
+def _capture(controller: Controller, problems: list[Tableau]) -> None:
+    """Keep a copy of every CAPTURE_EVERY-th problem the controller solves (its tableau is reused)."""
+    original = controller.solve_tableau
     calls = [0]
 
-    def capturing(problem: StackedProblem) -> QPResult:
+    def capturing(problem: Tableau) -> QPResult:
         calls[0] += 1
         if calls[0] % CAPTURE_EVERY == 0:
-            problems.append(problem)
+            problems.append(problem.copy())
         return original(problem)
 
-    controller.solve_stacked = capturing  # type: ignore[method-assign]
+    controller.solve_tableau = capturing  # type: ignore[method-assign]
 
 
 # -- direct backend calls, for sizing the qpsolvers and controller glue ------------------------
 
 
-def _piqp_fresh(p: StackedProblem) -> NDArray[np.float64]:
+def _piqp_fresh(p: Tableau) -> NDArray[np.float64]:
     import piqp
 
     solver = piqp.DenseSolver()
@@ -163,7 +164,7 @@ def _piqp_fresh(p: StackedProblem) -> NDArray[np.float64]:
     return solver.result.x
 
 
-def _daqp_direct(p: StackedProblem) -> NDArray[np.float64]:
+def _daqp_direct(p: Tableau) -> NDArray[np.float64]:
     import daqp
 
     m = p.G.shape[0]
@@ -174,8 +175,8 @@ def _daqp_direct(p: StackedProblem) -> NDArray[np.float64]:
     return x
 
 
-def _qpsolvers(solver: str) -> Callable[[StackedProblem], NDArray[np.float64]]:
-    def solve(p: StackedProblem) -> NDArray[np.float64]:
+def _qpsolvers(solver: str) -> Callable[[Tableau], NDArray[np.float64]]:
+    def solve(p: Tableau) -> NDArray[np.float64]:
         P, c = p.cost()
         problem = qpsolvers.Problem(P, c, -p.G, -p.h, lb=p.lb, ub=p.ub)
         return qpsolvers.solve_problem(problem, solver=solver, **SOLVER_OPTIONS.get(solver, {})).x
@@ -183,19 +184,19 @@ def _qpsolvers(solver: str) -> Callable[[StackedProblem], NDArray[np.float64]]:
     return solve
 
 
-def micro_benchmark(problems: list[StackedProblem], repeats: int = 3) -> dict[str, dict[str, float]]:
+def micro_benchmark(problems: list[Tableau], repeats: int = 3) -> dict[str, dict[str, float]]:
     """µs per call (median, p99) and the largest difference from the controller's answer."""
-    candidates: dict[str, Callable[[StackedProblem], NDArray[np.float64]]] = {}
+    candidates: dict[str, Callable[[Tableau], NDArray[np.float64]]] = {}
     for solver in ("piqp", "daqp"):
         if solver in qpsolvers.available_solvers:
             controller = Controller(solver)
-            candidates[f"Controller.solve_stacked ({solver})"] = lambda p, c=controller: c.solve_stacked(p).dq
+            candidates[f"Controller.solve_tableau ({solver})"] = lambda p, c=controller: c.solve_tableau(p).dq
             candidates[f"qpsolvers.solve_problem ({solver})"] = _qpsolvers(solver)
     if "piqp" in qpsolvers.available_solvers:
         candidates["piqp.DenseSolver direct (setup+solve)"] = _piqp_fresh
     if "daqp" in qpsolvers.available_solvers:
         candidates["daqp.solve direct"] = _daqp_direct
-    reference = [Controller(DEFAULT_SOLVER).solve_stacked(p).dq for p in problems]
+    reference = [Controller(DEFAULT_SOLVER).solve_tableau(p).dq for p in problems]
     out = {}
     for name, fn in candidates.items():
         times, error = [], 0.0

@@ -15,8 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hisar import commands as cmd
-from hisar.control.constraints import PASSIVE_LIMIT_MARGIN, SingularityDamper
-from hisar.geometry import JOINT_NAMES, PASSIVE_JOINTS
+from hisar.control.constraints import SingularityDamper
 from hisar.simulation import CycleReport, Simulation, fulcrum_point_motion
 from hisar.singularity import eq9_measure
 from hisar.tasks import MODE_DOFS, TELEOP_SMOOTHING, Mode, ViewTask, build_task, joint_goal
@@ -391,17 +390,19 @@ class Teleoperator:
             self.protective_stop(f"passive wrist {report.plant.status} ({report.plant.detail})")
             refusal = self.stopped
         singularity_distance = abs(eq9_measure(report.q, self.sim.geometry))
-        near = singularity_distance < SingularityDamper.influence
-        if near and not self._near_singularity and refusal is None:
+        # What holds the motion back comes from the terms themselves (QPResult.binding).
+        binding = report.qp.binding
+        slowing = tuple(b.limit for b in binding if b.term == SingularityDamper.name)
+        if slowing and not self._near_singularity and refusal is None:
             refusal = "approaching the torso-axis singularity (Eq. 9): motion slowed"
-        self._near_singularity = near
+        self._near_singularity = bool(slowing)
         if self._pending_refusal and refusal is None:
             refusal = self._pending_refusal
         self._pending_refusal = None
         motion = self.motion
-        blocked = self._blocked_by(commanded, actual) if motion not in ("idle", "stopped") else ()
-        if near:
-            blocked = (*blocked, f"slowed: wrist {singularity_distance * 1e3:.0f} mm from the torso axis")
+        blocked = slowing  # the damper slows rather than stops: reported whenever it binds
+        if motion not in ("idle", "stopped") and _little_headway(commanded, actual):
+            blocked = tuple(b.limit for b in binding)
         out = TeleopReport(
             cycle=self.cycle_index,
             mode=self.mode,
@@ -419,22 +420,8 @@ class Teleoperator:
         self.cycle_index += 1
         return out
 
-    def _blocked_by(self, commanded: NDArray[np.float64], actual: NDArray[np.float64]) -> tuple[str, ...]:
-        """Limits the arm sits on while the commanded motion makes little headway."""
-        wanted = float(commanded @ commanded)
-        if wanted == 0 or float(actual @ commanded) > 0.5 * wanted:
-            return ()
-        g = self.sim.geometry
-        q = self.sim.plant.q
-        names = []
-        for i, name in enumerate(JOINT_NAMES):
-            margin = PASSIVE_LIMIT_MARGIN if i in PASSIVE_JOINTS else 0.0
-            if q[i] <= g.q_min[i] + margin + 1e-3 or q[i] >= g.q_max[i] - margin - 1e-3:
-                names.append(f"θ{i + 1} {name}{' (passive)' if i in PASSIVE_JOINTS else ''} limit")
-        lo, hi = g.lambda_range
-        lam = self.sim.estimator.lambda_hat
-        if lam <= lo + 1e-4:
-            names.append("scope fully inserted")
-        elif lam >= hi - 1e-4:
-            names.append("scope fully withdrawn")
-        return tuple(names)
+
+def _little_headway(commanded: NDArray[np.float64], actual: NDArray[np.float64]) -> bool:
+    """The commanded motion is asked for but less than half of it is done: something blocks it."""
+    wanted = float(commanded @ commanded)
+    return wanted > 0 and float(actual @ commanded) <= 0.5 * wanted

@@ -9,7 +9,8 @@ from hypothesis import strategies as st
 
 from hisar.control import ControlContext, Controller, FulcrumConstraint, JointLimits, TaskFrameObjective
 from hisar.control.constraints import FULCRUM_EPSILON
-from hisar.control.controller import QP_INFEASIBLE, QP_NON_FINITE, stack
+from hisar.control.controller import QP_INFEASIBLE, QP_NON_FINITE
+from hisar.control.tableau import CONSTRAINT
 from hisar.geometry import Geometry
 from hisar.simulation import Simulation
 from hisar.tasks import MODE_DOFS, TELEOP_SMOOTHING, H, L, Mode, build_task, rotate_view, translate_gaze, zoom_gaze
@@ -133,10 +134,16 @@ def test_pushing_past_the_workspace_stops_cleanly(mode, dof):
 
 def test_infeasible_problem_is_a_status_with_zero_motion(robot, geometry):
     class Impossible:
-        def constraint_rows(self, ctx):  # Δq_1 ≥ 1 and −Δq_1 ≥ 1
-            G = np.zeros((2, 7))
+        kind, rows, name = CONSTRAINT, 2, "impossible"
+
+        def fill(self, ctx, G, h):  # Δq_1 ≥ 1 and −Δq_1 ≥ 1
+            G[:] = 0.0
             G[0, 0], G[1, 0] = 1.0, -1.0
-            return G, np.ones(2)
+            h[:] = 1.0
+            return True
+
+        def limit(self, ctx, row):
+            return None
 
     kin = robot.kinematics(geometry.q_home)
     ctx = ControlContext(kin, 0.2, 0.01, geometry)
@@ -171,18 +178,21 @@ def test_unknown_solver_is_a_clear_error():
         Controller("no-such-solver")
 
 
-def test_stack_is_eq4(robot, geometry):
+def test_the_tableau_is_eq4(robot, geometry):
     kin = robot.kinematics(geometry.q_home)
     ctx = ControlContext(kin, 0.2, 0.01, geometry, previous_dq=np.linspace(-1e-3, 1e-3, 7))
     task = zoom_gaze([0, 0, 1e-3, 0, 0, 0], smoothing=TELEOP_SMOOTHING)
-    problem = stack(ctx, task.objectives, task.constraints)
-    assert problem.E.shape == (6 + 6, 7)  # {c}, {g}; the {j} terms (ʲJ = I) go to the diagonal
-    assert problem.G.shape == (4 + 2, 7)  # Eq. (6) as ±x, ±y; the insertion range as ±z
-    assert np.all(problem.lb <= 0) and np.all(problem.ub >= 0)
-    # The same QP as Eq. (4) with every term's rows stacked: ½ Δqᵀ EᵀE Δq − (Eᵀf)ᵀ Δq.
-    rows = [t.objective_rows(ctx) for t in task.objectives]
-    E, f = np.vstack([r[0] for r in rows]), np.concatenate([r[1] for r in rows])
-    assert E.shape == (6 + 6 + 7 + 7, 7)  # {c}, {g}, {j} minimum motion, {j} smoothness
-    P, c = problem.cost()
+    tableau = Controller().fill(ctx, (*task.objectives, *task.constraints))
+    assert tableau.E.shape == (6 + 6, 7)  # {c}, {g}; the {j} terms (ʲJ = I) go to the diagonal
+    assert tableau.G.shape == (4 + 2 + 1, 7)  # Eq. (6) as ±x, ±y; the insertion range as ±z; the damper
+    assert np.all(tableau.lb <= 0) and np.all(tableau.ub >= 0)
+    # The same QP as Eq. (4) with every term's rows written out: ½ Δqᵀ EᵀE Δq − (Eᵀf)ᵀ Δq.
+    S = np.array([1e3, 1e3, 1e3, 1, 1, 1])  # positions in mm (PAPER_LENGTH_UNIT)
+    w = np.array([L, L, H, L, L, H]) * S
+    dx = np.array([0, 0, 1e-3, 0, 0, 0])
+    J = kin.jacobians
+    E = np.vstack([w[:, None] * J["c"], w[:, None] * J["g"], L * np.eye(7), TELEOP_SMOOTHING * np.eye(7)])
+    f = np.concatenate([w * dx, -w * dx, np.zeros(7), TELEOP_SMOOTHING * ctx.previous_dq])
+    P, c = tableau.cost()
     np.testing.assert_allclose(P, E.T @ E, rtol=1e-13, atol=1e-15)
     np.testing.assert_allclose(c, -E.T @ f, rtol=1e-13, atol=1e-15)

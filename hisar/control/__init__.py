@@ -1,6 +1,12 @@
 """The constrained Cartesian controller of Section 2: terms fill rows, the controller stacks and solves."""
 
-from hisar.control.constraints import FulcrumConstraint, InsertionLimits, JointLimits, VelocityLimits
+from hisar.control.constraints import (
+    FulcrumConstraint,
+    InsertionLimits,
+    JointLimits,
+    SingularityDamper,
+    VelocityLimits,
+)
 from hisar.control.context import PAPER_LENGTH_UNIT, ControlContext
 from hisar.control.controller import QP_OK, Controller, QPResult
 from hisar.control.objectives import (
@@ -9,10 +15,16 @@ from hisar.control.objectives import (
     JointSmoothnessObjective,
     TaskFrameObjective,
 )
+from hisar.control.tableau import BOUND, CONSTRAINT, JOINT_OBJECTIVE, OBJECTIVE, Binding, Kind, Tableau, Term
 
 __all__ = [
+    "BOUND",
+    "CONSTRAINT",
+    "JOINT_OBJECTIVE",
+    "OBJECTIVE",
     "PAPER_LENGTH_UNIT",
     "QP_OK",
+    "Binding",
     "ControlContext",
     "Controller",
     "FulcrumConstraint",
@@ -21,7 +33,11 @@ __all__ = [
     "JointLimits",
     "JointMotionObjective",
     "JointSmoothnessObjective",
+    "Kind",
     "QPResult",
+    "SingularityDamper",
+    "Tableau",
     "TaskFrameObjective",
+    "Term",
     "VelocityLimits",
 ]

@@ -1,34 +1,32 @@
-"""Constraint terms: each fills rows of G, h in G Δq ≥ h (Eq. 2, 3), or joint-space bounds lb ≤ Δq ≤ ub."""
+"""Constraint terms: each fills its rows of G, h in G Δq ≥ h (Eq. 2, 3), or a joint-space box lb ≤ Δq ≤ ub.
+
+Each also says what its rows mean when they bind (``limit``): that is the panel's "blocked by".
+"""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import ClassVar
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from hisar.control.context import ControlContext
-from hisar.geometry import N_JOINTS, PASSIVE_MASK, Geometry
+from hisar.control.tableau import BOUND, CONSTRAINT, Kind, Limit
+from hisar.geometry import JOINT_NAMES, N_JOINTS, PASSIVE_JOINTS, PASSIVE_MASK, Geometry
 from hisar.singularity import eq9_gradient, eq9_measure
-
-Rows = tuple[NDArray[np.float64], NDArray[np.float64]]
 
 FULCRUM_EPSILON = 1e-7  # m: ε_f = 0.0001 mm (Section 3.2)
 SOLVER_MARGIN = 1e-9  # in the QP's scaled units (mm): 1e-12 m, above the backends' primal tolerances
 
-
-class Constraint(Protocol):
-    def constraint_rows(self, ctx: ControlContext) -> Rows:
-        """(G, h) with G Δq ≥ h."""
-        ...
+# A constraint is any term of kind CONSTRAINT or BOUND (see tableau.Limit).
+Constraint = Limit
+Bound = Limit
 
 
-class Bound(Protocol):
-    def bounds(self, ctx: ControlContext) -> Rows:
-        """(lb, ub): a joint-space constraint with ʲJ = I, given to the solver as box bounds."""
-        ...
+def _joint_label(i: int) -> str:
+    return f"θ{i + 1} {JOINT_NAMES[i]}{' (passive)' if i in PASSIVE_JOINTS else ''}"
 
 
 @dataclass(frozen=True)
@@ -39,15 +37,23 @@ class FulcrumConstraint:
     and keeps the problem a QP. z is free so that the scope can slide in and out through the port.
     """
 
+    kind: ClassVar[Kind] = CONSTRAINT
+    rows: ClassVar[int] = 4  # +x, +y, −x, −y
+    name: ClassVar[str] = "fulcrum (Eq. 6)"
+
     epsilon: float = FULCRUM_EPSILON
 
-    def constraint_rows(self, ctx: ControlContext) -> Rows:
+    def fill(self, ctx: ControlContext, G: NDArray[np.float64], h: NDArray[np.float64]) -> bool:
         s = 1.0 / ctx.length_scale
-        J_xy = s * ctx.jacobian("f")[:2]
+        np.multiply(ctx.jacobian("f")[:2], s, out=G[:2])
+        np.negative(G[:2], out=G[2:])
         # Inside by the solver's tolerance, so that an answer on the active bound still meets Eq. 6
         # strictly (daqp's primal tolerance is 1e-10 in these scaled units).
-        bound = s * self.epsilon / math.sqrt(2.0) - SOLVER_MARGIN
-        return np.concatenate((J_xy, -J_xy)), np.array((-bound, -bound, -bound, -bound))
+        h[:] = -(s * self.epsilon / math.sqrt(2.0) - SOLVER_MARGIN)
+        return True
+
+    def limit(self, ctx: ControlContext, row: int) -> str | None:
+        return None  # the port itself: it binds whenever the scope pivots, which is no limit to report
 
 
 @dataclass(frozen=True)
@@ -58,16 +64,26 @@ class InsertionLimits:
     much. Like the joint limits, a λ̂ found outside the range is brought back gently.
     """
 
+    kind: ClassVar[Kind] = CONSTRAINT
+    rows: ClassVar[int] = 2  # λ ≥ λ_min, λ ≤ λ_max
+    name: ClassVar[str] = "insertion range"
+    LIMITS: ClassVar[tuple[str, str]] = ("scope fully inserted", "scope fully withdrawn")
+
     recovery: float = 2e-6  # m per cycle
 
-    def constraint_rows(self, ctx: ControlContext) -> Rows:
+    def fill(self, ctx: ControlContext, G: NDArray[np.float64], h: NDArray[np.float64]) -> bool:
         s = 1.0 / ctx.length_scale
         lo, hi = ctx.geometry.lambda_range
-        J_z = s * ctx.jacobian("f")[2:3]
+        np.multiply(ctx.jacobian("f")[2], s, out=G[0])
+        np.negative(G[0], out=G[1])
         # _recovering_bounds for one scalar range.
         lower = min(lo - ctx.lambda_hat, self.recovery)
         upper = max(hi - ctx.lambda_hat, -self.recovery)
-        return np.concatenate((J_z, -J_z)), np.array([s * lower, s * -upper])
+        h[0], h[1] = s * lower, s * -upper
+        return True
+
+    def limit(self, ctx: ControlContext, row: int) -> str | None:
+        return self.LIMITS[row]
 
 
 # The passive angles are predicted by a linearisation; keeping the prediction this far inside the
@@ -75,14 +91,15 @@ class InsertionLimits:
 PASSIVE_LIMIT_MARGIN = float(np.deg2rad(1.0))  # rad
 
 
-def _recovering_bounds(lower: ArrayLike, upper: ArrayLike, recovery: float) -> Rows:
-    """Bounds on a displacement from (target range − current value).
+def _recover(lower: NDArray[np.float64], upper: NDArray[np.float64], recovery: float) -> None:
+    """Bounds on a displacement from (target range − current value), in place.
 
     Inside the range they are the range. Outside it (second-order prediction error creeps a value
     past a limit that the linear model holds exactly), they ask for a step of at most ``recovery``
     back towards it rather than one large jump, and never allow going further out.
     """
-    return np.minimum(lower, recovery), np.maximum(upper, -recovery)
+    np.minimum(lower, recovery, out=lower)
+    np.maximum(upper, -recovery, out=upper)
 
 
 _Range = tuple[Geometry, NDArray[np.float64], NDArray[np.float64]]
@@ -96,29 +113,49 @@ class JointLimits:
     brought back by at most ``recovery`` per cycle.
     """
 
+    kind: ClassVar[Kind] = BOUND
+    rows: ClassVar[int] = 1
+    name: ClassVar[str] = "joint limits"
+    LIMITS: ClassVar[tuple[str, ...]] = tuple(f"{_joint_label(i % N_JOINTS)} limit" for i in range(2 * N_JOINTS))
+
     passive_margin: float = PASSIVE_LIMIT_MARGIN
     recovery: float = 1e-5  # rad per cycle
     # [(geometry, q_min + margin, q_max − margin)] for the last geometry seen, the same every cycle;
     # read and replaced as one tuple, so a term shared by simulations of other geometries stays right.
     _range: list[_Range | None] = field(default_factory=lambda: [None], init=False, repr=False, compare=False)
 
-    def bounds(self, ctx: ControlContext) -> Rows:
+    def fill(self, ctx: ControlContext, lb: NDArray[np.float64], ub: NDArray[np.float64]) -> bool:
         g, q = ctx.geometry, ctx.q
         cached = self._range[0]
         if cached is None or cached[0] is not g:  # geometries are immutable: the same object, the same range
             margin = self.passive_margin * PASSIVE_MASK
             cached = self._range[0] = (g, g.q_min + margin, g.q_max - margin)
         _, lower, upper = cached
-        return _recovering_bounds(lower - q, upper - q, self.recovery)
+        np.subtract(lower, q, out=lb)
+        np.subtract(upper, q, out=ub)
+        _recover(lb, ub, self.recovery)
+        return True
+
+    def limit(self, ctx: ControlContext, row: int) -> str | None:
+        return self.LIMITS[row]
 
 
 @dataclass(frozen=True)
 class VelocityLimits:
     """|Δq| ≤ q̇_max · dt: joint velocity limits for one control period."""
 
-    def bounds(self, ctx: ControlContext) -> Rows:
-        step = ctx.geometry.v_max * ctx.dt
-        return -step, step
+    kind: ClassVar[Kind] = BOUND
+    rows: ClassVar[int] = 1
+    name: ClassVar[str] = "joint speed limits"
+    LIMITS: ClassVar[tuple[str, ...]] = tuple(f"{_joint_label(i % N_JOINTS)} speed limit" for i in range(2 * N_JOINTS))
+
+    def fill(self, ctx: ControlContext, lb: NDArray[np.float64], ub: NDArray[np.float64]) -> bool:
+        np.multiply(ctx.geometry.v_max, ctx.dt, out=ub)
+        np.negative(ub, out=lb)
+        return True
+
+    def limit(self, ctx: ControlContext, row: int) -> str | None:
+        return self.LIMITS[row]
 
 
 @dataclass(frozen=True)
@@ -131,19 +168,28 @@ class SingularityDamper:
     get closer, and is asked to back away by at most ``recovery`` per cycle.
     """
 
+    kind: ClassVar[Kind] = CONSTRAINT
+    rows: ClassVar[int] = 1
+    name: ClassVar[str] = "torso-axis singularity (Eq. 9)"
+
     stop: float = 0.06  # m
     influence: float = 0.16  # m
     approach_speed: float = 0.05  # m/s at the edge of the influence zone
     recovery: float = 1e-6  # m per cycle
 
-    def constraint_rows(self, ctx: ControlContext) -> Rows:
+    def fill(self, ctx: ControlContext, G: NDArray[np.float64], h: NDArray[np.float64]) -> bool:
         rho = eq9_measure(ctx.q, ctx.geometry)
         s = 1.0 / ctx.length_scale
         sign = 1.0 if rho >= 0 else -1.0
         distance = abs(rho)
         if distance >= self.influence:
-            return np.zeros((0, N_JOINTS)), np.zeros(0)
+            return False  # outside the influence zone: no row
         allowed = self.approach_speed * ctx.dt * (distance - self.stop) / (self.influence - self.stop)
         # d|ρ| ≥ −allowed; inside the stop distance −allowed > 0 asks for recovery, capped.
-        G = (s * sign) * eq9_gradient(ctx.q, ctx.geometry)
-        return G[None, :], np.array([s * min(-allowed, self.recovery)])
+        np.multiply(eq9_gradient(ctx.q, ctx.geometry), s * sign, out=G[0])
+        h[0] = s * min(-allowed, self.recovery)
+        return True
+
+    def limit(self, ctx: ControlContext, row: int) -> str | None:
+        distance = abs(eq9_measure(ctx.q, ctx.geometry))
+        return f"slowed: wrist {distance * 1e3:.0f} mm from the torso axis"

@@ -1,37 +1,21 @@
-"""Objective terms: each fills rows of E, f in ‖E Δq − f‖ (Eq. 1, Eq. 4)."""
+"""Objective terms: each fills its rows of E, f in ‖E Δq − f‖ (Eq. 1, Eq. 4), or of the joint-space W, Δq_d."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hisar.control.context import ControlContext
+from hisar.control.tableau import JOINT_OBJECTIVE, OBJECTIVE, Kind, Term
 from hisar.geometry import N_JOINTS
 
-Rows = tuple[NDArray[np.float64], NDArray[np.float64]]
-JointRows = tuple[float | NDArray[np.float64], NDArray[np.float64]]  # (w, Δq_d)
-
-
-class Objective(Protocol):
-    def objective_rows(self, ctx: ControlContext) -> Rows:
-        """(E, f), already weighted: the term contributes ‖E Δq − f‖²."""
-        ...
-
-
-class JointObjective(Protocol):
-    """An objective in the joint-space frame {j}, where ʲJ = I (Section 2).
-
-    Its rows would be E = W_j, f = W_j Δq_d; the controller adds W_j² to EᵀE and W_j² Δq_d to Eᵀf
-    directly instead (the same QP), as it gives joint-space constraints to the solver as box bounds.
-    """
-
-    def joint_weights(self, ctx: ControlContext) -> JointRows:
-        """(w, Δq_d): the term contributes ‖diag(w) (Δq − Δq_d)‖², w a 7-vector (or a scalar for all joints)."""
-        ...
+# An objective is any term of kind OBJECTIVE or JOINT_OBJECTIVE (see tableau.Term).
+Objective = Term
+JointObjective = Term
 
 
 def _frozen(value: ArrayLike, n: int) -> NDArray[np.float64] | None:
@@ -63,6 +47,9 @@ class TaskFrameObjective:
     (m, rad). Position rows are measured in units of ``ctx.length_scale`` (see PAPER_LENGTH_UNIT).
     """
 
+    kind: ClassVar[Kind] = OBJECTIVE
+    rows: ClassVar[int] = 6
+
     frame: str  # "r", "c", "g" or "f"
     weights: NDArray[np.float64]  # the diagonal of W_f, e.g. [H, H, H, L, L, H]
     delta_x_d: NDArray[np.float64] = field(default_factory=lambda: np.zeros(6))
@@ -71,14 +58,24 @@ class TaskFrameObjective:
         object.__setattr__(self, "weights", _vector6("weights", self.weights))
         object.__setattr__(self, "delta_x_d", _vector6("delta_x_d", self.delta_x_d))
 
-    def objective_rows(self, ctx: ControlContext) -> Rows:
-        ws = self.weights * ctx.task_scale()
-        return ws[:, None] * ctx.jacobian(self.frame), ws * self.delta_x_d
+    @property
+    def name(self) -> str:
+        return f"task frame {{{self.frame}}}"
+
+    def fill(self, ctx: ControlContext, E: NDArray[np.float64], f: NDArray[np.float64]) -> bool:
+        ws = np.multiply(self.weights, ctx.task_scale(), out=f)  # W_f S, then f = W_f S Δx_d
+        np.multiply(ws[:, None], ctx.jacobian(self.frame), out=E)
+        f *= self.delta_x_d
+        return True
 
 
 @dataclass(frozen=True)
 class JointMotionObjective:
     """‖W_j (Δq − Δq_d)‖: the joint-space frame with ʲJ = I (Section 2); Δq_d = 0 is minimum motion."""
+
+    kind: ClassVar[Kind] = JOINT_OBJECTIVE
+    rows: ClassVar[int] = 1
+    name: ClassVar[str] = "joint motion"
 
     weights: NDArray[np.float64]
     delta_q_d: NDArray[np.float64] = field(default_factory=lambda: np.zeros(N_JOINTS))
@@ -91,11 +88,10 @@ class JointMotionObjective:
         object.__setattr__(self, "weights", w)
         object.__setattr__(self, "delta_q_d", d)
 
-    def joint_weights(self, ctx: ControlContext) -> JointRows:
-        return self.weights, self.delta_q_d
-
-    def objective_rows(self, ctx: ControlContext) -> Rows:
-        return np.diag(self.weights), self.weights * self.delta_q_d
+    def fill(self, ctx: ControlContext, w: NDArray[np.float64], delta_q_d: NDArray[np.float64]) -> bool:
+        w[:] = self.weights
+        delta_q_d[:] = self.delta_q_d
+        return True
 
 
 @dataclass(frozen=True)
@@ -109,13 +105,16 @@ class JointSmoothnessObjective:
     change of Δq removes that two-cycle, and costs nothing in steady motion.
     """
 
+    kind: ClassVar[Kind] = JOINT_OBJECTIVE
+    rows: ClassVar[int] = 1
+    name: ClassVar[str] = "joint smoothness"
+
     weight: float
 
-    def joint_weights(self, ctx: ControlContext) -> JointRows:
-        return self.weight, ctx.previous_dq
-
-    def objective_rows(self, ctx: ControlContext) -> Rows:
-        return self.weight * np.eye(N_JOINTS), self.weight * ctx.previous_dq
+    def fill(self, ctx: ControlContext, w: NDArray[np.float64], delta_q_d: NDArray[np.float64]) -> bool:
+        w[:] = self.weight
+        delta_q_d[:] = ctx.previous_dq
+        return True
 
 
 @dataclass(frozen=True)
@@ -127,23 +126,26 @@ class HorizonObjective:
     θ7's speed limit. Looking straight up or down the horizon is undefined and the term is silent.
     """
 
+    kind: ClassVar[Kind] = OBJECTIVE
+    rows: ClassVar[int] = 1
+    name: ClassVar[str] = "horizon"
+
     weight: float
 
-    def horizon_angle(self, ctx: ControlContext) -> float:
-        R = ctx.kinematics.poses["c"][:3, :3]
-        return float(np.arctan2(R[2, 0], -R[2, 1]))
-
-    def objective_rows(self, ctx: ControlContext) -> Rows:
+    def fill(self, ctx: ControlContext, E: NDArray[np.float64], f: NDArray[np.float64]) -> bool:
         R = ctx.kinematics.poses["c"][:3, :3]
         A, B = float(R[2, 0]), -float(R[2, 1])  # x·z_b and −(y·z_b), z_b = (0, 0, 1)
         norm2 = A * A + B * B
         if norm2 < 1e-6:
-            return np.zeros((0, N_JOINTS)), np.zeros(0)
+            return False
         # dφ/dt = ω_b · (B (x × z_b) + A (y × z_b)) / (A² + B²), with x × z_b = (x_y, −x_x, 0) and
         # likewise for y; expressed in {c} for ᶜJ's ω rows.
         omega = np.array([B * R[1, 0] + A * R[1, 1], -(B * R[0, 0] + A * R[0, 1]), 0.0])
         gradient = R.T @ (omega / norm2)
         phi = math.atan2(A, B)
         step_limit = float(ctx.geometry.v_max[6]) * ctx.dt
-        E = self.weight * (gradient @ ctx.jacobian("c")[3:])
-        return E[None, :], np.array([-self.weight * min(max(phi, -step_limit), step_limit)])
+        row = E[0]
+        np.matmul(gradient, ctx.jacobian("c")[3:], out=row)
+        row *= self.weight
+        f[0] = -self.weight * min(max(phi, -step_limit), step_limit)
+        return True
