@@ -40,6 +40,8 @@ class FulcrumConstraint:
     kind: ClassVar[Kind] = CONSTRAINT
     rows: ClassVar[int] = 4  # +x, +y, −x, −y
     name: ClassVar[str] = "fulcrum (Eq. 6)"
+    # Eq. 6 binds whenever the scope pivots: it is the port itself, not a limit the operator runs into.
+    reports: ClassVar[bool] = False
 
     epsilon: float = FULCRUM_EPSILON
 
@@ -53,7 +55,7 @@ class FulcrumConstraint:
         return True
 
     def limit(self, ctx: ControlContext, row: int) -> str | None:
-        return None  # the port itself: it binds whenever the scope pivots, which is no limit to report
+        return None  # (not reported, see ``reports``)
 
 
 @dataclass(frozen=True)

@@ -97,14 +97,7 @@ class Controller:
     def solve_tableau(self, tableau: Tableau) -> QPResult:
         """Solve the tableau as its terms last filled it; an ok answer says which terms bind."""
         zero = np.zeros(N_JOINTS)
-        P, c = tableau.cost()
-        G, h = tableau.G, tableau.h
-        # NaN or inf anywhere in E, f, G, h shows in P, c, G, h. Their sum is finite only if every
-        # entry is (a NaN or an inf survives any sum); only a sum that is not (overflow included) is
-        # looked at entry by entry.
-        if not math.isfinite(P.sum() + c.sum() + G.sum() + h.sum()) and not all(
-            np.isfinite(a).all() for a in (P, c, G, h)
-        ):
+        if not tableau.finite():
             return QPResult(zero, QP_NON_FINITE, 0.0, np.inf, "the problem contains NaN or inf")
         lb, ub = tableau.lb.tolist(), tableau.ub.tolist()
         if not all(map(operator.le, lb, ub)):  # fails on NaN too; infinite bounds are allowed
@@ -121,7 +114,7 @@ class Controller:
         elapsed = time.perf_counter() - start
         if dq is None:
             return QPResult(zero, QP_INFEASIBLE, elapsed, np.inf, f"{self.solver} found no solution")
-        if not np.isfinite(dq).all():
+        if not math.isfinite(sum(dq.tolist())):  # (a NaN or an inf survives the sum)
             return QPResult(zero, QP_NON_FINITE, elapsed, np.inf, f"{self.solver} returned non-finite values")
         violation = tableau.violation(dq)
         if violation > FEASIBILITY_TOLERANCE:

@@ -26,7 +26,10 @@ the bound terms are intersected into one box, which the solver takes as simple b
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from enum import Enum
+from functools import partial
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -76,7 +79,11 @@ class Term(Protocol):
 
 
 class Limit(Term, Protocol):
-    """A constraint or bound term, which also says what its binding rows mean."""
+    """A constraint or bound term, which also says what its binding rows mean.
+
+    A term whose binding is no news to the operator (the fulcrum, which binds whenever the scope
+    pivots) sets the class attribute ``reports = False``; its rows are then never looked at.
+    """
 
     def limit(self, ctx: ControlContext, row: int) -> str | None:
         """What holds the motion when ``row`` binds (BOUND: joint i's lower side is row i, its upper
@@ -100,25 +107,37 @@ class Tableau:
         for term in terms:
             placement.append((term.kind, counts[term.kind], term.rows))
             counts[term.kind] += term.rows
-        n = N_JOINTS
+        n, m, k = N_JOINTS, counts[CONSTRAINT], counts[JOINT_OBJECTIVE]
         self.E, self.f = np.zeros((counts[OBJECTIVE], n)), np.zeros(counts[OBJECTIVE])
-        self.W, self.delta_q_d = np.zeros((counts[JOINT_OBJECTIVE], n)), np.zeros((counts[JOINT_OBJECTIVE], n))
-        m = counts[CONSTRAINT]
-        self.G = np.zeros((m, n))
+        self.W, self.delta_q_d = np.zeros((k, n)), np.zeros((k, n))
         self.bound_lb, self.bound_ub = np.zeros((counts[BOUND], n)), np.zeros((counts[BOUND], n))
-        # What the solver reads. lower ≤ [I; G] Δq ≤ upper, daqp's form: the box lb ≤ Δq ≤ ub (the
-        # intersection of the bound terms'), then h ≤ G Δq ≤ NO_UPPER. lb, ub and h are views of it.
-        self.lower, self.upper = np.full(n + m, -np.inf), np.full(n + m, np.inf)
-        self.upper[n:] = NO_UPPER
+        # What the solver reads: the cost ½ Δqᵀ P Δq + cᵀ Δq and lower ≤ A Δq ≤ upper, A = [I; G]
+        # (daqp's form: the box lb ≤ Δq ≤ ub, the intersection of the bound terms', then
+        # h ≤ G Δq ≤ NO_UPPER). P, c, A and lower share one buffer, so that one sum tells whether
+        # all of them are finite; G, lb, ub and h are views.
+        numbers = np.zeros(n * n + n + (n + m) * n + n + m)
+        self._numbers = numbers
+        self.P = numbers[: n * n].reshape(n, n)
+        self.c = numbers[n * n : n * n + n]
+        self.A = numbers[n * n + n : n * n + n + (n + m) * n].reshape(n + m, n)
+        self.A[:n] = np.eye(n)
+        self.G = self.A[n:]
+        self.lower, self.upper = numbers[n * n + n + (n + m) * n :], np.full(n + m, NO_UPPER)
+        self.lower[:n], self.upper[:n] = -np.inf, np.inf
         self.lb, self.ub, self.h = self.lower[:n], self.upper[:n], self.lower[n:]
         self.sense = np.zeros(n + m, dtype=np.intc)  # all plain inequalities
-        self.residual = np.zeros(2 * n + m)  # lb − Δq, Δq − ub, h − G Δq of the last answer
-        # The cost ½ Δqᵀ P Δq + cᵀ Δq, and its joint-space part.
-        self.joint_diagonal, self.joint_target = np.zeros(n), np.zeros(n)  # Σ w², Σ w² Δq_d
-        self.P, self.c = np.zeros((n, n)), np.zeros(n)
+        self.residual = np.zeros((2, n + m))  # lower − A Δq, A Δq − upper of the last answer
+        self._A_dq = np.zeros(n + m)
+        # A residual at or above this binds; +inf where nothing is to be reported: G's upper side
+        # (NO_UPPER) and the rows of terms that do not report their limits.
+        self._binds_at = np.full((2, n + m), -BINDING_TOLERANCE)
+        self._binds_at[1, n:] = np.inf
+        self._binds = np.zeros((2, n + m), dtype=bool)  # the last answer's binding rows
+        # The joint-space part of the cost: Σ w², Σ w² Δq_d over the joint objectives.
+        self._w2, self._target_rows = np.zeros((k, n)), np.zeros((k, n))
+        self.joint_diagonal = self._w2[0] if k == 1 else np.zeros(n)
+        self.joint_target = self._target_rows[0] if k == 1 else np.zeros(n)
         self._P_diagonal = self.P.reshape(-1)[:: n + 1]  # a view: P's diagonal
-        self._w2 = np.zeros(n)
-        self._joint_rows = tuple(zip(self.W, self.delta_q_d, strict=True))  # views, one per joint objective
         self.active = [False] * len(terms)  # this cycle's active flags, term by term
         # The views each term fills, made once.
         parts = {
@@ -128,17 +147,23 @@ class Tableau:
             BOUND: (self.bound_lb, self.bound_ub),
         }
         self.views: tuple[tuple[Vector, Vector], ...] = tuple(
-            (parts[k][0][i : i + r], parts[k][1][i : i + r])
-            if k in (OBJECTIVE, CONSTRAINT)
-            else (parts[k][0][i], parts[k][1][i])
-            for k, i, r in placement
+            (parts[kind][0][i : i + r], parts[kind][1][i : i + r])
+            if kind in (OBJECTIVE, CONSTRAINT)
+            else (parts[kind][0][i], parts[kind][1][i])
+            for kind, i, r in placement
         )
         # G row -> (term index, its own row), for "blocked by".
         self.constraint_owner = tuple(
-            (t, r) for t, (k, _, rows) in enumerate(placement) if k is CONSTRAINT for r in range(rows)
+            (t, r) for t, (kind, _, rows) in enumerate(placement) if kind is CONSTRAINT for r in range(rows)
         )
-        self.bound_owner = tuple(t for t, (k, _, _) in enumerate(placement) if k is BOUND)
-        self._n_bounds = counts[BOUND]
+        self.bound_owner = tuple(t for t, (kind, _, _) in enumerate(placement) if kind is BOUND)
+        for row, (t, _) in enumerate(self.constraint_owner):
+            if not getattr(terms[t], "reports", True):
+                self._binds_at[0, n + row] = np.inf
+        # The folds of the bound terms' boxes and of the joint objectives' rows, one ufunc call per row.
+        self._box_steps = _fold(np.maximum, self.bound_lb, self.lb) + _fold(np.minimum, self.bound_ub, self.ub)
+        self._joint_steps = () if k == 1 else _fold(np.add, self._w2, self.joint_diagonal)
+        self._joint_steps += () if k == 1 else _fold(np.add, self._target_rows, self.joint_target)
         self.filled_by: tuple[ControlContext, tuple[Term, ...]] | None = None  # the last fill's (ctx, terms)
 
     def fill(self, ctx: ControlContext, terms: tuple[Term, ...]) -> None:
@@ -150,27 +175,31 @@ class Tableau:
             if not on:
                 A[...] = 0.0
                 b[...] = FREE_ROW if term.kind is CONSTRAINT else 0.0
-        if self._n_bounds:  # lb ≤ Δq ≤ ub: the intersection of the bound terms' boxes
-            np.max(self.bound_lb, axis=0, out=self.lb)
-            np.min(self.bound_ub, axis=0, out=self.ub)
+        for step in self._box_steps:  # lb ≤ Δq ≤ ub: the intersection of the bound terms' boxes
+            step()
         self._cost()
 
     def _cost(self) -> None:
         """P = EᵀE + Σ W_j² and c = −(Eᵀf + Σ W_j² Δq_d): the QP ½ Δqᵀ P Δq + cᵀ Δq."""
-        diagonal, target, w2 = self.joint_diagonal, self.joint_target, self._w2
-        diagonal[:] = 0.0
-        target[:] = 0.0
-        for w, delta_q_d in self._joint_rows:
-            np.multiply(w, w, out=w2)
-            diagonal += w2
-            w2 *= delta_q_d
-            target += w2
-        E = self.E
+        w2, target = self._w2, self._target_rows
+        np.multiply(self.W, self.W, out=w2)
+        np.multiply(w2, self.delta_q_d, out=target)
+        for step in self._joint_steps:  # the sums (with one joint objective, views of its rows)
+            step()
+        E, c = self.E, self.c
         np.matmul(E.T, E, out=self.P)
-        self._P_diagonal += diagonal
-        np.matmul(E.T, self.f, out=self.c)
-        self.c += target
-        np.negative(self.c, out=self.c)
+        self._P_diagonal += self.joint_diagonal
+        np.matmul(E.T, self.f, out=c)
+        c += self.joint_target
+        np.negative(c, out=c)
+
+    def finite(self) -> bool:
+        """Whether P, c, G and h are free of NaN and inf (and so E, f and every term's rows)."""
+        # Their sum is finite only if every entry is (a NaN or an inf survives any sum); only a sum
+        # that is not (overflow, or lb = −inf when no term bounds Δq) is looked at entry by entry.
+        if math.isfinite(self._numbers.sum()):
+            return True
+        return all(np.isfinite(a).all() for a in (self.P, self.c, self.G, self.h))
 
     def cost(self) -> tuple[Vector, Vector]:
         """(P, c) of the last fill: the QP ½ Δqᵀ P Δq + cᵀ Δq (read-only by convention)."""
@@ -179,23 +208,29 @@ class Tableau:
     def copy(self) -> Tableau:
         """A snapshot of this cycle's problem (the arrays copied), e.g. to solve it again later; not fillable."""
         other = object.__new__(Tableau)
-        for key, value in self.__dict__.items():
-            other.__dict__[key] = value.copy() if isinstance(value, np.ndarray) else value
+        other.__dict__.update(self.__dict__)
         n = N_JOINTS
+        other._numbers = numbers = self._numbers.copy()
+        other.P = numbers[: n * n].reshape(n, n)
+        other.c = numbers[n * n : n * n + n]
+        other.A = numbers[n * n + n : n * n + n + self.A.size].reshape(self.A.shape)
+        other.G = other.A[n:]
+        other.lower, other.upper = numbers[n * n + n + self.A.size :], self.upper.copy()
         other.lb, other.ub, other.h = other.lower[:n], other.upper[:n], other.lower[n:]
-        other._P_diagonal = other.P.reshape(-1)[:: n + 1]
-        other.views = other._joint_rows = ()
+        for key in ("E", "f", "W", "delta_q_d", "bound_lb", "bound_ub", "residual", "_A_dq", "_binds"):
+            setattr(other, key, getattr(self, key).copy())
+        other.views = other._box_steps = other._joint_steps = ()
         other.active = list(self.active)
         return other
 
     def violation(self, dq: Vector) -> float:
         """The largest constraint residual of dq (0 when all hold), in the QP's scaled units."""
-        n, r = N_JOINTS, self.residual
-        np.subtract(self.lb, dq, out=r[:n])
-        np.subtract(dq, self.ub, out=r[n : 2 * n])
-        np.matmul(self.G, dq, out=r[2 * n :])
-        np.subtract(self.h, r[2 * n :], out=r[2 * n :])
-        return max(0.0, *r.tolist())  # Python's max over a list: numpy's reductions cost ~1 µs each
+        A_dq, r = self._A_dq, self.residual
+        np.matmul(self.A, dq, out=A_dq)
+        np.subtract(self.lower, A_dq, out=r[0])
+        np.subtract(A_dq, self.upper, out=r[1])
+        np.greater_equal(r, self._binds_at, out=self._binds)
+        return max(0.0, *r.ravel().tolist())  # Python's max over a list: numpy's reductions cost ~1 µs each
 
     def binding(self, dq: Vector) -> tuple[Binding, ...]:
         """The terms whose rows hold ``dq`` (the answer :meth:`violation` was last given), with what binds.
@@ -204,20 +239,22 @@ class Tableau:
         the bound terms whose own side it is (the box is their intersection).
         """
         n = N_JOINTS
-        tight = np.flatnonzero(self.residual >= -BINDING_TOLERANCE).tolist()
+        tight = np.flatnonzero(self._binds).tolist()
         if not tight or self.filled_by is None:
             return ()
         ctx, terms = self.filled_by
+        rows = n + len(self.constraint_owner)
         found = []
         for i in tight:
-            if i >= 2 * n:
-                found.append(self.constraint_owner[i - 2 * n])
+            upper, row = divmod(i, rows)  # residual[0]: lower sides, residual[1]: upper sides
+            if row >= n:
+                if not upper:  # (G's upper side is NO_UPPER: never binds)
+                    found.append(self.constraint_owner[row - n])
                 continue
-            joint, upper = i % n, i >= n
             own, side = (self.bound_ub, self.ub) if upper else (self.bound_lb, self.lb)
             for k, t in enumerate(self.bound_owner):
-                if own[k, joint] == side[joint]:
-                    found.append((t, joint + n * upper))
+                if own[k, row] == side[row]:
+                    found.append((t, row + n * upper))
         out = []
         for t, row in found:
             term = terms[t]
@@ -225,3 +262,16 @@ class Tableau:
             if text is not None:
                 out.append(Binding(term.name, text))
         return tuple(out)
+
+
+def _fold(ufunc: np.ufunc, rows: Vector, out: Vector) -> tuple[Callable[[], object], ...]:
+    """Steps that make out = ufunc(...ufunc(rows[0], rows[1])..., rows[-1]), in this order, in place.
+
+    One ufunc call per row: a numpy reduction costs several times more on a few short rows. No rows,
+    no steps (out keeps its initial value).
+    """
+    if len(rows) == 0:
+        return ()
+    if len(rows) == 1:
+        return (partial(np.copyto, out, rows[0]),)
+    return (partial(ufunc, rows[0], rows[1], out=out), *(partial(ufunc, out, row, out=out) for row in rows[2:]))
