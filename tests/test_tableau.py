@@ -23,7 +23,7 @@ from hisar.control import (
 )
 from hisar.control import controller as controller_module
 from hisar.control.constraints import PASSIVE_LIMIT_MARGIN, SOLVER_MARGIN
-from hisar.control.tableau import FREE_ROW, Tableau
+from hisar.control.tableau import BOUND, CONSTRAINT, FREE_ROW, JOINT_OBJECTIVE, OBJECTIVE, Tableau
 from hisar.geometry import PASSIVE_JOINTS, Geometry
 from hisar.robot import Robot
 from hisar.simulation import Simulation
@@ -248,3 +248,28 @@ def test_zooming_in_to_the_end_says_the_scope_is_fully_inserted() -> None:
     assert teleop.sim.estimator.lambda_hat == pytest.approx(lo, abs=1e-4)
     assert "scope fully inserted" in report.blocked_by
     assert InsertionLimits.name in {b.term for b in report.cycle_report.qp.binding}
+
+
+def test_inactive_terms_leave_the_cost_and_the_box_alone(ctx: ControlContext) -> None:
+    class Off:  # a term of each kind that is switched off this cycle
+        name = "off"
+
+        def __init__(self, kind, rows):  # type: ignore[no-untyped-def]
+            self.kind, self.rows = kind, rows
+
+        def fill(self, ctx, A, b):  # type: ignore[no-untyped-def]
+            A[...] = b[...] = 7.0  # whatever it wrote is discarded
+            return False
+
+        def limit(self, ctx, row):  # type: ignore[no-untyped-def]
+            return "never"
+
+    task = build_task(Mode.TRANSLATE_GAZE, [1e-4, 0, 0, 0, 0, 0], smoothing=TELEOP_SMOOTHING)
+    off = tuple(Off(kind, 2 if kind in (OBJECTIVE, CONSTRAINT) else 1) for kind in (OBJECTIVE, JOINT_OBJECTIVE))
+    off_limits = (Off(CONSTRAINT, 2), Off(BOUND, 1))
+    controller = Controller()
+    plain = controller.solve(ctx, task.objectives, task.constraints)
+    padded = controller.solve(ctx, (*task.objectives, *off), (*task.constraints, *off_limits))
+    assert plain.ok and padded.ok
+    np.testing.assert_allclose(padded.dq, plain.dq, rtol=0, atol=1e-15)
+    assert "off" not in {b.term for b in padded.binding}

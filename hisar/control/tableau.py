@@ -4,24 +4,27 @@
 
 As in sawConstraintController (the C++ descendant of this paper's controller), a task's terms are
 laid out once: every term owns a fixed block of rows of one part of the tableau, and each cycle it
-writes into views of those rows. Nothing is stacked or allocated per cycle; the arrays are the same
-objects from one cycle to the next.
+writes into views of those rows. No array is stacked or allocated for the problem per cycle: the
+solver reads the same arrays every cycle.
 
 The four kinds of term and the rows they fill:
 
-==================  =========================================================  ============================
-kind                rows                                                       example
-==================  =========================================================  ============================
-``OBJECTIVE``       ``rows`` rows of (E, f), already weighted (Eq. 1)          a task frame {g}, {c}
-``JOINT_OBJECTIVE`` one row of (W, Δq_d): ‖diag(w) (Δq − Δq_d)‖², ʲJ = I        minimum motion
-``CONSTRAINT``      ``rows`` rows of (G, h), G Δq ≥ h (Eqs. 2, 3)               the fulcrum, Eq. (6)
-``BOUND``           one row of (lb, ub), a constraint with ʲJ = I              joint and velocity limits
-==================  =========================================================  ============================
+===================  ========================================================  =========================
+kind                 rows                                                      example
+===================  ========================================================  =========================
+``OBJECTIVE``        ``rows`` rows of (E, f), already weighted (Eq. 1)         a task frame {g}, {c}
+``JOINT_OBJECTIVE``  one row of (W, Δq_d): ‖diag(w) (Δq − Δq_d)‖², ʲJ = I       minimum motion
+``CONSTRAINT``       ``rows`` rows of (G, h), G Δq ≥ h (Eqs. 2, 3)              the fulcrum, Eq. (6)
+``BOUND``            one row of (lb, ub), a constraint with ʲJ = I             joint and velocity limits
+===================  ========================================================  =========================
 
-A term's ``fill`` returns whether it is active this cycle. An inactive objective's rows are zero; an
+A term's ``fill`` returns whether it is active this cycle (``Tableau.active`` keeps the flags of the
+last fill). An inactive objective's rows are zero, an inactive bound's box is unbounded, and an
 inactive constraint's rows are ``0 Δq ≥ FREE_ROW`` (never binding; daqp answers bit for bit as if
-the row were absent). Joint-space objectives add W² to the diagonal of P rather than rows to E, and
-the bound terms are intersected into one box, which the solver takes as simple bounds.
+the row were absent).
+Joint-space objectives add W² to the diagonal of P rather than rows to E, and the bound terms are
+intersected into one box, which the solver takes as simple bounds. Constraint and bound terms also
+say what their rows mean when they bind (``Limit.limit``): that is the panel's "blocked by".
 """
 
 from __future__ import annotations
@@ -56,6 +59,15 @@ FREE_ROW = -1e30  # the lower side of an inactive constraint row, 0 Δq ≥ FREE
 # A constraint binds at an answer whose residual is within this of zero, in the QP's scaled units
 # (mm, rad): far above the solvers' rounding on an active row, far below any motion.
 BINDING_TOLERANCE = 1e-9
+
+
+# What an inactive term's rows hold: nothing to the cost, nothing binding.
+_INACTIVE = {
+    OBJECTIVE: (0.0, 0.0),
+    JOINT_OBJECTIVE: (0.0, 0.0),
+    CONSTRAINT: (0.0, FREE_ROW),
+    BOUND: (-np.inf, np.inf),
+}
 
 
 class Term(Protocol):
@@ -173,8 +185,7 @@ class Tableau:
         for i, (term, (A, b)) in enumerate(zip(terms, self.views, strict=True)):
             on = active[i] = term.fill(ctx, A, b)
             if not on:
-                A[...] = 0.0
-                b[...] = FREE_ROW if term.kind is CONSTRAINT else 0.0
+                A[...], b[...] = _INACTIVE[term.kind]
         for step in self._box_steps:  # lb ≤ Δq ≤ ub: the intersection of the bound terms' boxes
             step()
         self._cost()
