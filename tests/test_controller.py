@@ -181,7 +181,7 @@ def test_unknown_solver_is_a_clear_error():
 def test_the_tableau_is_eq4(robot, geometry):
     kin = robot.kinematics(geometry.q_home)
     ctx = ControlContext(kin, 0.2, 0.01, geometry, previous_dq=np.linspace(-1e-3, 1e-3, 7))
-    task = zoom_gaze([0, 0, 1e-3, 0, 0, 0], smoothing=TELEOP_SMOOTHING)
+    task = build_task(Mode.ZOOM_GAZE, [0, 0, 1e-3, 0, 0, 0], smoothing=TELEOP_SMOOTHING)
     tableau = Controller().fill(ctx, (*task.objectives, *task.constraints))
     assert tableau.E.shape == (6 + 6, 7)  # {c}, {g}; the {j} terms (ʲJ = I) go to the diagonal
     assert tableau.G.shape == (4 + 2 + 1, 7)  # Eq. (6) as ±x, ±y; the insertion range as ±z; the damper
