@@ -7,7 +7,6 @@ state reached after a few hundred jog cycles of pan, so the figures are those of
 
 from __future__ import annotations
 
-import math
 import operator
 import timeit
 from collections.abc import Callable
@@ -51,14 +50,14 @@ def run(number: int = 2000) -> tuple[list[Row], str, dict[str, object]]:
     problem = controller.fill(ctx, terms)
     dq = controller.solve_tableau(problem).dq
     P, c = problem.cost()
-    qp = qpsolvers.Problem(P, c, -problem.G, -problem.h, lb=problem.lb, ub=problem.ub)
+    G, h = problem.active_rows()
+    qp = qpsolvers.Problem(P, c, -G, -h, lb=problem.lb, ub=problem.ub)
     options = SOLVER_OPTIONS.get(DEFAULT_SOLVER, {})
     model, pin_data = robot.model, robot.data
     a2, b2 = np.ones((2, 7)), np.ones((2, 7))
 
     def finiteness() -> bool:  # what Controller.solve_tableau checks before solving (the finite case)
-        finite = math.isfinite(P.sum() + c.sum() + problem.G.sum() + problem.h.sum())
-        return finite and all(map(operator.le, problem.lb.tolist(), problem.ub.tolist()))
+        return problem.finite() and all(map(operator.le, problem.lb.tolist(), problem.ub.tolist()))
 
     cycles = [SETTLE_CYCLES]
 

@@ -159,7 +159,8 @@ def _piqp_fresh(p: Tableau) -> NDArray[np.float64]:
     for key, value in SOLVER_OPTIONS.get("piqp", {}).items():
         setattr(solver.settings, key, value)
     P, c = p.cost()
-    solver.setup(P, c, None, None, p.G, p.h, None, p.lb, p.ub)
+    G, h = p.active_rows()
+    solver.setup(P, c, None, None, G, h, None, p.lb, p.ub)
     solver.solve()
     return solver.result.x
 
@@ -178,7 +179,8 @@ def _daqp_direct(p: Tableau) -> NDArray[np.float64]:
 def _qpsolvers(solver: str) -> Callable[[Tableau], NDArray[np.float64]]:
     def solve(p: Tableau) -> NDArray[np.float64]:
         P, c = p.cost()
-        problem = qpsolvers.Problem(P, c, -p.G, -p.h, lb=p.lb, ub=p.ub)
+        G, h = p.active_rows()
+        problem = qpsolvers.Problem(P, c, -G, -h, lb=p.lb, ub=p.ub)
         return qpsolvers.solve_problem(problem, solver=solver, **SOLVER_OPTIONS.get(solver, {})).x
 
     return solve

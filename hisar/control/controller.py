@@ -22,7 +22,7 @@ import qpsolvers
 from numpy.typing import NDArray
 
 from hisar.control.context import ControlContext
-from hisar.control.tableau import FREE_ROW, Binding, Tableau, Term
+from hisar.control.tableau import Binding, Tableau, Term
 from hisar.geometry import N_JOINTS
 
 QP_OK = "ok"
@@ -131,11 +131,9 @@ class Controller:
         return np.asarray(x, dtype=float) if exitflag > 0 else None  # as qpsolvers: found when exitflag > 0
 
     def _solve_qpsolvers(self, tableau: Tableau) -> NDArray[np.float64] | None:
-        rows = tableau.h > FREE_ROW  # inactive rows (0 Δq ≥ FREE_ROW) left out
-        G = -tableau.G[rows] if rows.any() else None
-        h = -tableau.h[rows] if rows.any() else None
+        G, h = tableau.active_rows()
         P, c = tableau.cost()
-        qp = qpsolvers.Problem(P, c, G, h, lb=tableau.lb, ub=tableau.ub)
+        qp = qpsolvers.Problem(P, c, -G if len(h) else None, -h if len(h) else None, lb=tableau.lb, ub=tableau.ub)
         solution = qpsolvers.solve_problem(qp, solver=self.solver, **SOLVER_OPTIONS.get(self.solver, {}))
         if not solution.found or solution.x is None:
             return None

@@ -212,6 +212,11 @@ class Tableau:
             return True
         return all(np.isfinite(a).all() for a in (self.P, self.c, self.G, self.h))
 
+    def active_rows(self) -> tuple[Vector, Vector]:
+        """(G, h) without the inactive rows (copies): for backends that would warn about 0 Δq ≥ FREE_ROW."""
+        rows = self.h > FREE_ROW
+        return self.G[rows], self.h[rows]
+
     def cost(self) -> tuple[Vector, Vector]:
         """(P, c) of the last fill: the QP ½ Δqᵀ P Δq + cᵀ Δq (read-only by convention)."""
         return self.P, self.c
