@@ -1,4 +1,4 @@
-"""The constrained Cartesian controller of Section 2: terms fill rows, the controller stacks and solves."""
+"""The constrained Cartesian controller of Section 2: terms fill their rows of a shared tableau, one QP solves it."""
 
 from hisar.control.constraints import (
     FulcrumConstraint,

@@ -65,7 +65,8 @@ class Controller:
     """Fills a task's tableau and solves it with a qpsolvers backend (daqp by default, see DEFAULT_SOLVER).
 
     daqp is called directly (its Python API is the same C solver that qpsolvers wraps, without the
-    conversions); every other backend goes through qpsolvers.
+    conversions); every other backend goes through qpsolvers. A controller owns its tableaus and
+    refills them every cycle: one controller per control loop (each Simulation has its own).
     """
 
     def __init__(self, solver: str = DEFAULT_SOLVER) -> None:
