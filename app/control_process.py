@@ -283,11 +283,34 @@ class _Answerer:
         return Readout.of(self.loop, rows)
 
 
+AUTOGROUP = Path("/proc/self/autogroup")
+
+
+def _own_scheduling_group() -> bool:
+    """A session, and so a scheduling group, of its own, at the loop's niceness.
+
+    With autogroup scheduling (Linux's default: /proc/sys/kernel/sched_autogroup_enabled), niceness
+    ranks a process only within its session; between sessions the CPU is shared evenly. So a loop at
+    nice -10 in the server's session got no more than any other session's share: with a browser
+    rendering in software and other sessions busy it went 100 ms without a cycle, several times a
+    minute (bench/ and the watchdog's log, on the 2-core development VM). In a session of its own,
+    whose group has the loop's niceness, it is preferred over every other session.
+    """
+    if not AUTOGROUP.exists():
+        return False
+    with contextlib.suppress(OSError):
+        os.setsid()  # (the server still stops it; if the server dies, the closed pipe does)
+        AUTOGROUP.write_text(str(CONTROL_NICENESS))
+        return True
+    return False
+
+
 def _raise_priority() -> str:
     """Be preferred when a core is contended (measured: the longest stall at 1 kHz, 9 ms → 2 ms)."""
+    group = _own_scheduling_group()
     with contextlib.suppress(OSError):  # an unprivileged user may not: the loop runs at normal priority
         os.setpriority(os.PRIO_PROCESS, 0, CONTROL_NICENESS)
-        return f"a process of its own, nice {CONTROL_NICENESS}"
+        return f"a process of its own, nice {CONTROL_NICENESS}" + (", its own scheduling group" if group else "")
     return "a process of its own, normal priority (lowering its niceness was not permitted)"
 
 
@@ -362,6 +385,10 @@ class ControlProcess:
         self._paused = False
         self.source_finished = False
         self.monitor: InvariantMonitor | None = None  # the child's, as of the last answer
+        # Answers come one per Want, in order. A field set here (paused, recording) is not mirrored
+        # from an answer to a Want sent before it: that answer may predate the change.
+        self._wants = self._answers = 0
+        self._set_at_want: dict[str, int] = {}
         self._set_rate(recipe.rate_hz)
         # One entry per message the loop sends.
         self._handlers: dict[type, Callable[[Any], None]] = {
@@ -451,10 +478,12 @@ class ControlProcess:
 
     def record(self, path: Path | str) -> None:
         self._send(Record(str(path)))
-        self._recording = Path(path)  # shown at once; the next answer says whether it started
+        self._recording = Path(path)  # shown at once; a later answer says whether it started
+        self._set_at_want["recording"] = self._wants
 
     def stop_recording(self) -> None:
         self._send(StopRecording())  # ``recording`` is None once an answer says the file is closed
+        self._set_at_want["recording"] = self._wants
 
     @property
     def recording(self) -> Path | None:
@@ -468,6 +497,7 @@ class ControlProcess:
     def paused(self, value: bool) -> None:
         self._paused = bool(value)
         self._send(SetPaused(self._paused))
+        self._set_at_want["paused"] = self._wants
 
     @property
     def speed(self) -> float:
@@ -488,6 +518,7 @@ class ControlProcess:
             try:
                 if not self._want_outstanding:
                     self._want_outstanding = self._send(Want())
+                    self._wants += self._want_outstanding
                 if not self._conn.poll(ANSWER_TIMEOUT_S):
                     return  # the answer comes with a later refresh
                 while self._conn.poll():
@@ -504,6 +535,7 @@ class ControlProcess:
 
     def _answered(self, answer: Answer) -> None:
         self._want_outstanding = False
+        self._answers += 1
         self._mirror(answer.readout)
 
     def _mirror(self, readout: Readout) -> None:
@@ -515,7 +547,8 @@ class ControlProcess:
             elif field.name == "rows":
                 for name, rows in value.items():
                     getattr(self.rings, name).extend(rows)
-            else:  # (settings, recording and paused have read-only views or setters that send: set behind them)
+            elif self._answers > self._set_at_want.get(field.name, -1):
+                # (settings, recording and paused have read-only views or setters that send: set behind them)
                 setattr(self, _MIRRORED.get(field.name, field.name), value)
 
     def stats(self) -> LoopStats:

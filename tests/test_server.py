@@ -197,8 +197,12 @@ def test_the_control_process_runs_at_the_priority_the_status_panel_shows(demo: D
     assert isinstance(demo.loop, ControlProcess) and demo.loop.pid is not None
     assert os.sched_getscheduler(demo.loop.pid) == os.SCHED_OTHER
     niceness = os.getpriority(os.PRIO_PROCESS, demo.loop.pid)
-    if demo.loop.priority.endswith(f"nice {CONTROL_NICENESS}"):
+    if f"nice {CONTROL_NICENESS}" in demo.loop.priority:
         assert niceness == CONTROL_NICENESS
+        if demo.loop.priority.endswith("its own scheduling group"):  # its own session, whose autogroup is reniced
+            assert os.getsid(demo.loop.pid) == demo.loop.pid != os.getsid(0)
+            autogroup = Path(f"/proc/{demo.loop.pid}/autogroup").read_text()
+            assert autogroup.split()[-1] == str(CONTROL_NICENESS), autogroup
     else:  # not permitted here (an unprivileged user): as the server
         assert "not permitted" in demo.loop.priority and niceness == os.getpriority(os.PRIO_PROCESS, 0)
     time.sleep(0.3)  # a fresh status frame
