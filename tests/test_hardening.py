@@ -384,3 +384,50 @@ def test_a_click_on_a_jog_button_moves_one_step_and_warns_nothing(demo: DemoServ
     click_step = Mode.TRANSLATE_GAZE.spec.click_step
     assert all(0.9 * click_step < step < 2.5 * click_step for step in steps), steps
     assert not client.notified("Motion refused"), client.notifications
+
+
+# -- replays ---------------------------------------------------------------------------------------------------
+
+
+def test_a_replay_belongs_to_its_driver_and_takes_only_its_speeds(tmp_path: Path) -> None:
+    import argparse
+
+    from app.control_process import LoopRecipe
+    from app.runs import recipe_for
+    from app.server import serve_loop
+
+    path, script = tmp_path / "session.jsonl", tmp_path / "pan.script"
+    script.write_text("mode pan\njog right 1\nwait 5\n", encoding="utf-8")
+    recording = LoopRecipe(500.0, script=str(script), record=str(path)).build()
+    recording.run_cycles(3000)
+    recording.close_recording()
+    args = argparse.Namespace(replay=str(path), script=None, record=None, headless=False, duration=None)
+    config = DemoConfig(port=0)
+    server = DemoServer(config, loop=serve_loop(recipe_for(args, config), config), replay=True)
+    server.start()
+    try:
+
+        async def scenario() -> tuple[RawClient, RawClient]:
+            driver, r1 = await connected(server, "driver")
+            watcher, r2 = await connected(server, "watcher")
+            await watcher.click("Play")
+            await watcher.set_value("Replay speed", "4×")
+            await asyncio.sleep(0.5)
+            assert server.loop.paused and server.loop.speed == 1.0  # the watcher changed nothing
+            await driver.set_value("Replay speed", "1000×")  # not one of the choices
+            await driver.hold("→ Right")  # a replay is watched, not driven
+            await asyncio.sleep(0.5)
+            assert server.loop.speed == 1.0
+            await driver.set_value("Replay speed", "2×")
+            await driver.click("Play")
+            await eventually(lambda: not server.loop.paused and server.loop.speed == 2.0, 5.0)
+            for client, receiver in ((driver, r1), (watcher, r2)):
+                receiver.cancel()
+                await client.close()
+            return driver, watcher
+
+        driver, watcher = asyncio.run(scenario())
+        assert watcher.notified("You are watching")
+        assert driver.notified("Value refused") and driver.notified("This is a replay")
+    finally:
+        server.stop()
