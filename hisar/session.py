@@ -3,7 +3,7 @@
 A session file is JSON Lines (one JSON object per line, UTF-8), written and flushed line by line, so
 that a crash loses at most the line being written and a partial file is still readable:
 
-    {"type": "header", "format": "hisar-session", "version": 1, "software": "0.1.0", "rate_hz": 500.0,
+    {"type": "header", "format": "hisar-session", "version": 2, "software": "0.1.0", "rate_hz": 500.0,
      "solver": "daqp", "seed": 0, "geometry": {...}, "port": [x, y, z],
      "state": {"q": [7 angles], "lambda_hat": ..., ...}, "settings": {"mode": "translate-gaze", ...}}
     {"type": "command", "cycle": 1234, "command": {"kind": "Jog", "direction": [1, 0], "phase": "hold"}}
@@ -37,7 +37,10 @@ from hisar.geometry import Geometry
 from hisar.tasks import Mode
 
 FORMAT = "hisar-session"
-VERSION = 1
+# Version 2 adds the HoldLost command (the loop's dead-man in seconds); a version 1 file is version 2
+# without it, and replays as it always did.
+VERSION = 2
+READABLE_VERSIONS = (1, 2)
 COMMAND_TYPES: dict[str, type] = {t.__name__: t for t in typing.get_args(cmd.Command)}
 
 
@@ -98,8 +101,10 @@ class SessionHeader:
     def from_json(cls, data: dict[str, Any]) -> SessionHeader:
         if data.get("format") != FORMAT:
             raise ValueError(f"not a {FORMAT} file (format {data.get('format')!r})")
-        if data.get("version") != VERSION:
-            raise ValueError(f"session format version {data.get('version')!r}; this software reads version {VERSION}")
+        if data.get("version") not in READABLE_VERSIONS:
+            raise ValueError(
+                f"session format version {data.get('version')!r}; this software reads versions {READABLE_VERSIONS}"
+            )
         geometry_fields = {f.name: f for f in dataclasses.fields(Geometry)}
         values = {}
         for name, value in data["geometry"].items():

@@ -83,6 +83,17 @@ def test_a_different_command_changes_the_replay(tmp_path: Path) -> None:
     assert not result.identical and result.mismatches
 
 
+def test_a_version_1_file_replays_as_it_did(tmp_path: Path) -> None:
+    """Version 2 only added a command (HoldLost): a file that says version 1 reads and replays the same."""
+    path = tmp_path / "v1.jsonl"
+    record_script(path, SCRIPT, 1500)
+    lines = path.read_text().splitlines()
+    assert '"version": 2' in lines[0]
+    lines[0] = lines[0].replace('"version": 2', '"version": 1')
+    path.write_text("\n".join(lines) + "\n")
+    assert replay_headless(read_session(path)).identical
+
+
 def test_a_truncated_file_is_still_readable(tmp_path: Path) -> None:
     path = tmp_path / "crash.jsonl"
     record_script(path, SCRIPT, 1500)
@@ -97,7 +108,7 @@ def test_a_truncated_file_is_still_readable(tmp_path: Path) -> None:
     ("damage", "message"),
     [
         (lambda lines: lines.__setitem__(3, "{not json"), ":4: not valid JSON"),
-        (lambda lines: lines.__setitem__(0, lines[0].replace('"version": 1', '"version": 7')), ":1: session format"),
+        (lambda lines: lines.__setitem__(0, lines[0].replace('"version": 2', '"version": 7')), ":1: session format"),
         (
             lambda lines: lines.__setitem__(2, '{"type": "command", "cycle": 3, "command": {"kind": "Fly"}}'),
             ":3: unknown",
