@@ -353,6 +353,7 @@ class _Namespace:
 
 
 def _install_hooks() -> None:
+    """Replace viser's consumer and its ``websockets`` name (private points: pyproject pins viser < 1.2)."""
     global _INSTALLED
     with _GATES_LOCK:
         if _INSTALLED:

@@ -239,7 +239,8 @@ def test_a_replay_in_the_browser_has_a_timeline(tmp_path: Path, request) -> None
 
     browser = request.getfixturevalue("browser")
     path = tmp_path / "session.jsonl"
-    record_script(path, SCRIPT + "wait 10\n", 7500)  # 15 s: long enough to still be playing on a slow machine
+    # 45 s: still playing after a click that took 18 s in software rendering on a loaded 2-core VM (measured)
+    record_script(path, SCRIPT + "wait 40\n", 22500)
     args = argparse.Namespace(replay=str(path), script=None, record=None, headless=False, duration=None)
     config = DemoConfig(port=0)
     demo = DemoServer(config, loop=serve_loop(recipe_for(args, config), config), replay=True)  # as hisar-demo --replay
