@@ -158,12 +158,13 @@ class MessageGate:
         if host not in self.hosts:
             return f"this server does not answer to the host {host!r}"
         origin = headers.get("Origin")
-        # Browsers send Origin on every websocket; a tool on this machine may omit it.
+        # Browsers send Origin on every websocket; a tool on this machine may omit it. Our page's
+        # origin is the host and port the browser asked for (Host), whatever port a proxy or a
+        # container maps: another page on the same machine (another port) is another origin.
         if headers.get("Upgrade", "").lower() == "websocket" and origin is not None:
             parts = urlsplit(origin)
-            if parts.scheme not in ("http", "https") or _host_name(parts.netloc) not in self.hosts:
-                return f"websocket from another page ({origin}) refused"
-            if parts.port is not None and parts.port != self.port:
+            same = parts.netloc.lower() == headers.get("Host", "").strip().lower()
+            if parts.scheme not in ("http", "https") or not same:
                 return f"websocket from another page ({origin}) refused"
         return None
 

@@ -8,7 +8,7 @@ import viser
 from viser.infra import _infra
 
 from app import gate
-from app.gate import _host_name, allowed_hosts, value_refusal
+from app.gate import MessageGate, _host_name, allowed_hosts, value_refusal
 
 
 def test_the_viser_internals_the_gate_wraps_are_still_there() -> None:
@@ -51,3 +51,22 @@ def test_each_element_takes_only_its_own_kind_of_value() -> None:
         assert value_refusal(button, True) is None and value_refusal(button, {"evil": 1})
     finally:
         server.stop()
+
+
+def test_only_our_own_page_may_open_the_websocket() -> None:
+    rules = MessageGate(None, lambda _: True, lambda _: None, lambda *_: None, allowed_hosts("127.0.0.1"))
+
+    def upgrade(host: str, origin: str | None) -> str | None:
+        headers = {"Host": host, "Upgrade": "websocket"}
+        if origin is not None:
+            headers["Origin"] = origin
+        return rules.check_request(headers)
+
+    assert upgrade("localhost:8080", "http://localhost:8080") is None
+    assert upgrade("localhost:9000", "http://localhost:9000") is None  # a container's port mapped to 9000
+    assert upgrade("127.0.0.1:8080", None) is None  # a tool on this machine, not a page
+    assert upgrade("localhost:8080", "http://evil.example") is not None
+    assert upgrade("localhost:8080", "http://localhost:3000") is not None  # another page on this machine
+    assert upgrade("localhost:8080", "null") is not None  # a sandboxed frame or a file:// page
+    assert upgrade("evil.example:8080", "http://evil.example:8080") is not None  # DNS rebinding
+    assert rules.check_request({"Host": "evil.example"}) is not None
