@@ -10,7 +10,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 import trimesh
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from PIL import Image
 
 from hisar.transforms import Mat, make_pose
@@ -142,3 +142,27 @@ def pose_along(axis: NDArray[np.float64], origin: NDArray[np.float64]) -> Mat:
     x = np.cross([0.0, 1.0, 0.0] if abs(z[1]) < 0.9 else [1.0, 0.0, 0.0], z)
     x /= np.linalg.norm(x)
     return make_pose(np.column_stack([x, np.cross(z, x), z]), origin)
+
+
+def ray_hit(mesh: trimesh.Trimesh, origin: ArrayLike, direction: ArrayLike) -> NDArray[np.float64] | None:
+    """Where a ray first meets the mesh (Möller–Trumbore over every face at once), or None.
+
+    trimesh's own ray queries need rtree for their bounds tree; a click tests one ray against a few
+    thousand faces, for which this is a fraction of a millisecond.
+    """
+    o, d = np.asarray(origin, dtype=float), np.asarray(direction, dtype=float)
+    triangles = mesh.triangles
+    a, e1, e2 = triangles[:, 0], triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]
+    p = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, p)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        inv = 1.0 / det
+        s = o - a
+        u = np.einsum("ij,ij->i", s, p) * inv
+        q = np.cross(s, e1)
+        v = (q @ d) * inv
+        t = np.einsum("ij,ij->i", e2, q) * inv
+    hit = (np.abs(det) > 1e-15) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
+    if not np.any(hit):
+        return None
+    return o + d * float(np.min(t[hit]))

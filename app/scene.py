@@ -6,8 +6,11 @@ report, inside one ``server.atomic()`` batch.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pinocchio as pin
+import trimesh
 import viser
 from numpy.typing import NDArray
 
@@ -116,9 +119,24 @@ class SceneView:
         )
         floor_center = np.array([center[0], center[1], CAVITY_FLOOR])
         disc = meshes.textured_disc((ABDOMEN_RADII[0] * 0.85, ABDOMEN_RADII[1] * 0.85), meshes.tissue_texture())
-        scene.add_mesh_trimesh("/patient/cavity_floor", disc, position=floor_center, receive_shadow=True)
+        floor = scene.add_mesh_trimesh("/patient/cavity_floor", disc, position=floor_center, receive_shadow=True)
+        self._tissue = [(floor, disc.copy().apply_translation(floor_center))]
         for name, mesh, color in meshes.organs(floor_center):
-            scene.add_mesh_simple(f"/patient/{name}", mesh.vertices, mesh.faces, color=color, flat_shading=False)
+            handle = scene.add_mesh_simple(
+                f"/patient/{name}", mesh.vertices, mesh.faces, color=color, flat_shading=False
+            )
+            self._tissue.append((handle, mesh))
+
+    def on_tissue_click(self, callback: Callable[[int, tuple[float, float, float]], None]) -> None:
+        """Call ``callback(client id, point in {b})`` where a click's ray first meets the tissue."""
+        for handle, mesh in self._tissue:
+
+            def clicked(event: viser.SceneNodePointerEvent, mesh: trimesh.Trimesh = mesh) -> None:
+                point = meshes.ray_hit(mesh, event.ray_origin, event.ray_direction)
+                if point is not None:
+                    callback(event.client_id, (float(point[0]), float(point[1]), float(point[2])))
+
+            handle.on_click(clicked)
 
     def _add_arm(self) -> None:
         model = self.robot.model

@@ -134,6 +134,8 @@ class DemoServer:
         self.server.initial_camera.look_at = (-0.22, 0.3, -0.66)
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         self.scene = SceneView(self.server, self.loop.geometry, self.loop.port)
+        # A click on tissue centres it in the image (a driver's click; the seam refuses a watcher's).
+        self.scene.on_tissue_click(lambda client_id, point: self.seam.submit(client_id, cmd.CentreOn(point)))
         self.status = StatusPanel(self.server, self.loop, self.loop.geometry)
         self.recording_panel = RecordingPanel(self.server, self.loop, self.ownership, self.config.record_dir)
         self.server.on_client_connect(self._client_connected)
@@ -161,10 +163,10 @@ class DemoServer:
             if client_id in self._left_early:  # its disconnect ran first: it is gone
                 self._left_early.discard(client_id)
                 return
+            self.ownership.connected(client_id)  # first: by the time its controls show, who drives is decided
             controls = ClientControls(client, self.loop, self.seam, self.gate, self._mode_changed)
             self.clients[client_id] = controls
             controls.show_control(self.ownership.driver)
-            self.ownership.connected(client_id)
 
     def _client_disconnected(self, client: viser.ClientHandle) -> None:
         client_id = client.client_id

@@ -94,6 +94,7 @@ class RawClient:
     elements: dict[str, str] = field(default_factory=dict)  # GUI label -> uuid (the first of that label)
     values: dict[str, Any] = field(default_factory=dict)  # uuid -> the value the server last sent
     notifications: list[tuple[str, str]] = field(default_factory=list)  # (title, body), in arrival order
+    owners: dict[str, str] = field(default_factory=dict)  # scene node -> the owner a click on it must echo
     _ws: ClientConnection | None = None
     _decompressor: zstandard.ZstdDecompressor = field(default_factory=zstandard.ZstdDecompressor)
 
@@ -159,6 +160,8 @@ class RawClient:
         for m in messages:
             kind, name = m.get("type"), m.get("name")
             props = m.get("props")
+            if isinstance(name, str) and "owner" in m:
+                self.owners.setdefault(name, m["owner"])
             if kind and kind.startswith("Gui") and isinstance(props, dict) and "label" in props:
                 self.elements.setdefault(props["label"], m["uuid"])
                 if "value" in m:

@@ -42,6 +42,14 @@ class GizmoTarget:
 
 
 @dataclass(frozen=True)
+class CentreOn:
+    """Bring this point (m, in {b}: a click on tissue) to the image centre at the current viewing
+    distance: the gaze point moves to it, through the same QP, limits and fulcrum constraint."""
+
+    point: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
 class HoldLost:
     """The hold signal of a ``"jog"`` or a ``"drag"`` stopped arriving in time (the dead-man, in time).
 
@@ -89,4 +97,17 @@ class GoToView:
     slot: int
 
 
-Command = SetMode | Jog | GizmoTarget | HoldLost | Stop | Resume | Home | SetSpeed | SetHorizon | StoreView | GoToView
+Command = (
+    SetMode
+    | Jog
+    | GizmoTarget
+    | CentreOn
+    | HoldLost
+    | Stop
+    | Resume
+    | Home
+    | SetSpeed
+    | SetHorizon
+    | StoreView
+    | GoToView
+)

@@ -40,6 +40,8 @@ class TeleopLimits:
     gizmo_speed_factor: float = 2.0  # the gizmo may drive this much faster than a jog
     gizmo_reach: float = 0.10  # m, a drag target further than this from the drag start is clamped
     gizmo_turn: float = 60 * DEG  # rad, likewise for rotations
+    centre_tolerance: float = 0.0005  # m: the clicked point is centred when the gaze point is this close
+    centre_patience: float = 1.0  # s without getting closer before a centring is given up as unreachable
     joint_goal_speed: float = 0.4  # rad/s, going home or to a saved view
     joint_goal_tolerance: float = 1e-4  # rad, arrived
     view_slots: int = 3
@@ -71,6 +73,13 @@ class _Drag:
 class _JointGoal:
     name: str
     q_goal: NDArray[np.float64]
+    best_distance: float = np.inf
+    best_cycle: int = 0
+
+
+@dataclass
+class _CentreGoal:
+    point: NDArray[np.float64]  # in {b}
     best_distance: float = np.inf
     best_cycle: int = 0
 
@@ -109,6 +118,7 @@ class Teleoperator:
         self._jog: _Jog | None = None
         self._drag: _Drag | None = None
         self._goal: _JointGoal | None = None
+        self._centre: _CentreGoal | None = None
         self._tracking_error = np.zeros(6)
         self._pending_refusal: str | None = None
         self.stopped: str | None = None  # why motion is latched off until Resume, if it is
@@ -149,6 +159,8 @@ class Teleoperator:
             return "gizmo"
         if self._goal:
             return self._goal.name
+        if self._centre:
+            return "centre"
         return "stopped" if self.stopped else "idle"
 
     def submit(self, command: cmd.Command) -> str | None:
@@ -190,6 +202,8 @@ class Teleoperator:
             return self._gizmo_command(command)
         if isinstance(command, cmd.HoldLost):
             return self._hold_lost(command.motion)
+        if isinstance(command, cmd.CentreOn):
+            return self._centre_command(command)
         if self.stopped and isinstance(command, (cmd.Home, cmd.GoToView)):
             return self._stopped_refusal()
         if isinstance(command, cmd.Home):
@@ -242,6 +256,50 @@ class Teleoperator:
         self._end_motion()
         self._jog = _Jog(direction=six, last_hold=self.cycle_index, scale=scale)
         return None
+
+    def _centre_command(self, command: cmd.CentreOn) -> str | None:
+        point = np.asarray(command.point, dtype=float)
+        if point.shape != (3,) or not np.all(np.isfinite(point)) or np.any(np.abs(point) > GIZMO_WORLD):
+            return f"cannot centre on {command.point}: not a point near the robot"
+        if self.stopped:
+            return self._stopped_refusal()
+        self._end_motion()
+        self._centre = _CentreGoal(point)
+        return None
+
+    def _centre_step(self) -> tuple[ViewTask | None, NDArray[np.float64], str | None]:
+        """Move the gaze point toward the clicked point: a translate-gaze task in all three directions
+        (the gaze point rides on the scope, so reaching it centres the point at the viewing distance)."""
+        goal, zero = self._centre, np.zeros(6)
+        assert goal is not None
+        g = self.gaze_pose()
+        error = g[:3, :3].T @ (goal.point - g[:3, 3])  # in the gaze frame
+        distance = float(np.linalg.norm(error))
+        if distance < self.limits.centre_tolerance:
+            self._end_motion()
+            return None, zero, None
+        if distance < goal.best_distance - 1e-5:
+            goal.best_distance, goal.best_cycle = distance, self.cycle_index
+        elif self.cycle_index - goal.best_cycle > self.limits.centre_patience / self.dt:
+            self._end_motion()
+            return (
+                None,
+                zero,
+                (
+                    f"cannot centre on that point: the port and the joint limits leave the gaze point "
+                    f"{distance * 1e3:.0f} mm from it"
+                ),
+            )
+        step = error * min(1.0, Mode.TRANSLATE_GAZE.spec.max_speed * self.speed_fraction * self.dt / distance)
+        increment = np.concatenate([step, np.zeros(3)])
+        task = build_task(
+            Mode.TRANSLATE_GAZE,
+            increment,
+            horizon=self.horizon,
+            smoothing=TELEOP_SMOOTHING,
+            gaze_distance=self._gaze_distance,
+        )
+        return task, increment, None
 
     @property
     def held_motion(self) -> str | None:
@@ -307,7 +365,7 @@ class Teleoperator:
     def _end_motion(self, why: str | None = None) -> None:
         if self._drag is not None and why:
             self._drag_cancelled = why
-        self._jog = self._drag = self._goal = None
+        self._jog = self._drag = self._goal = self._centre = None
         self._tracking_error = np.zeros(6)
 
     def _stopped_refusal(self) -> str:
@@ -367,6 +425,8 @@ class Teleoperator:
             if size > top:
                 masked *= top / size
             return self._task(self.spec.from_gaze(masked, self._gaze_distance)), masked, None
+        if self._centre is not None:
+            return self._centre_step()
         if self._goal is not None:
             goal = self._goal
             q = self.sim.plant.q

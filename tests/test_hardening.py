@@ -131,7 +131,7 @@ def test_another_page_cannot_connect_and_another_host_name_is_refused(demo: Demo
 
     async def own_page() -> bool:
         client = RawClient(url, "own")
-        await client.connect(origin=f"http://localhost:{demo.port}")
+        await client.connect(origin=f"http://127.0.0.1:{demo.port}")  # the page as the browser loaded it
         receiver = asyncio.create_task(client.receive())
         await client.wait_for_element("Stop", timeout=30.0)
         receiver.cancel()

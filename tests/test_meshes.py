@@ -64,3 +64,16 @@ def test_link_meshes_follow_a_non_default_geometry():
     robot = Robot(Geometry(a=0.5, b=0.3))
     forearm = link_meshes(robot.model, robot.urdf)["forearm"]
     assert np.isclose(forearm.vertices[:, 2].min(), -0.3 - 0.03, atol=1e-9)  # the 0.3 m link, its 30 mm radius
+
+
+def test_a_ray_meets_a_sphere_where_the_geometry_says() -> None:
+    import trimesh
+
+    from app.meshes import ray_hit
+
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
+    hit = ray_hit(sphere, (0.01, 0.0, 1.0), (0.0, 0.0, -1.0))
+    assert hit is not None and abs(hit[0] - 0.01) < 1e-12 and abs(hit[1]) < 1e-12
+    assert abs(hit[2] - np.sqrt(0.05**2 - 0.01**2)) < 2e-4  # the near side, to the tessellation's error
+    assert ray_hit(sphere, (0.2, 0.0, 1.0), (0.0, 0.0, -1.0)) is None  # a miss
+    assert ray_hit(sphere, (0.0, 0.0, 1.0), (0.0, 0.0, 1.0)) is None  # pointing away
