@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hisar.geometry import PASSIVE_JOINTS, PASSIVE_MASK
+from hisar.port import CompliantPort, PortModel, PortOptions, WallState, make_port
 from hisar.robot import Robot
 from hisar.transforms import off_axis_distance, rot, trans
 
@@ -62,6 +63,8 @@ class PlantStep:
     port_distance: float  # m
     lambda_true: float  # m
     detail: str = ""
+    pivot: NDArray[np.float64] | None = None  # m, the true pivot after the step (the port, if ideal)
+    wall_force: NDArray[np.float64] | None = None  # N, the instrument's lateral push on the wall
 
 
 def _wrap_near(angle: float, reference: float) -> float:
@@ -69,7 +72,11 @@ def _wrap_near(angle: float, reference: float) -> float:
 
 
 class Plant:
-    """The "real" robot: holds the true port and the joint state q = (θ1..θ7)."""
+    """The "real" robot: holds the true port and the joint state q = (θ1..θ7).
+
+    ``port`` is the port's rest position; ``port_options`` says whether it stays there (ideal, the
+    paper's model) or is a pivot in a compliant wall (:mod:`hisar.port`).
+    """
 
     def __init__(
         self,
@@ -77,6 +84,7 @@ class Plant:
         dt: float,
         port: ArrayLike | None = None,
         q0: ArrayLike | None = None,
+        port_options: PortOptions | None = None,
     ) -> None:
         if not dt > 0:
             raise ValueError(f"dt must be positive, got {dt}")
@@ -86,6 +94,7 @@ class Plant:
         self.port = np.array(g.port if port is None else port, dtype=float)
         if self.port.shape != (3,) or not np.all(np.isfinite(self.port)):
             raise ValueError("port must be a finite 3-vector")
+        self.port_model: PortModel = make_port(self.port, port_options)
         holder = trans("y", g.d) @ trans("z", -g.e) @ rot("x", -g.alpha_prime) @ trans("y", g.f)
         self._o0 = holder[:3, 3]  # origin of {r} in the holder frame at θ4 = θ5 = 0
         self._u0 = holder[:3, 2]  # the instrument axis in the same frame
@@ -111,8 +120,15 @@ class Plant:
     def lambda_true(self) -> float:
         return self._lambda_true
 
-    def solve_passive(self, q: ArrayLike, reference: tuple[float, float]) -> PassiveSolution:
-        """θ4, θ5 that put the instrument axis through the port, nearest ``reference``.
+    @property
+    def pivot(self) -> NDArray[np.float64]:
+        """The true pivot the instrument axis passes through now (the port itself, if ideal)."""
+        return self.port_model.pivot
+
+    def solve_passive(
+        self, q: ArrayLike, reference: tuple[float, float], pivot: NDArray[np.float64] | None = None
+    ) -> PassiveSolution:
+        """θ4, θ5 that put the instrument axis through the pivot (default: the current one), nearest ``reference``.
 
         In the wrist frame (after T(y,c)) the port is p_w and the axis, at θ4 = θ5 = 0, is the line
         o0 + t u0. Rotations keep lengths, so the port's point on the axis is where ‖o0 + t u0‖ = ‖p_w‖
@@ -120,7 +136,8 @@ class Plant:
         """
         g = self.geometry
         q = np.asarray(q, dtype=float)
-        px, py, pz = self.robot.in_frame(q, "wrist", self.port)  # p_w; the wrist depends on θ1..θ3 only
+        pivot = self.port_model.pivot if pivot is None else pivot
+        px, py, pz = self.robot.in_frame(q, "wrist", pivot)  # p_w; the wrist depends on θ1..θ3 only
         rho2 = px * px + py * py + pz * pz
         ou = self._ou  # o0 · u0
         disc = ou * ou - self._oo + rho2
@@ -177,20 +194,48 @@ class Plant:
             step /= ratio
         # Clipped to the joint limits; θ4, θ5 (clipped too, harmlessly) are replaced by the passive solution.
         q_new = np.minimum(np.maximum(self._q + step, g.q_min), g.q_max)
-        solution = self.solve_passive(q_new, reference=(self._q[3], self._q[4]))
+        port = self.port_model
+        wall = self._pushed_wall(q_new) if port.moves else None
+        pivot = port.pivot_of(wall) if wall is not None else port.pivot  # type: ignore[union-attr]
+        solution = self.solve_passive(q_new, reference=(self._q[3], self._q[4]), pivot=pivot)
         if solution.status != PLANT_OK:
             return self._refuse(solution.status, solution.detail)
         q_new[3], q_new[4] = solution.theta4, solution.theta5
+        lambda_true = solution.lambda_true
+        if wall is not None:
+            # The instrument slid in by λ_before − λ_after; the pivot rides along the new axis, so the
+            # axis still passes through it and only λ changes (by the pivot's ride).
+            axis = self.robot.pose(q_new, "r")[:3, 2]
+            ridden = port.slid(wall, self._lambda_true - lambda_true, axis)  # type: ignore[union-attr]
+            lambda_true += float((port.pivot_of(ridden) - port.pivot_of(wall)) @ -axis)  # type: ignore[union-attr]
+            port.wall = ridden  # type: ignore[union-attr]
         applied = q_new - self._q
         self._q = q_new
-        self._lambda_true = solution.lambda_true
-        return PlantStep(PLANT_OK, q_new.copy(), applied, scaled, self.port_distance(), self._lambda_true)
+        self._lambda_true = lambda_true
+        return PlantStep(
+            PLANT_OK, q_new.copy(), applied, scaled, self.port_distance(), self._lambda_true, "", port.pivot, port.force
+        )
+
+    def _pushed_wall(self, q_new: NDArray[np.float64]) -> WallState:
+        """The compliant wall after the arm has carried the instrument, wrist locked by its friction.
+
+        The instrument's point at the pivot (λ down the axis) moves with the active joints; the wall
+        follows it sideways within its play (:meth:`hisar.port.CompliantPort.pushed_to`).
+        """
+        locked = q_new.copy()
+        locked[3], locked[4] = self._q[3], self._q[4]
+        pose = self.robot.pose(locked, "r")
+        assert isinstance(self.port_model, CompliantPort)
+        return self.port_model.pushed_to(pose[:3, 3] - self._lambda_true * pose[:3, 2], pose[:3, 2])
 
     def _refuse(self, status: str, detail: str) -> PlantStep:
-        return PlantStep(status, self.q, np.zeros(7), False, self.port_distance(), self._lambda_true, detail)
+        port = self.port_model
+        return PlantStep(
+            status, self.q, np.zeros(7), False, self.port_distance(), self._lambda_true, detail, port.pivot, port.force
+        )
 
     def port_distance(self, q: ArrayLike | None = None) -> float:
-        """Distance (m) from the true port to the instrument axis at q (default: the current state)."""
+        """Distance (m) from the true pivot to the instrument axis at q (default: the current state)."""
         pose = self.robot.pose(self._q if q is None else np.asarray(q, dtype=float), "r")
-        # From {r} to the port, off the instrument axis (z of {r}).
-        return off_axis_distance((self.port - pose[:3, 3]).tolist(), pose[:3, 2].tolist())
+        # From {r} to the pivot, off the instrument axis (z of {r}).
+        return off_axis_distance((self.port_model.pivot - pose[:3, 3]).tolist(), pose[:3, 2].tolist())

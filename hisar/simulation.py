@@ -10,9 +10,10 @@ from numpy.typing import NDArray
 
 from hisar.control.context import ControlContext
 from hisar.control.controller import DEFAULT_SOLVER, QP_OK, Controller, QPResult
-from hisar.estimator import Axis, EstimatorUpdate, FulcrumEstimator
+from hisar.estimator import Axis, Estimator, EstimatorUpdate, FulcrumEstimator, make_estimator
 from hisar.geometry import Geometry
 from hisar.plant import Plant, PlantStep
+from hisar.port import PortOptions
 from hisar.robot import Kinematics, Robot
 from hisar.tasks import ViewTask
 
@@ -25,6 +26,7 @@ class CycleReport:
     plant: PlantStep
     estimator: EstimatorUpdate  # the fulcrum estimate for the state after the step
     kinematics_after: Kinematics
+    watched: tuple[tuple[str, EstimatorUpdate], ...] = ()  # the estimators run alongside, by name
 
     @property
     def q(self) -> NDArray[np.float64]:
@@ -52,7 +54,14 @@ def fulcrum_point_motion(report: CycleReport) -> NDArray[np.float64]:
 
 
 class Simulation:
-    """Robot model, plant (with the true port), fulcrum estimator and controller, stepped together."""
+    """Robot model, plant (with the true port), fulcrum estimator and controller, stepped together.
+
+    ``estimator`` names the estimator the controller reads (hisar.estimator.ESTIMATORS, Fig. 3's
+    "two-line" by default); ``watch`` names others run alongside on the same readings, for comparison.
+    ``port_options`` chooses the plant's port (hisar.port: ideal by default). ``encoder_noise`` (rad,
+    the standard deviation of each joint reading, seeded by ``noise_seed``) is added to what the
+    controller and the estimators read, never to the plant's state.
+    """
 
     def __init__(
         self,
@@ -62,18 +71,38 @@ class Simulation:
         lambda_error: float = 0.0,
         port: NDArray[np.float64] | None = None,
         q0: NDArray[np.float64] | None = None,
+        estimator: str = FulcrumEstimator.name,
+        watch: tuple[str, ...] = (),
+        port_options: PortOptions | None = None,
+        encoder_noise: float = 0.0,
+        noise_seed: int = 0,
     ) -> None:
+        if not (np.isfinite(encoder_noise) and encoder_noise >= 0):
+            raise ValueError(f"encoder noise must be finite and ≥ 0 rad, got {encoder_noise}")
         self.robot = Robot(geometry)
         self.geometry = self.robot.geometry
         self.dt = dt
-        self.plant = Plant(self.robot, dt=dt, port=port, q0=q0)
+        self.plant = Plant(self.robot, dt=dt, port=port, q0=q0, port_options=port_options)
         self.controller = Controller(solver)
-        self._kinematics = self.robot.kinematics(self.plant.q)
-        self.estimator = FulcrumEstimator(self.plant.lambda_true + lambda_error, self._kinematics)
+        self.encoder_noise = float(encoder_noise)
+        self._noise = np.random.default_rng(noise_seed) if encoder_noise > 0 else None
+        self._kinematics = self._read()
+        lambda0 = self.plant.lambda_true + lambda_error
+        self.estimator: Estimator = make_estimator(estimator, lambda0, self._kinematics)
+        self.watched: dict[str, Estimator] = {
+            name: make_estimator(name, lambda0, self._kinematics) for name in watch if name != estimator
+        }
         self._previous_dq = np.zeros(7)
 
+    def _read(self) -> Kinematics:
+        """The kinematics of the joints as the encoders read them (with their noise, if any)."""
+        q = self.plant.q
+        if self._noise is not None:
+            q = q + self._noise.normal(0.0, self.encoder_noise, size=q.shape)
+        return self.robot.kinematics(q)
+
     def kinematics(self) -> Kinematics:
-        """Kinematics of the current joint state (computed once per cycle)."""
+        """Kinematics of the current joint readings (computed once per cycle)."""
         return self._kinematics
 
     def step(self, task: ViewTask | None) -> CycleReport:
@@ -91,13 +120,25 @@ class Simulation:
             qp = self.controller.solve(ctx, task.objectives, task.constraints)
         plant_step = self.plant.step(qp.dq)
         self._previous_dq = plant_step.applied_dq
-        self._kinematics = self.robot.kinematics(self.plant.q)
+        self._kinematics = self._read()
         estimate = self.estimator.update(self._kinematics)
-        return CycleReport(kinematics, ctx, qp, plant_step, estimate, self._kinematics)
+        watched = tuple((name, other.update(self._kinematics)) for name, other in self.watched.items())
+        return CycleReport(kinematics, ctx, qp, plant_step, estimate, self._kinematics, watched)
+
+    @property
+    def replayable(self) -> bool:
+        """Whether :meth:`snapshot` holds the whole state: the default plant, readings and estimator."""
+        return (
+            self.plant.port_model.moves is False
+            and self._noise is None
+            and isinstance(self.estimator, FulcrumEstimator)
+        )
 
     def snapshot(self) -> dict[str, Any]:
         """The state a replay must start from (JSON-ready): joints, λ̂ and the estimator's reference."""
         est = self.estimator
+        if not isinstance(est, FulcrumEstimator):
+            raise ValueError("only the two-line estimator's state is recorded")
         return {
             "q": self.plant.q.tolist(),
             "lambda_hat": est.lambda_hat,

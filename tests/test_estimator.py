@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from hisar.estimator import REESTIMATE_DISTANCE, Axis, FulcrumEstimator, closest_point_between
 from hisar.simulation import Simulation
@@ -87,3 +88,123 @@ def test_degenerate_intersection_keeps_the_last_estimate(robot, geometry):
     update = estimator.update(shifted)
     assert update.degenerate and not update.reestimated
     assert update.lambda_hat == 0.25
+
+
+# -- the least-squares estimator (hisar.estimator.LeastSquaresEstimator) --------------------------
+
+
+def _kinematics_on(point: np.ndarray, direction: np.ndarray, lam: float, wrist_offset: np.ndarray):
+    """Kinematics whose instrument axis passes through ``point`` with {r} λ above it (only the poses)."""
+    from hisar.robot import Kinematics
+
+    d = direction / np.linalg.norm(direction)
+    r = np.eye(4)
+    r[:3, 2] = d
+    r[:3, 3] = point + lam * d
+    wrist = np.eye(4)
+    wrist[:3, 3] = r[:3, 3] + wrist_offset
+    return Kinematics(np.zeros(7), {"r": r, "wrist": wrist}, {})
+
+
+def test_least_squares_finds_the_point_of_noisy_axes(rng):
+    """Axes through a known fulcrum, each read with 0.1 mm and 0.2 mrad of noise: λ̂ within its error bound."""
+    from hisar.estimator import LeastSquaresEstimator
+
+    fulcrum, lam = np.array([0.0, 0.4, -0.8]), 0.2
+    sigma_p, sigma_d = 1e-4, 2e-4
+    errors = []
+    est = None
+    for k in range(400):
+        angle = 0.08 * np.array([np.cos(k / 15), np.sin(k / 23)])  # the axis wanders ±4.6° about vertical
+        d = np.array([angle[0], angle[1], 1.0])
+        kin = _kinematics_on(fulcrum, d, lam, 0.25 * np.array([angle[0], angle[1], 0]) * 4)
+        noisy = kin.poses["r"].copy()
+        noisy[:3, 2] += rng.normal(0, sigma_d, 3)
+        noisy[:3, 2] /= np.linalg.norm(noisy[:3, 2])
+        noisy[:3, 3] += rng.normal(0, sigma_p, 3)
+        kin = type(kin)(kin.q, {"r": noisy, "wrist": kin.poses["wrist"]}, {})
+        if est is None:
+            est = LeastSquaresEstimator(lam + 0.01, kin)  # starts 10 mm off
+            continue
+        update = est.update(kin)
+        errors.append(update.lambda_hat - lam)
+        np.testing.assert_allclose(update.point, kin.axis_point - update.lambda_hat * kin.axis_direction)
+    assert est.reestimations > 50
+    # An axis is ~ √(σ_p² + (λ σ_d)²) = 0.11 mm off the point; the ~19 effective axes of the memory
+    # (forgetting 0.9) spread by ~3° locate it along the axis to ~0.11 mm / (0.05 · √19) = 0.5 mm.
+    settled = np.array(errors[100:])
+    rms = float(np.sqrt(np.mean(settled**2)))
+    assert rms <= 0.8e-3
+    assert abs(float(np.mean(settled))) <= 0.2e-3  # unbiased
+    assert np.linalg.norm(est.point - fulcrum) <= 1.5e-3
+
+
+def test_least_squares_waits_for_the_axes_to_spread():
+    """Parallel axes (the wrist translating the instrument) never pass the gate: λ̂ only follows sliding."""
+    from hisar.estimator import LeastSquaresEstimator
+
+    d = np.array([0.0, 0.3, 1.0])
+    est = LeastSquaresEstimator(0.2, _kinematics_on(np.zeros(3), d, 0.2, np.zeros(3)))
+    for k in range(1, 50):
+        shift = np.array([0.002 * k, 0.0, 0.0])
+        update = est.update(_kinematics_on(shift, d, 0.2 - 0.001 * k, shift))  # and sliding 1 mm per step in
+        assert not update.reestimated
+    assert est.point is None and est.degenerate_count > 0
+    assert est.lambda_hat == pytest.approx(0.2 - 0.049, abs=1e-9)
+
+
+def test_least_squares_restarts_when_the_fulcrum_moves():
+    """Axes through one point, then through another 3 mm away: the sums restart and find the new one."""
+    from hisar.estimator import LeastSquaresEstimator
+
+    first, second = np.array([0.0, 0.0, 0.0]), np.array([0.003, 0.0, 0.0])
+    kins = []
+    for fulcrum in (first, second):
+        for k in range(40):
+            a = 0.1 * np.array([np.cos(k / 3), np.sin(k / 3)])
+            kins.append(_kinematics_on(fulcrum, np.array([a[0], a[1], 1.0]), 0.2, np.array([a[0], a[1], 0.0])))
+    est = LeastSquaresEstimator(0.2, kins[0])
+    for kin in kins[1:40]:
+        est.update(kin)
+    np.testing.assert_allclose(est.point, first, atol=1e-9)
+    for kin in kins[40:]:
+        est.update(kin)
+    assert est.restarts >= 1
+    np.testing.assert_allclose(est.point, second, atol=1e-9)
+
+
+def test_estimators_by_name_run_alongside_on_the_same_readings():
+    from hisar.estimator import ESTIMATORS, LeastSquaresEstimator
+
+    sim = Simulation(dt=0.002, lambda_error=0.010, estimator="least-squares", watch=tuple(ESTIMATORS))
+    assert isinstance(sim.estimator, LeastSquaresEstimator)
+    assert list(sim.watched) == ["two-line"]  # the driving one is not run twice
+    pan = build_task(Mode.TRANSLATE_GAZE, [0.02 * sim.dt, 0.01 * sim.dt, 0, 0, 0, 0])
+    for _ in range(1500):
+        report = sim.step(pan)
+    ((name, other),) = report.watched
+    assert name == "two-line" and other.reestimated is not None
+    for update in (report.estimator, other):
+        assert abs(update.lambda_hat - report.plant.lambda_true) <= 0.5e-3  # both found the ideal port
+        assert np.linalg.norm(update.point - sim.plant.port) <= 0.5e-3
+    assert len(report.estimator.axes) > 1
+    with pytest.raises(ValueError):
+        Simulation(estimator="three-line")
+
+
+def test_under_encoder_noise_least_squares_beats_the_two_line_method():
+    """With 0.005° on every joint reading, the ideal port: Fig. 3's pair of axes 5 mm apart amplifies
+    the noise and its sliding sum drifts; the least-squares point does neither."""
+    noise = np.radians(0.005)
+    rms = {}
+    for name in ("two-line", "least-squares"):
+        sim = Simulation(dt=0.002, estimator=name, encoder_noise=noise, noise_seed=1)
+        errors = []
+        for k in range(3000):  # a 6 s circle, 20 mm/s
+            v = 0.02 * np.array([np.cos(k / 500 * np.pi), np.sin(k / 500 * np.pi)])
+            report = sim.step(build_task(Mode.TRANSLATE_GAZE, [v[0] * sim.dt, v[1] * sim.dt, 0, 0, 0, 0]))
+            if k >= 500:
+                errors.append(report.estimator.lambda_hat - report.plant.lambda_true)
+        rms[name] = float(np.sqrt(np.mean(np.square(errors))))
+    assert rms["least-squares"] <= 0.6e-3
+    assert rms["two-line"] >= 3 * rms["least-squares"]

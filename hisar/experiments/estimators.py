@@ -1,0 +1,166 @@
+"""Fulcrum estimators side by side: every estimator under every port model, on the shipped scripts.
+
+Section 5 of the paper names what its evaluation left out: a fulcrum that is not a fixed point and
+joint readings that are not exact. Here each estimator (hisar.estimator.ESTIMATORS) drives the
+controller through the shipped scripts (assets/scripts/, run back to back as one session) under each
+port model (hisar.port: ideal, compliant), with encoder noise on the readings, and the estimate is
+compared with the true λ, the distance from {r} to the true pivot along the axis (Eq. 7).
+
+Outputs ``DIR/estimators.csv`` (``t,port_model,estimator,lambda_error_m``, λ̂ − λ at 50 Hz),
+``DIR/estimators.png``, and prints the RMS of λ̂ − λ per port model and estimator, per script and
+over all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hisar.assets import assets_dir
+from hisar.estimator import ESTIMATORS
+from hisar.port import PORT_MODELS, PortOptions
+from hisar.script import ScriptRunner, load_script
+from hisar.simulation import Simulation
+from hisar.teleop import Teleoperator
+
+RATE_HZ = 500.0  # the demo's control rate
+ROW_HZ = 50.0  # CSV rows per second of simulated time
+DEFAULT_NOISE_DEG = 0.005  # σ of each joint reading: about a 16-bit encoder's count (360°/2¹⁶)
+MAX_SCRIPT_SECONDS = 120.0
+COLUMNS = ("t", "port_model", "estimator", "lambda_error_m")
+
+
+@dataclass
+class Run:
+    """One estimator under one port model: λ̂ − λ per CSV row, and which script each row is in."""
+
+    port_model: str
+    estimator: str
+    t: list[float] = field(default_factory=list)
+    error: list[float] = field(default_factory=list)
+    script: list[str] = field(default_factory=list)
+
+
+def shipped_scripts() -> list[Path]:
+    return sorted((assets_dir() / "scripts").glob("*.script"))
+
+
+def run(
+    port_model: str, estimator: str, scripts: Sequence[Path], encoder_noise: float, rate_hz: float = RATE_HZ
+) -> Run:
+    """Run the scripts back to back, one session, with ``estimator`` driving the controller."""
+    sim = Simulation(
+        dt=1.0 / rate_hz, estimator=estimator, port_options=PortOptions(port_model), encoder_noise=encoder_noise
+    )
+    teleop = Teleoperator(sim)
+    out = Run(port_model, estimator)
+    every = max(1, round(rate_hz / ROW_HZ))
+    for path in scripts:
+        runner = ScriptRunner(load_script(path), rate_hz)
+        for _ in range(int(MAX_SCRIPT_SECONDS * rate_hz)):
+            for command in runner.commands(teleop.cycle_index, teleop):
+                teleop.submit(command)
+            report = teleop.cycle()
+            if report.cycle % every == 0:
+                out.t.append(report.cycle / rate_hz)
+                out.error.append(report.cycle_report.estimator.lambda_hat - report.cycle_report.plant.lambda_true)
+                out.script.append(path.stem)
+            if runner.finished:
+                break
+    return out
+
+
+def rms(values: Sequence[float]) -> float:
+    return math.sqrt(float(np.mean(np.square(values)))) if len(values) else float("nan")
+
+
+def write_csv(runs: Sequence[Run], path: Path) -> None:
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(COLUMNS)
+        for r in runs:
+            for t, e in zip(r.t, r.error, strict=True):
+                writer.writerow([f"{t:.3f}", r.port_model, r.estimator, repr(e)])
+
+
+def rms_table(runs: Sequence[Run]) -> str:
+    """RMS of λ̂ − λ (mm): a row per port model and estimator, a column per script and one for all."""
+    scripts = list(dict.fromkeys(s for r in runs for s in r.script))
+    head = ["port model", "estimator", *scripts, "all"]
+    rows = []
+    for r in runs:
+        by_script = [rms([e for e, s in zip(r.error, r.script, strict=True) if s == name]) for name in scripts]
+        rows.append([r.port_model, r.estimator, *(f"{1e3 * v:.3f}" for v in [*by_script, rms(r.error)])])
+    widths = [max(len(str(row[i])) for row in [head, *rows]) for i in range(len(head))]
+    lines = ["RMS of λ̂ − λ (mm)", "  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True))]
+    lines += ["  ".join(str(c).ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
+    return "\n".join(lines)
+
+
+def plot(runs: Sequence[Run], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    models = list(dict.fromkeys(r.port_model for r in runs))
+    fig, axes = plt.subplots(len(models), 1, figsize=(10, 2.8 * len(models)), sharex=True, squeeze=False)
+    for ax, model in zip(axes[:, 0], models, strict=True):
+        for r in (r for r in runs if r.port_model == model):
+            ax.plot(r.t, 1e3 * np.asarray(r.error), lw=0.9, label=f"{r.estimator} (RMS {1e3 * rms(r.error):.2f} mm)")
+        first = next(r for r in runs if r.port_model == model)
+        starts = [i for i in range(len(first.script)) if i == 0 or first.script[i] != first.script[i - 1]]
+        for i in starts:
+            ax.axvline(first.t[i], color="0.8", lw=0.8, zorder=0)
+            ax.annotate(first.script[i], (first.t[i], 1), xycoords=("data", "axes fraction"), va="top", fontsize=7)
+        ax.set_ylabel("λ̂ − λ (mm)")
+        ax.set_title(f"{model} port", fontsize=10)
+        ax.legend(loc="lower right", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("t (s), the shipped scripts back to back")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="hisar-estimators", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--out", type=Path, required=True, help="directory for estimators.csv and estimators.png")
+    parser.add_argument(
+        "--encoder-noise",
+        type=float,
+        default=DEFAULT_NOISE_DEG,
+        metavar="DEG",
+        help=f"σ of each joint reading, degrees (default {DEFAULT_NOISE_DEG}; 0 for exact readings)",
+    )
+    parser.add_argument(
+        "--script", type=Path, action="append", help="a script to run (repeatable; default: assets/scripts/*.script)"
+    )
+    parser.add_argument("--rate", type=float, default=RATE_HZ, help=f"control rate, Hz (default {RATE_HZ:g})")
+    args = parser.parse_args(argv)
+    if not (math.isfinite(args.encoder_noise) and args.encoder_noise >= 0):
+        parser.error("--encoder-noise must be ≥ 0")
+    scripts = args.script or shipped_scripts()
+    for path in scripts:
+        load_script(path)  # a bad script fails before any run
+    args.out.mkdir(parents=True, exist_ok=True)
+    noise = math.radians(args.encoder_noise)
+    runs = [run(model, name, scripts, noise, args.rate) for model in PORT_MODELS for name in ESTIMATORS]
+    write_csv(runs, args.out / "estimators.csv")
+    plot(runs, args.out / "estimators.png")
+    print(f"encoder noise σ = {args.encoder_noise:g}° per joint; {len(scripts)} script(s) back to back")
+    print(rms_table(runs))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
