@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
 import signal
 import sys
@@ -24,8 +25,11 @@ from app.server import (
     serve_loop,
 )
 from hisar.control.controller import DEFAULT_SOLVER
+from hisar.estimator import ESTIMATORS
+from hisar.port import IDEAL, PORT_MODELS, PortOptions
 from hisar.script import ScriptError
 from hisar.session import SessionFormatError
+from hisar.simulation import SimulationOptions
 
 TOKEN_ENV = "HISAR_CONTROL_TOKEN"
 
@@ -104,6 +108,16 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         help="another host name the page may be reached by (behind a proxy); repeatable. Requests for any "
         "other name, and websockets from any other page, are refused",
     )
+    beyond = parser.add_argument_group("beyond the paper (see README: a non-ideal port, estimators side by side)")
+    beyond.add_argument(
+        "--port-model", choices=PORT_MODELS, default=IDEAL, help="the plant's port: a fixed point (default) or a wall"
+    )
+    beyond.add_argument(
+        "--encoder-noise", type=float, default=0.0, metavar="DEG", help="σ of each joint reading, degrees (default 0)"
+    )
+    beyond.add_argument(
+        "--estimator", choices=tuple(ESTIMATORS), default="two-line", help="the fulcrum estimator the controller reads"
+    )
     sessions = parser.add_argument_group("sessions (see README: record, replay, scripts, exports)")
     sessions.add_argument("--record", metavar="FILE", help="record the session (JSON Lines) from the first cycle")
     sessions.add_argument(
@@ -120,6 +134,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if not 1 <= args.rate <= 5000:
         parser.error("--rate must be between 1 and 5000 Hz")
+    if not (math.isfinite(args.encoder_noise) and 0 <= args.encoder_noise <= 1):
+        parser.error("--encoder-noise must be between 0 and 1 degree")
     if not 1 <= args.scene_hz <= 120:
         parser.error("--scene-hz must be between 1 and 120 Hz")
     if not 0 <= args.port <= 65535:
@@ -166,6 +182,9 @@ def run(args: argparse.Namespace) -> int:
         control_token=args.control_token,
         allowed_hosts=tuple(args.allowed_host),
         control_process=args.loop == "process",
+        simulation=SimulationOptions(
+            PortOptions(args.port_model), math.radians(args.encoder_noise), args.estimator, tuple(ESTIMATORS)
+        ),
     )
     stop_requested = []
 

@@ -27,7 +27,7 @@ import queue
 import select
 import signal
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
@@ -44,7 +44,7 @@ from hisar.replay import SessionPlayer, teleop_for
 from hisar.robot import Kinematics
 from hisar.script import ScriptRunner, load_script
 from hisar.session import read_session
-from hisar.simulation import Simulation
+from hisar.simulation import SimulationOptions
 from hisar.teleop import Teleoperator, TeleopReport
 
 log = logging.getLogger("hisar.demo")
@@ -85,6 +85,7 @@ class LoopRecipe:
     script: str | None = None  # a script to run
     record: str | None = None  # record from the first cycle to this file
     stop_when_source_ends: bool = False
+    options: SimulationOptions = field(default_factory=SimulationOptions)  # port model, encoder noise, estimators
 
     def check(self) -> None:
         """Read the files it names, raising their format errors (SessionFormatError, ScriptError)."""
@@ -100,7 +101,7 @@ class LoopRecipe:
             loop = ControlLoop(teleop_for(session.header), session.header.rate_hz, busy_wait=busy_wait)
             loop.source = SessionPlayer(session)
         else:
-            sim = Simulation(dt=1.0 / self.rate_hz, solver=self.solver)
+            sim = self.options.simulation(1.0 / self.rate_hz, self.solver)
             loop = ControlLoop(Teleoperator(sim), self.rate_hz, busy_wait=busy_wait)
             if self.script:
                 loop.source = ScriptRunner(load_script(self.script), self.rate_hz)

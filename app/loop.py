@@ -332,8 +332,11 @@ class ControlLoop:
         self.close_recording()
         if action == "start" and path is not None:
             teleop = self.teleop
-            teleop.end_motion()
             sim = teleop.sim
+            if not sim.replayable:  # a session file holds the ideal port's state, exact readings, Fig. 3's λ̂
+                self.refusals.put((teleop.cycle_index, "recording needs the ideal port, exact readings, two-line λ̂"))
+                return
+            teleop.end_motion()
             header = SessionHeader(
                 rate_hz=self.rate_hz,
                 solver=sim.controller.solver,

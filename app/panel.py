@@ -14,6 +14,7 @@ from typing import TypeVar
 import numpy as np
 import viser
 
+from app import port_view
 from app.control_process import ServedLoop
 from app.gate import MessageGate
 from app.loop import LoopStats
@@ -441,6 +442,7 @@ def status_markdown(
         f"| QP status | {cycle.qp.status} |",
         f"| port ↔ axis | {cycle.plant.port_distance * 1e9:.2f} nm |",
         f"| λ̂ / λ | {lam_hat * 1e3:.1f} / {lam_true * 1e3:.1f} mm (error {abs(lam_hat - lam_true) * 1e3:.2f} mm) |",
+        *port_view.status_rows(cycle),
         f"| singularity | wrist {report.singularity_distance * 1e3:.0f} mm from the torso axis |",
         f"| invariants | {_invariants(monitor)} |",
         "",

@@ -12,6 +12,7 @@ import viser
 from numpy.typing import NDArray
 
 from app import meshes
+from app.port_view import PortView
 from hisar.geometry import Geometry
 from hisar.robot import Robot
 from hisar.teleop import TeleopReport
@@ -135,6 +136,7 @@ class SceneView:
         self.fulcrum_label = scene.add_label(
             "/markers/port_label", "", position=self.port + np.array([0.03, 0.0, 0.05]), font_screen_scale=0.8
         )
+        self.port_view = PortView(self.server)  # the moving pivot, the wall's push, the estimators
         self.axis_line = scene.add_line_segments(
             "/markers/instrument_axis", np.zeros((1, 2, 3)), colors=(250, 200, 60), thickness=0.0015
         )
@@ -167,7 +169,8 @@ class SceneView:
         r = poses["r"]
         axis = r[:3, 2]
         fulcrum = cycle.kinematics_after.fulcrum_pose(lambda_hat)[:3, 3]
-        distance = float(np.linalg.norm(fulcrum - self.port))
+        pivot = self.port if cycle.plant.pivot is None else cycle.plant.pivot  # the true port, moved or not
+        distance = float(np.linalg.norm(fulcrum - pivot))
         with self.server.atomic():
             for frame_id, handle in self._link_frames.values():
                 set_pose(handle, data.oMf[frame_id].homogeneous)
@@ -175,5 +178,6 @@ class SceneView:
             self.fulcrum_label.text = f"port ● ↔ fulcrum estimate ● {distance * 1e3:.2f} mm"
             tip = r[:3, 3] - (self.geometry.scope_length - 0.01) * axis  # stops short of the lens
             self.axis_line.points = np.array([[r[:3, 3] + 0.12 * axis, tip]])
-            set_pose(self.trocar, meshes.pose_along(axis, self.port))
+            set_pose(self.trocar, meshes.pose_along(axis, pivot))
+            self.port_view.update(cycle)
             set_pose(self.camera, poses["c"])

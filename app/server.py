@@ -15,7 +15,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import viser
@@ -29,6 +29,7 @@ from app.seam import InputSeam
 from app.watchdog import LoopWatchdog
 from hisar import commands as cmd
 from hisar.control.controller import DEFAULT_SOLVER
+from hisar.simulation import SimulationOptions
 from hisar.tasks import Mode
 
 log = logging.getLogger("hisar.demo")
@@ -55,6 +56,7 @@ class DemoConfig:
     record_dir: Path | None = Path("recordings")  # where the GUI's Record button writes sessions
     # The control loop in a process of its own (app.control_process); False: a thread in the server's.
     control_process: bool = True
+    simulation: SimulationOptions = field(default_factory=SimulationOptions)  # port, noise, estimators (issue 13)
 
 
 def serve_loop(recipe: LoopRecipe, config: DemoConfig) -> ServedLoop:
@@ -69,7 +71,7 @@ def serve_loop(recipe: LoopRecipe, config: DemoConfig) -> ServedLoop:
 
 
 def build_loop(config: DemoConfig) -> ServedLoop:
-    return serve_loop(LoopRecipe(config.rate_hz, config.solver), config)
+    return serve_loop(LoopRecipe(config.rate_hz, config.solver, options=config.simulation), config)
 
 
 class DemoServer:

@@ -32,6 +32,7 @@ def recipe_for(args: argparse.Namespace, config: DemoConfig) -> LoopRecipe:
         script=str(args.script) if args.script else None,
         record=str(args.record) if args.record else None,
         stop_when_source_ends=bool(args.headless and args.duration is None),
+        options=config.simulation,
     )
 
 

@@ -61,6 +61,7 @@ class EstimatorUpdate:
     degenerate: bool  # they were due to be, but were too close to parallel
     point: NDArray[np.float64] | None = None  # the estimated fulcrum in {b}, T(z, −λ̂) from {r}
     axes: tuple[Axis, ...] = ()  # the recent axes the estimate is made of (for drawing)
+    name: str = ""  # the estimator's (ESTIMATORS)
 
 
 class Estimator(Protocol):
@@ -136,7 +137,7 @@ class FulcrumEstimator:
 
     def _report(self, kinematics: Kinematics, reestimated: bool, degenerate: bool) -> EstimatorUpdate:
         point = self.fulcrum_point(kinematics)
-        return EstimatorUpdate(self.lambda_hat, reestimated, degenerate, point, (self._reference_axis,))
+        return EstimatorUpdate(self.lambda_hat, reestimated, degenerate, point, (self._reference_axis,), self.name)
 
 
 # The least-squares estimator's constants. A sample is an axis taken after the wrist has moved
@@ -245,7 +246,7 @@ class LeastSquaresEstimator:
             self.lambda_hat = max(0.0, self.lambda_hat + slide(self._last_pose, pose, self.lambda_hat))
         self._last_pose = pose.copy()
         return EstimatorUpdate(
-            self.lambda_hat, reestimated, degenerate, self.fulcrum_point(kinematics), tuple(self._axes)
+            self.lambda_hat, reestimated, degenerate, self.fulcrum_point(kinematics), tuple(self._axes), self.name
         )
 
 

@@ -65,6 +65,7 @@ class PlantStep:
     detail: str = ""
     pivot: NDArray[np.float64] | None = None  # m, the true pivot after the step (the port, if ideal)
     wall_force: NDArray[np.float64] | None = None  # N, the instrument's lateral push on the wall
+    port_model: str = "ideal"  # hisar.port.PORT_MODELS
 
 
 def _wrap_near(angle: float, reference: float) -> float:
@@ -213,7 +214,16 @@ class Plant:
         self._q = q_new
         self._lambda_true = lambda_true
         return PlantStep(
-            PLANT_OK, q_new.copy(), applied, scaled, self.port_distance(), self._lambda_true, "", port.pivot, port.force
+            PLANT_OK,
+            q_new.copy(),
+            applied,
+            scaled,
+            self.port_distance(),
+            self._lambda_true,
+            "",
+            port.pivot,
+            port.force,
+            port.options.model,
         )
 
     def _pushed_wall(self, q_new: NDArray[np.float64]) -> WallState:
@@ -231,7 +241,16 @@ class Plant:
     def _refuse(self, status: str, detail: str) -> PlantStep:
         port = self.port_model
         return PlantStep(
-            status, self.q, np.zeros(7), False, self.port_distance(), self._lambda_true, detail, port.pivot, port.force
+            status,
+            self.q,
+            np.zeros(7),
+            False,
+            self.port_distance(),
+            self._lambda_true,
+            detail,
+            port.pivot,
+            port.force,
+            port.options.model,
         )
 
     def port_distance(self, q: ArrayLike | None = None) -> float:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -31,6 +31,26 @@ class CycleReport:
     @property
     def q(self) -> NDArray[np.float64]:
         return self.plant.q
+
+
+@dataclass(frozen=True)
+class SimulationOptions:
+    """The plant's port, the readings' noise and the estimators, as plain data (it crosses processes)."""
+
+    port: PortOptions = field(default_factory=PortOptions)
+    encoder_noise: float = 0.0  # rad, σ of each joint reading
+    estimator: str = FulcrumEstimator.name  # the one the controller reads
+    watch: tuple[str, ...] = ()  # run alongside, for comparison
+
+    def simulation(self, dt: float, solver: str = DEFAULT_SOLVER) -> Simulation:
+        return Simulation(
+            dt=dt,
+            solver=solver,
+            estimator=self.estimator,
+            watch=self.watch,
+            port_options=self.port,
+            encoder_noise=self.encoder_noise,
+        )
 
 
 HOLDING_STILL = "holding still"  # the QPResult detail of a cycle that solved nothing

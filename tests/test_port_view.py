@@ -1,0 +1,62 @@
+"""The compliant port and the estimators in the demo: options through the CLI, the scene, the panel."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from app.cli import parse_args
+from app.server import DemoConfig, DemoServer
+from hisar import commands as cmd
+from hisar.estimator import ESTIMATORS
+from hisar.port import PortOptions
+from hisar.simulation import SimulationOptions
+from hisar.tasks import Mode
+
+
+def test_the_cli_takes_the_port_model_the_noise_and_the_estimator():
+    args = parse_args(["--port-model", "compliant", "--encoder-noise", "0.005", "--estimator", "least-squares"])
+    assert (args.port_model, args.encoder_noise, args.estimator) == ("compliant", 0.005, "least-squares")
+    defaults = parse_args([])
+    assert (defaults.port_model, defaults.encoder_noise, defaults.estimator) == ("ideal", 0.0, "two-line")
+
+
+def test_the_scene_and_the_panel_show_the_moving_pivot_its_push_and_both_estimators(tmp_path):
+    options = SimulationOptions(PortOptions("compliant"), math.radians(0.005), "least-squares", tuple(ESTIMATORS))
+    demo = DemoServer(DemoConfig(port=0, control_process=False, simulation=options, record_dir=tmp_path))
+    demo.start()
+    try:
+        loop = demo.loop
+        loop.submit(cmd.SetMode(Mode.TRANSLATE_GAZE))
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:  # pan right, as the GUI's held button does
+            loop.submit(cmd.Jog((1.0, 0.0), "hold"))
+            time.sleep(0.1)
+        loop.submit(cmd.Jog((1.0, 0.0), "release"))
+        time.sleep(0.5)
+        report = loop.latest
+        cycle = report.cycle_report
+        assert cycle.plant.port_model == "compliant"
+        assert np.linalg.norm(cycle.plant.pivot - loop.port) > 1e-4  # the wall gave
+        assert {u.name for u in (cycle.estimator, *(u for _, u in cycle.watched))} == set(ESTIMATORS)
+        # The publisher has drawn it: the pivot, a force arrow from it, a point and axes per estimator.
+        deadline = time.monotonic() + 2.0
+        view = demo.scene.port_view
+        while time.monotonic() < deadline and not np.allclose(
+            view.pivot.position, loop.latest.cycle_report.plant.pivot
+        ):
+            time.sleep(0.05)
+        np.testing.assert_allclose(view.pivot.position, loop.latest.cycle_report.plant.pivot, atol=1e-6)
+        arrow = np.asarray(view.force.points)
+        assert np.linalg.norm(arrow[0, 1] - arrow[0, 0]) > 0  # a force of the wall, drawn
+        for name in ESTIMATORS:
+            assert view.points[name].visible and view.axes[name].visible
+        assert "port (compliant)" in demo.status.text.content and "λ̂ errors" in demo.status.text.content
+        # A session file cannot hold this state: recording is refused (the server shows why).
+        loop.record(tmp_path / "s.jsonl")
+        time.sleep(0.2)
+        assert loop.recording is None and not (tmp_path / "s.jsonl").exists()
+    finally:
+        demo.stop()
