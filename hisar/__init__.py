@@ -7,8 +7,9 @@ The names a researcher needs without the server::
 the geometry and its pinocchio model (``Geometry``, ``Robot``, ``Kinematics``), the passive-wrist
 ``Plant``, the Section 2 ``Controller``, the view modes (``Mode``, the registry of ``ModeSpec``:
 ``mode_spec``, ``register``) and their Appendix I tasks (``build_task``, the weights ``H``, ``M``,
-``L``), the Fig. 3 ``FulcrumEstimator``, one control
-cycle end to end (``Simulation``) and the command-driven ``Teleoperator``.
+``L``), the Fig. 3 ``FulcrumEstimator`` and the ``LeastSquaresEstimator`` (by name: ``ESTIMATORS``),
+the plant's port (``PortOptions``: ideal or compliant), one control cycle end to end (``Simulation``,
+its plain-data ``SimulationOptions``) and the command-driven ``Teleoperator``.
 """
 
 from importlib.metadata import PackageNotFoundError, version
@@ -21,17 +22,19 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 # After __version__, so that a submodule that reads it (hisar.session) finds it set.
 from hisar.control import PAPER_LENGTH_UNIT, Controller, QPResult
 from hisar.eq5 import eq5_frames
-from hisar.estimator import FulcrumEstimator
+from hisar.estimator import ESTIMATORS, FulcrumEstimator, LeastSquaresEstimator
 from hisar.geometry import JOINT_NAMES, Geometry
 from hisar.modes import ModeSpec, mode_spec, register
 from hisar.plant import PassiveWristError, Plant
+from hisar.port import PortOptions
 from hisar.robot import Kinematics, Robot
-from hisar.simulation import CycleReport, Simulation, fulcrum_point_motion
+from hisar.simulation import CycleReport, Simulation, SimulationOptions, fulcrum_point_motion
 from hisar.singularity import torso_axis_distance
 from hisar.tasks import H, L, M, Mode, ViewTask, build_task, joint_goal
 from hisar.teleop import Teleoperator, TeleopLimits, TeleopReport
 
 __all__ = [
+    "ESTIMATORS",
     "JOINT_NAMES",
     "PAPER_LENGTH_UNIT",
     "Controller",
@@ -41,14 +44,17 @@ __all__ = [
     "H",
     "Kinematics",
     "L",
+    "LeastSquaresEstimator",
     "M",
     "Mode",
     "ModeSpec",
     "PassiveWristError",
     "Plant",
+    "PortOptions",
     "QPResult",
     "Robot",
     "Simulation",
+    "SimulationOptions",
     "TeleopLimits",
     "TeleopReport",
     "Teleoperator",

@@ -144,12 +144,12 @@ class FulcrumEstimator:
 # SAMPLE_DISTANCE orthogonally to the axis since the last one (so that rest and pure zooming, which
 # add no angle, add no weight); each new sample multiplies the old ones' weights by FORGETTING.
 SAMPLE_DISTANCE = 1e-3  # m
-FORGETTING = 0.9  # per sample: the estimate remembers about 1 / (1 − 0.9) = 10 samples, ~10 mm of wrist motion
+FORGETTING = 0.98  # per sample: the estimate remembers about 1 / (1 − 0.98) = 50 samples, ~50 mm of wrist motion
 # The quality gate: with weights w_i summing to W, λ_min(Σ w_i (I − d_i d_iᵀ)) / W is the weighted
 # mean of sin² of the axes' angles from their mean direction, in the direction where they spread
-# least. Below sin²(0.5°) the intersection is ill-posed (the two-line method's 5 mm at a ~0.25 m
-# lever is about 1°, i.e. ±0.5° about the mean).
-GATE_SINE2 = float(np.sin(np.radians(0.5)) ** 2)
+# least. Below sin²(1°) the point is ill-posed: 0.1 mm of noise on an axis moves it ~6 mm along it
+# (measured on the shipped scripts with 0.005° encoder noise: a 0.5° gate gives 0.7 mm RMS, 1° 0.14 mm).
+GATE_SINE2 = float(np.sin(np.radians(1.0)) ** 2)
 # Axes that miss their least-squares point by more than this (RMS) do not share a fulcrum: it moved.
 # Encoder noise puts an axis about 0.1 mm off at the port (0.005° at a 0.5 m lever), so this is 3σ.
 RESIDUAL = 0.3e-3  # m

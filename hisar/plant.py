@@ -202,17 +202,11 @@ class Plant:
         if solution.status != PLANT_OK:
             return self._refuse(solution.status, solution.detail)
         q_new[3], q_new[4] = solution.theta4, solution.theta5
-        lambda_true = solution.lambda_true
-        if wall is not None:
-            # The instrument slid in by λ_before − λ_after; the pivot rides along the new axis, so the
-            # axis still passes through it and only λ changes (by the pivot's ride).
-            axis = self.robot.pose(q_new, "r")[:3, 2]
-            ridden = port.slid(wall, self._lambda_true - lambda_true, axis)  # type: ignore[union-attr]
-            lambda_true += float((port.pivot_of(ridden) - port.pivot_of(wall)) @ -axis)  # type: ignore[union-attr]
-            port.wall = ridden  # type: ignore[union-attr]
         applied = q_new - self._q
         self._q = q_new
-        self._lambda_true = lambda_true
+        self._lambda_true = solution.lambda_true
+        if wall is not None:
+            port.wall = wall  # type: ignore[union-attr]
         return PlantStep(
             PLANT_OK,
             q_new.copy(),

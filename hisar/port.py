@@ -8,12 +8,15 @@ passive wrist relies on (the instrument axis passes through a pivot) and lets th
   instrument (wrist locked) and drags the wall with it until the wall's elastic force k·δ reaches the
   force at which the wrist's friction gives (``slip_force``); then the wrist slips and the wall holds
   at |δ| = slip_force / k. At rest the wall stays where it was left (the friction holds it);
-* **along** the wall's normal, within its thickness: the instrument sliding through the trocar drags
-  the pivot along until it reaches the wall's inner or outer surface (±half_thickness).
+* **through** the wall's thickness: a wall is a soft outer layer (skin, fat) on a stiff inner one
+  (fascia, muscle), and the pivot is where the wall's lateral reaction balances. Unloaded that is the
+  rest port; as the push grows the soft layer gives and the reaction moves inwards along the wall's
+  normal, by the whole ``thickness`` (10 mm: ±5 mm about the wall's middle) at the full push. The
+  instrument slides in the trocar's seal without dragging the wall.
 
-Both are the same "play" (a stop operator): the pivot follows the instrument's point at the pivot
-while it is inside a bound, and stays on the bound while the instrument keeps pushing. The controller
-never reads any of this; only the plant does.
+The sideways part is a "play" (a stop operator): the pivot follows the instrument's point at the
+pivot while inside its bound, and stays on the bound while the instrument keeps pushing. The
+controller never reads any of this; only the plant does.
 """
 
 from __future__ import annotations
@@ -39,12 +42,12 @@ class PortOptions:
     model: str = IDEAL
     stiffness: float = 500.0  # N/m, the wall's lateral stiffness (0.5 N/mm)
     slip_force: float = 0.5  # N, the lateral force at the port at which the passive wrist's friction gives
-    half_thickness: float = 0.005  # m, the pivot slides ± this along the wall's normal
+    thickness: float = 0.010  # m, how far the pivot sinks through the wall, along its normal, at the full push
 
     def __post_init__(self) -> None:
         if self.model not in PORT_MODELS:
             raise ValueError(f"port model must be one of {', '.join(PORT_MODELS)}, got {self.model!r}")
-        for name in ("stiffness", "slip_force", "half_thickness"):
+        for name in ("stiffness", "slip_force", "thickness"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
@@ -73,13 +76,10 @@ class IdealPort:
         """N, what the instrument pushes the wall with: nothing, a point does not resist."""
         return _NO_FORCE
 
-    def state(self) -> dict[str, list[float]]:
-        return {}
-
 
 @dataclass(frozen=True)
 class WallState:
-    """The pivot's displacement from the rest port: δ in the wall's plane, s along its normal (m)."""
+    """The pivot's displacement from the rest port: δ in the wall's plane, s ≤ 0 along its normal (m)."""
 
     lateral: NDArray[np.float64]
     axial: float
@@ -111,7 +111,8 @@ class CompliantPort:
         """The wall after the arm has carried the instrument's point at the pivot to ``point``.
 
         The carried point's motion across the instrument ``axis``, in the wall's plane, pushes the
-        wall sideways: it follows within its lateral play; beyond, the wrist slips.
+        wall sideways: it follows within its lateral play; beyond, the wrist slips. The pushed wall's
+        reaction moves into its stiff inner layer: the pivot sinks, in proportion to the push.
         """
         d = np.asarray(axis, dtype=float)
         moved = np.asarray(point, dtype=float) - self.pivot
@@ -120,27 +121,8 @@ class CompliantPort:
         size, bound = float(np.linalg.norm(lateral)), self.options.lateral_play
         if size > bound:  # the wrist slips: the wall holds where its force equals the friction
             lateral *= bound / size
-        return WallState(lateral, self.wall.axial)
-
-    def slid(self, wall: WallState, inward: float, axis: ArrayLike) -> WallState:
-        """The wall after the instrument slid ``inward`` (m) through the pivot along ``axis``.
-
-        The trocar drags the pivot with it, along the axis (so the axis still passes through it), until
-        the pivot reaches a surface of the wall (±half_thickness along the wall's normal).
-        """
-        d = np.asarray(axis, dtype=float)
-        dn = float(d @ WALL_NORMAL)  # < 0 would mean the axis points into the patient
-        h = self.options.half_thickness
-        # The pivot moves by −t·d (into the patient for t > 0); its normal coordinate by −t·dn.
-        axial = min(max(wall.axial - inward * dn, -h), h)
-        t = (wall.axial - axial) / dn if abs(dn) > 1e-9 else 0.0
-        return WallState(wall.lateral - t * (d - dn * WALL_NORMAL), axial)
-
-    def state(self) -> dict[str, list[float]]:
-        return {"lateral": self.wall.lateral.tolist(), "axial": [self.wall.axial]}
-
-    def restore(self, state: dict[str, list[float]]) -> None:
-        self.wall = WallState(np.array(state["lateral"], dtype=float), float(state["axial"][0]))
+            size = bound
+        return WallState(lateral, -self.options.thickness * size / bound)
 
 
 PortModel = IdealPort | CompliantPort

@@ -130,8 +130,9 @@ def test_least_squares_finds_the_point_of_noisy_axes(rng):
         errors.append(update.lambda_hat - lam)
         np.testing.assert_allclose(update.point, kin.axis_point - update.lambda_hat * kin.axis_direction)
     assert est.reestimations > 50
-    # An axis is ~ √(σ_p² + (λ σ_d)²) = 0.11 mm off the point; the ~19 effective axes of the memory
-    # (forgetting 0.9) spread by ~3° locate it along the axis to ~0.11 mm / (0.05 · √19) = 0.5 mm.
+    # An axis is ~ √(σ_p² + (λ σ_d)²) = 0.11 mm off the point; a memory of N_eff axes spread by an
+    # angle φ locates it along the axis to ~0.11 mm / (φ √N_eff): for this path's φ ≈ 3° and N_eff ≥ 20,
+    # 0.5 mm; 0.8 mm allows for where the path turns back and spreads less.
     settled = np.array(errors[100:])
     rms = float(np.sqrt(np.mean(settled**2)))
     assert rms <= 0.8e-3

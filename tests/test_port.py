@@ -28,28 +28,29 @@ def _square(sim: Simulation, cycles: int = 300):  # type: ignore[no-untyped-def]
 
 def test_the_compliant_pivot_stays_in_the_wall_and_the_axis_passes_through_it():
     sim = Simulation(dt=0.002, port_options=COMPLIANT)
-    rest, play, h = sim.plant.port, COMPLIANT.lateral_play, COMPLIANT.half_thickness
+    rest, play, depth = sim.plant.port, COMPLIANT.lateral_play, COMPLIANT.thickness
     moved_most = 0.0
     for report in _square(sim):
         assert report.plant.status == "ok"
         pivot = report.plant.pivot
         offset = pivot - rest
         axial = float(offset @ WALL_NORMAL)
-        assert abs(axial) <= h + 1e-12  # within the wall's thickness
-        # Sideways within the play, plus what riding ±h along the (tilted) axis adds in the wall's plane.
-        d = report.kinematics_after.axis_direction
-        tilt = np.linalg.norm(d - (d @ WALL_NORMAL) * WALL_NORMAL) / abs(d @ WALL_NORMAL)
-        assert np.linalg.norm(offset - axial * WALL_NORMAL) <= play + 2 * h * tilt + 1e-9
+        lateral = offset - axial * WALL_NORMAL
+        # Sideways within the play; through the thickness as deep as the push is strong.
+        assert np.linalg.norm(lateral) <= play * (1 + 1e-12)
+        assert -depth * (1 + 1e-12) <= axial <= 0.0
+        assert axial == pytest.approx(-depth * np.linalg.norm(lateral) / play, abs=1e-12)
         # The plant still puts the instrument through it: the displaced pivot, not the rest port.
         assert report.plant.port_distance <= 1e-9
         assert sim.plant.port_distance() <= 1e-9
         # λ is the distance from {r} to that pivot along the axis (Eq. 7).
+        d = report.kinematics_after.axis_direction
         r = report.kinematics_after.axis_point
         np.testing.assert_allclose(r - report.plant.lambda_true * d, pivot, atol=1e-9)
         # The force on the wall is its spring's: k times the lateral displacement.
-        np.testing.assert_allclose(report.plant.wall_force, COMPLIANT.stiffness * sim.plant.port_model.wall.lateral)
+        np.testing.assert_allclose(report.plant.wall_force, COMPLIANT.stiffness * lateral, atol=1e-12)
         moved_most = max(moved_most, float(np.linalg.norm(offset)))
-    assert moved_most >= 0.5 * play  # the wall did give: this is not the ideal port in disguise
+    assert moved_most >= 0.5 * depth  # the wall did give: this is not the ideal port in disguise
 
 
 def test_the_wall_gives_until_the_wrist_slips_and_then_holds():
@@ -58,7 +59,7 @@ def test_the_wall_gives_until_the_wrist_slips_and_then_holds():
     for _ in range(500):
         report = sim.step(_pan(sim, 0.025, 0))
     force = float(np.linalg.norm(report.plant.wall_force))
-    assert force == pytest.approx(COMPLIANT.slip_force, rel=0.05)  # saturated: the wrist's friction gave
+    assert force == pytest.approx(COMPLIANT.slip_force, rel=1e-9)  # saturated: the wrist's friction gave
     held = sim.plant.pivot.copy()
     for _ in range(100):
         report = sim.step(None)
@@ -67,25 +68,25 @@ def test_the_wall_gives_until_the_wrist_slips_and_then_holds():
     for _ in range(800):
         report = sim.step(_pan(sim, -0.025, 0))
     lateral = sim.plant.port_model.wall.lateral
-    assert np.linalg.norm(lateral) == pytest.approx(COMPLIANT.lateral_play, rel=0.05)
+    assert np.linalg.norm(lateral) == pytest.approx(COMPLIANT.lateral_play, rel=1e-9)
     assert float(lateral @ (held - sim.plant.port)) < 0
 
 
-def test_zooming_drags_the_pivot_through_the_wall_until_a_surface():
-    """Sliding in, the trocar drags the pivot inwards, λ unchanged, until the wall's inner surface."""
-    sim = Simulation(dt=0.002, port_options=COMPLIANT)
-    lam0 = sim.plant.lambda_true
-    zoom_in = build_task(Mode.ZOOM_GAZE, [0, 0, 0.02 * sim.dt, 0, 0, 0])
-    for _ in range(100):  # 4 mm in
-        report = sim.step(zoom_in)
-    ridden = float((sim.plant.pivot - sim.plant.port) @ WALL_NORMAL)
-    assert -COMPLIANT.half_thickness < ridden < -1e-3  # it rides along with the instrument...
-    assert sim.plant.lambda_true == pytest.approx(lam0, abs=1e-4)  # ... so {r} keeps its distance to it
-    for _ in range(500):  # 20 mm more
-        report = sim.step(zoom_in)
-    assert float((sim.plant.pivot - sim.plant.port) @ WALL_NORMAL) == pytest.approx(-COMPLIANT.half_thickness)
-    assert sim.plant.lambda_true < lam0 - 0.01  # beyond the surface the instrument slides through
-    assert report.plant.port_distance <= 1e-9
+def test_sliding_through_the_trocar_does_not_drag_the_wall(rng):
+    """Only the carried point's motion across the axis pushes the wall; along it, the instrument slides."""
+    from hisar.port import CompliantPort
+
+    port = CompliantPort(np.array([0.0, 0.4, -0.8]), COMPLIANT)
+    d = np.array([0.0, 0.34, 0.94]) / np.linalg.norm([0.0, 0.34, 0.94])
+    for _ in range(20):
+        slid = port.pushed_to(port.pivot + rng.normal(0, 0.02) * d, d)
+        np.testing.assert_allclose(slid.lateral, port.wall.lateral, atol=1e-15)
+        assert slid.axial == pytest.approx(port.wall.axial, abs=1e-15)
+    across = np.cross(d, [1.0, 0.0, 0.0])  # in the plane of the axis and the normal: tilted from the wall
+    pushed = port.pushed_to(port.pivot + 0.2 * COMPLIANT.lateral_play * across, d)
+    plane = across - (across @ WALL_NORMAL) * WALL_NORMAL  # the wall feels the push's part in its plane
+    np.testing.assert_allclose(pushed.lateral, 0.2 * COMPLIANT.lateral_play * plane, atol=1e-15)
+    assert pushed.axial == pytest.approx(-COMPLIANT.thickness * np.linalg.norm(plane) * 0.2)
 
 
 def test_the_ideal_port_is_a_fixed_point():
