@@ -47,20 +47,35 @@ class PortView:
         for handle in (*self.points.values(), *self.axes.values()):
             handle.visible = False
 
+        # What was last sent, per node: viser sends every assignment, changed or not.
+        self._sent: dict[str, bytes] = {}
+
+    def _changed(self, key: str, *values: np.ndarray) -> bool:
+        state = b"".join(np.ascontiguousarray(v, dtype=float).tobytes() for v in values)
+        if self._sent.get(key) == state:
+            return False
+        self._sent[key] = state
+        return True
+
     def update(self, cycle: CycleReport) -> None:
         plant = cycle.plant
-        if plant.pivot is not None:
+        if (
+            plant.pivot is not None
+            and plant.wall_force is not None
+            and self._changed("wall", plant.pivot, plant.wall_force)
+        ):
             self.pivot.position = plant.pivot
-        if plant.pivot is not None and plant.wall_force is not None:
             self.force.points = _arrow(plant.pivot, ARROW_M_PER_N * plant.wall_force)
         for update in _estimates(cycle):
             name, point = update.name, update.point
             if name not in self.points or point is None:
                 continue
-            self.points[name].position = point
-            self.points[name].visible = True
+            if self._changed(f"{name}/point", point):
+                self.points[name].position = point
+                self.points[name].visible = True
             axes = update.axes
-            if axes:
+            # The axes change when a sample is taken; they are drawn about where the estimate was then.
+            if axes and self._changed(f"{name}/axes", np.array([len(axes)]), axes[-1].point, axes[0].point):
                 self.axes[name].points = np.array(
                     [
                         [a.point + (t - AXIS_HALF_LENGTH) * a.direction, a.point + (t + AXIS_HALF_LENGTH) * a.direction]

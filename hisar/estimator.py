@@ -147,8 +147,9 @@ SAMPLE_DISTANCE = 1e-3  # m
 FORGETTING = 0.98  # per sample: the estimate remembers about 1 / (1 − 0.98) = 50 samples, ~50 mm of wrist motion
 # The quality gate: with weights w_i summing to W, λ_min(Σ w_i (I − d_i d_iᵀ)) / W is the weighted
 # mean of sin² of the axes' angles from their mean direction, in the direction where they spread
-# least. Below sin²(1°) the point is ill-posed: 0.1 mm of noise on an axis moves it ~6 mm along it
-# (measured on the shipped scripts with 0.005° encoder noise: a 0.5° gate gives 0.7 mm RMS, 1° 0.14 mm).
+# least. Below sin²(1°) the point is ill-posed: 0.1 mm of noise on an axis moves it ~6 mm along it.
+# (hisar-estimators, ideal port, 0.005° noise: gates of 0.5°, 0.7°, 1° give 0.19, 0.15, 0.14 mm RMS;
+# a forgetting factor of 0.95 instead of 0.98 gives 0.29 mm.)
 GATE_SINE2 = float(np.sin(np.radians(1.0)) ** 2)
 # Axes that miss their least-squares point by more than this (RMS) do not share a fulcrum: it moved.
 # Encoder noise puts an axis about 0.1 mm off at the port (0.005° at a 0.5 m lever), so this is 3σ.

@@ -35,6 +35,7 @@ ROW_HZ = 50.0  # CSV rows per second of simulated time
 DEFAULT_NOISE_DEG = 0.005  # σ of each joint reading: about a 16-bit encoder's count (360°/2¹⁶)
 MAX_SCRIPT_SECONDS = 120.0
 COLUMNS = ("t", "port_model", "estimator", "lambda_error_m")
+PLOT_RANGE_MM = 20.0  # the plot's λ̂ − λ axis is clipped here (the two-line method's outliers reach metres)
 
 
 @dataclass
@@ -121,8 +122,11 @@ def plot(runs: Sequence[Run], path: Path) -> None:
             ax.axvline(first.t[i], color="0.8", lw=0.8, zorder=0)
             ax.annotate(first.script[i], (first.t[i], 1), xycoords=("data", "axes fraction"), va="top", fontsize=7)
         ax.set_ylabel("λ̂ − λ (mm)")
-        ax.set_title(f"{model} port", fontsize=10)
-        ax.legend(loc="lower right", fontsize=8)
+        ax.set_ylim(-PLOT_RANGE_MM, PLOT_RANGE_MM)
+        worst = max(float(np.max(np.abs(r.error))) for r in runs if r.port_model == model) * 1e3
+        clipped = f" (axis clipped at ±{PLOT_RANGE_MM:g} mm; worst {worst:.0f} mm)" if worst > PLOT_RANGE_MM else ""
+        ax.set_title(f"{model} port{clipped}", fontsize=10)
+        ax.legend(loc="lower right", fontsize=8, framealpha=0.9)
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("t (s), the shipped scripts back to back")
     fig.tight_layout()
