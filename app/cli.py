@@ -26,10 +26,9 @@ from app.server import (
 )
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.estimator import ESTIMATORS
-from hisar.port import IDEAL, PORT_MODELS, PortOptions
+from hisar.port import IDEAL, PORT_MODELS
 from hisar.script import ScriptError
 from hisar.session import SessionFormatError
-from hisar.simulation import SimulationOptions
 
 TOKEN_ENV = "HISAR_CONTROL_TOKEN"
 
@@ -182,9 +181,7 @@ def run(args: argparse.Namespace) -> int:
         control_token=args.control_token,
         allowed_hosts=tuple(args.allowed_host),
         control_process=args.loop == "process",
-        simulation=SimulationOptions(
-            PortOptions(args.port_model), math.radians(args.encoder_noise), args.estimator, tuple(ESTIMATORS)
-        ),
+        simulation=sessions.simulation_options(args),
     )
     stop_requested = []
 

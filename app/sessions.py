@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -13,14 +14,23 @@ from tqdm import tqdm
 from app.control_process import LoopRecipe
 from app.loop import ControlLoop
 from app.server import DemoConfig
+from hisar.estimator import ESTIMATORS
 from hisar.monitor import InvariantMonitor
+from hisar.port import PortOptions
 from hisar.replay import CommandSource, SessionPlayer, replay_headless, run_offline, teleop_for
 from hisar.script import ScriptRunner, load_script
 from hisar.session import read_session
-from hisar.simulation import Simulation
+from hisar.simulation import SimulationOptions
 from hisar.teleop import Teleoperator
 
 EXPORT_TAIL_S = 1.0  # a script's export runs this long after its last step, to show the arm at rest
+
+
+def simulation_options(args: argparse.Namespace) -> SimulationOptions:
+    """The port model, encoder noise and estimator of ``hisar-demo``'s options; both estimators run."""
+    return SimulationOptions(
+        PortOptions(args.port_model), math.radians(args.encoder_noise), args.estimator, tuple(ESTIMATORS)
+    )
 
 
 def recipe_for(args: argparse.Namespace, config: DemoConfig) -> LoopRecipe:
@@ -116,7 +126,7 @@ def export(args: argparse.Namespace) -> int:
         max_cycles = session.last_cycle + 1
     else:
         rate_hz = args.rate
-        teleop = Teleoperator(Simulation(dt=1.0 / rate_hz, solver=args.solver))
+        teleop = Teleoperator(simulation_options(args).simulation(1.0 / rate_hz, args.solver))
         source = ScriptRunner(load_script(args.script), rate_hz)
         max_cycles = round((args.duration or 600.0) * rate_hz)
     sinks: list[Any] = []
