@@ -35,3 +35,13 @@ def test_hisar_estimators_writes_the_csv_and_the_png(tmp_path: Path, capsys):
     for model in PORT_MODELS:
         for name in ESTIMATORS:
             assert any(line.startswith(model) and name in line for line in printed.splitlines())
+
+
+def test_the_entry_point_is_registered():
+    import importlib
+    import re
+
+    pyproject = (Path(__file__).parents[1] / "pyproject.toml").read_text()
+    (target,) = re.findall(r'^hisar-estimators = "(.+)"$', pyproject, flags=re.M)  # (tomllib is 3.11+)
+    module, _, function = target.partition(":")
+    assert getattr(importlib.import_module(module), function) is main
