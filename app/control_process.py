@@ -29,7 +29,7 @@ import select
 import signal
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
@@ -46,7 +46,7 @@ from hisar.replay import SessionPlayer, teleop_for
 from hisar.robot import Kinematics
 from hisar.script import ScriptRunner, load_script
 from hisar.session import read_session
-from hisar.simulation import Simulation
+from hisar.simulation import SimulationOptions
 from hisar.teleop import Teleoperator, TeleopReport
 
 log = logging.getLogger("hisar.demo")
@@ -87,6 +87,7 @@ class LoopRecipe:
     script: str | None = None  # a script to run
     record: str | None = None  # record from the first cycle to this file
     stop_when_source_ends: bool = False
+    options: SimulationOptions = field(default_factory=SimulationOptions)  # port model, encoder noise, estimators
 
     def check(self) -> None:
         """Read the files it names, raising their format errors (SessionFormatError, ScriptError)."""
@@ -102,7 +103,7 @@ class LoopRecipe:
             loop = ControlLoop(teleop_for(session.header), session.header.rate_hz, busy_wait=busy_wait)
             loop.source = SessionPlayer(session)
         else:
-            sim = Simulation(dt=1.0 / self.rate_hz, solver=self.solver)
+            sim = self.options.simulation(1.0 / self.rate_hz, self.solver)
             loop = ControlLoop(Teleoperator(sim), self.rate_hz, busy_wait=busy_wait)
             if self.script:
                 loop.source = ScriptRunner(load_script(self.script), self.rate_hz)
@@ -539,17 +540,17 @@ class ControlProcess:
         self._mirror(answer.readout)
 
     def _mirror(self, readout: Readout) -> None:
-        for field in dataclasses.fields(readout):
-            value = getattr(readout, field.name)
-            if field.name == "refusals":
+        for entry in dataclasses.fields(readout):
+            name, value = entry.name, getattr(readout, entry.name)
+            if name == "refusals":
                 for refusal in value:
                     self.refusals.put(refusal)
-            elif field.name == "rows":
-                for name, rows in value.items():
-                    getattr(self.rings, name).extend(rows)
-            elif self._answers > self._set_at_want.get(field.name, -1):
+            elif name == "rows":
+                for ring, rows in value.items():
+                    getattr(self.rings, ring).extend(rows)
+            elif self._answers > self._set_at_want.get(name, -1):
                 # (settings, recording and paused have read-only views or setters that send: set behind them)
-                setattr(self, _MIRRORED.get(field.name, field.name), value)
+                setattr(self, _MIRRORED.get(name, name), value)
 
     def stats(self) -> LoopStats:
         return timing_stats(self.rings, self.cycles, self.overruns, self.period)

@@ -14,6 +14,7 @@ from typing import Any, TypeVar
 import numpy as np
 import viser
 
+from app import port_view
 from app.gate import MessageGate
 from app.loop import LoopStats, ServedLoop
 from app.ownership import ControlOwnership
@@ -453,6 +454,7 @@ def status_markdown(
         f"| QP status | {cycle.qp.status} |",
         f"| port ↔ axis | {cycle.plant.port_distance * 1e9:.2f} nm |",
         f"| λ̂ / λ | {lam_hat * 1e3:.1f} / {lam_true * 1e3:.1f} mm (error {abs(lam_hat - lam_true) * 1e3:.2f} mm) |",
+        *port_view.status_rows(cycle),
         f"| singularity | wrist {report.singularity_distance * 1e3:.0f} mm from the torso axis |",
         f"| invariants | {_invariants(monitor)} |",
         "",
