@@ -12,7 +12,9 @@ At home the upper arm reaches out 15° below the horizontal and the forearm hang
 wrist can travel some 150 mm further from the shoulder before the arm straightens; the elbow limit
 θ3 ≤ -15° keeps the arm from its fully stretched (elbow-singular) pose at θ3 ≈ -8.5°.
 
-Lengths are in metres, angles in radians. The joint vector is q = (θ1, ..., θ7).
+Lengths are in metres, angles in radians. The joint vector is q = (θ1, ..., θ7) on the paper's arm;
+``Geometry.for_arm("hisar8")`` is the 8-axis variant of Section 5 (hisar.arm), whose vectors carry
+the upper-arm roll θu after θ2, in chain order.
 """
 
 from __future__ import annotations
@@ -22,23 +24,22 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from hisar.arm import DEFAULT_ARM, HISAR7, Arm, arm_spec
 from hisar.transforms import Mat, rot, trans
 
-N_JOINTS = 7
-JOINT_NAMES: tuple[str, ...] = (
-    "torso",  # θ1, about z
-    "shoulder",  # θ2, about x
-    "elbow",  # θ3, about x
-    "wrist_x",  # θ4, passive
-    "wrist_y",  # θ5, passive
-    "instrument_roll",  # θ6, the scope about its shaft
-    "camera_rotation",  # θ7, the camera head on the eyepiece
-)
-PASSIVE_JOINTS: tuple[int, ...] = (3, 4)
-ACTIVE_JOINTS: tuple[int, ...] = (0, 1, 2, 5, 6)
+# The paper's 7-axis arm (the default); a Geometry's own arm is ``Geometry.arm_spec``.
+N_JOINTS = HISAR7.n_joints
+JOINT_NAMES: tuple[str, ...] = HISAR7.joint_names
+PASSIVE_JOINTS: tuple[int, ...] = HISAR7.passive_joints
+ACTIVE_JOINTS: tuple[int, ...] = HISAR7.active_joints
 # 1.0 on θ4, θ5 and 0.0 elsewhere, read-only: a joint vector times it keeps only the passive entries.
-PASSIVE_MASK = np.isin(np.arange(N_JOINTS), PASSIVE_JOINTS).astype(float)
-PASSIVE_MASK.setflags(write=False)
+PASSIVE_MASK = HISAR7.passive_mask()
+
+# The upper-arm roll θu of the 8-axis arm: ±90° lets the forearm swing out of the linkage's plane
+# to the horizontal either way; as fast as the other linkage joints. At home it is 0, which is the
+# 7-axis arm's pose.
+UPPER_ARM_ROLL_LIMIT = float(np.deg2rad(90.0))  # rad
+UPPER_ARM_ROLL_SPEED = 0.5  # rad/s
 
 
 def _deg(*values: float) -> NDArray[np.float64]:
@@ -87,6 +88,38 @@ class Geometry:
     q_home: NDArray[np.float64] = field(default_factory=lambda: _deg(0, 75, -75, 0, 0, 0, 0))
     # The demo's trocar (the plant's true port, in {b}); the controller never reads it.
     port: NDArray[np.float64] = field(default_factory=lambda: np.array([0.0, 0.425, -0.81]))
+    arm: str = DEFAULT_ARM  # hisar.arm.ARMS: the joint list the vectors above follow
+
+    @classmethod
+    def for_arm(cls, arm: str) -> Geometry:
+        """The default geometry for an arm: the 8-axis one gets θu's entries inserted after θ2."""
+        spec = arm_spec(arm)
+        if spec.upper_arm_roll is None:
+            return cls(arm=spec.name)
+        base, i = cls(), spec.upper_arm_roll
+        return cls(
+            arm=spec.name,
+            q_min=np.insert(base.q_min, i, -UPPER_ARM_ROLL_LIMIT),
+            q_max=np.insert(base.q_max, i, UPPER_ARM_ROLL_LIMIT),
+            v_max=np.insert(base.v_max, i, UPPER_ARM_ROLL_SPEED),
+            q_home=np.insert(base.q_home, i, 0.0),
+        )
+
+    @property
+    def arm_spec(self) -> Arm:
+        return arm_spec(self.arm)
+
+    @property
+    def n_joints(self) -> int:
+        return self.arm_spec.n_joints
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self.arm_spec.joint_names
+
+    @property
+    def passive_joints(self) -> tuple[int, int]:
+        return self.arm_spec.passive_joints
 
     def __post_init__(self) -> None:
         if self.r_T_c is None:
@@ -95,8 +128,10 @@ class Geometry:
             value = np.array(getattr(self, name), dtype=float)
             value.setflags(write=False)
             object.__setattr__(self, name, value)
-        if self.q_min.shape != (N_JOINTS,) or self.q_max.shape != (N_JOINTS,):
-            raise ValueError("q_min and q_max must have 7 entries")
+        n = self.n_joints  # (an unknown arm raises here)
+        for name in ("q_min", "q_max", "v_max", "q_home"):
+            if getattr(self, name).shape != (n,):
+                raise ValueError(f"{name} must have {n} entries, one per joint of the {self.arm} arm")
         if np.any(self.q_min >= self.q_max):
             raise ValueError("every q_min must be below its q_max")
         if np.any(self.v_max <= 0):

@@ -23,7 +23,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hisar.geometry import PASSIVE_JOINTS, PASSIVE_MASK
 from hisar.robot import Robot
 from hisar.transforms import off_axis_distance, rot, trans
 
@@ -69,7 +68,7 @@ def _wrap_near(angle: float, reference: float) -> float:
 
 
 class Plant:
-    """The "real" robot: holds the true port and the joint state q = (θ1..θ7)."""
+    """The "real" robot: holds the true port and the joint state q = (θ1..θ7), or the 8-axis arm's."""
 
     def __init__(
         self,
@@ -91,15 +90,17 @@ class Plant:
         self._u0 = holder[:3, 2]  # the instrument axis in the same frame
         self._o0_xyz, self._u0_xyz = tuple(self._o0.tolist()), tuple(self._u0.tolist())  # for scalar math
         self._ou, self._oo = float(self._o0 @ self._u0), float(self._o0 @ self._o0)
-        passive = list(PASSIVE_JOINTS)
+        self._n = g.n_joints
+        self._i4, self._i5 = i4, i5 = g.passive_joints  # θ4, θ5 (3, 4; 4, 5 on the 8-axis arm)
+        passive = [i4, i5]
         self._passive_limits = tuple(zip(g.q_min[passive].tolist(), g.q_max[passive].tolist(), strict=True))
-        self._active = 1.0 - PASSIVE_MASK  # 1 on θ1-θ3, θ6, θ7
+        self._active = 1.0 - g.arm_spec.passive_mask()  # 1 on the active joints
         self._step_limit = g.v_max * self.dt  # rad per step
         q = np.array(g.q_home if q0 is None else q0, dtype=float)
-        solution = self.solve_passive(q, reference=(q[3], q[4]))
+        solution = self.solve_passive(q, reference=(q[i4], q[i5]))
         if solution.status != PLANT_OK:
             raise PassiveWristError(solution.status, f"at the initial configuration: {solution.detail}")
-        q[3], q[4] = solution.theta4, solution.theta5
+        q[i4], q[i5] = solution.theta4, solution.theta5
         self._q = q
         self._lambda_true = solution.lambda_true
 
@@ -120,7 +121,7 @@ class Plant:
         """
         g = self.geometry
         q = np.asarray(q, dtype=float)
-        px, py, pz = self.robot.in_frame(q, "wrist", self.port)  # p_w; the wrist depends on θ1..θ3 only
+        px, py, pz = self.robot.in_frame(q, "wrist", self.port)  # p_w; the wrist depends on the linkage only
         rho2 = px * px + py * py + pz * pz
         ou = self._ou  # o0 · u0
         disc = ou * ou - self._oo + rho2
@@ -168,8 +169,8 @@ class Plant:
         g = self.geometry
         dq = np.asarray(dq, dtype=float)
         # (A sum is finite only if every entry is; the entry-wise check decides when it is not.)
-        if dq.shape != (7,) or (not math.isfinite(sum(dq.tolist())) and not np.isfinite(dq).all()):
-            return self._refuse(BAD_COMMAND, "Δq must be 7 finite numbers")
+        if dq.shape != (self._n,) or (not math.isfinite(sum(dq.tolist())) and not np.isfinite(dq).all()):
+            return self._refuse(BAD_COMMAND, f"Δq must be {self._n} finite numbers")
         step = dq * self._active  # the passive entries are zero
         ratio = max(map(abs, (step / self._step_limit).tolist()))
         scaled = ratio > 1.0
@@ -177,17 +178,18 @@ class Plant:
             step /= ratio
         # Clipped to the joint limits; θ4, θ5 (clipped too, harmlessly) are replaced by the passive solution.
         q_new = np.minimum(np.maximum(self._q + step, g.q_min), g.q_max)
-        solution = self.solve_passive(q_new, reference=(self._q[3], self._q[4]))
+        i4, i5 = self._i4, self._i5
+        solution = self.solve_passive(q_new, reference=(self._q[i4], self._q[i5]))
         if solution.status != PLANT_OK:
             return self._refuse(solution.status, solution.detail)
-        q_new[3], q_new[4] = solution.theta4, solution.theta5
+        q_new[i4], q_new[i5] = solution.theta4, solution.theta5
         applied = q_new - self._q
         self._q = q_new
         self._lambda_true = solution.lambda_true
         return PlantStep(PLANT_OK, q_new.copy(), applied, scaled, self.port_distance(), self._lambda_true)
 
     def _refuse(self, status: str, detail: str) -> PlantStep:
-        return PlantStep(status, self.q, np.zeros(7), False, self.port_distance(), self._lambda_true, detail)
+        return PlantStep(status, self.q, np.zeros(self._n), False, self.port_distance(), self._lambda_true, detail)
 
     def port_distance(self, q: ArrayLike | None = None) -> float:
         """Distance (m) from the true port to the instrument axis at q (default: the current state)."""

@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from hisar.geometry import JOINT_NAMES, N_JOINTS, Geometry
+from hisar.geometry import Geometry
 from hisar.transforms import Mat
 from hisar.urdf import FRAME_LINKS, build_urdf
 
@@ -22,7 +22,7 @@ TASK_FRAMES = ("r", "c", "g")
 
 @dataclass(frozen=True)
 class Kinematics:
-    """One cycle's kinematics at q: poses in {b} and LOCAL task-frame Jacobians (6x7)."""
+    """One cycle's kinematics at q: poses in {b} and LOCAL task-frame Jacobians (6 x n joints)."""
 
     q: NDArray[np.float64]
     poses: dict[str, Mat]  # "wrist", "r", "c", "g"
@@ -55,7 +55,7 @@ class Kinematics:
 
 
 class Robot:
-    """The pinocchio model of HISAR for a given :class:`Geometry`."""
+    """The pinocchio model of HISAR for a given :class:`Geometry` (and its arm: 7 or 8 axes)."""
 
     def __init__(self, geometry: Geometry | None = None) -> None:
         self.geometry = geometry or Geometry()
@@ -63,7 +63,7 @@ class Robot:
         self.model = pin.buildModelFromXML(self.urdf)
         self.data = self.model.createData()
         names = tuple(self.model.names[1:])
-        if names != JOINT_NAMES or self.model.nq != N_JOINTS:
+        if names != self.geometry.joint_names or self.model.nq != self.geometry.n_joints:
             raise RuntimeError(f"unexpected joint order in the HISAR model: {names}")
         self._frame_ids = {k: self.model.getFrameId(link) for k, link in FRAME_LINKS.items()}
         self._pose_ids = tuple(self._frame_ids.items())
@@ -94,7 +94,7 @@ class Robot:
         return pin.updateFramePlacement(self.model, self.data, self._frame_ids[frame]).actInv(point).tolist()
 
     def jacobian(self, q: ArrayLike, frame: str) -> NDArray[np.float64]:
-        """ᶠJ(q) of frame ``r``, ``c``, ``g`` (or ``wrist``), LOCAL, 6x7."""
+        """ᶠJ(q) of frame ``r``, ``c``, ``g`` (or ``wrist``), LOCAL, 6 x n joints."""
         q = np.asarray(q, dtype=float)
         return pin.computeFrameJacobian(self.model, self.data, q, self._frame_ids[frame], pin.LOCAL)
 
@@ -110,7 +110,8 @@ class Robot:
         return Kinematics(q=q, poses=poses, jacobians=jacobians)
 
     def wrist_position_jacobian(self, q: ArrayLike) -> NDArray[np.float64]:
-        """∂(wrist centre position in {b})/∂(θ1, θ2, θ3): the extra-corporeal positioning linkage."""
+        """∂(wrist centre position in {b})/∂(θ1, θ2, θ3), or (θ1, θ2, θu, θ3) on the 8-axis arm: the
+        extra-corporeal positioning linkage, the joints before the passive wrist (3x3 or 3x4)."""
         q = np.asarray(q, dtype=float)
         J = pin.computeFrameJacobian(self.model, self.data, q, self._frame_ids["wrist"], pin.LOCAL_WORLD_ALIGNED)
-        return J[:3, :3]
+        return J[:3, : self.geometry.passive_joints[0]]

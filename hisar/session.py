@@ -6,6 +6,7 @@ that a crash loses at most the line being written and a partial file is still re
     {"type": "header", "format": "hisar-session", "version": 1, "software": "0.1.0", "rate_hz": 500.0,
      "solver": "daqp", "seed": 0, "geometry": {...}, "port": [x, y, z],
      "state": {"q": [7 angles], "lambda_hat": ..., ...}, "settings": {"mode": "translate-gaze", ...}}
+    (the geometry names its arm, "hisar7" when absent: then q has 8 angles on "hisar8")
     {"type": "command", "cycle": 1234, "command": {"kind": "Jog", "direction": [1, 0], "phase": "hold"}}
     {"type": "checkpoint", "cycle": 1500, "q": [7 angles], "lambda_hat": 0.2015}
     {"type": "end", "cycle": 4000}
@@ -190,8 +191,9 @@ def read_session(path: Path | str) -> Session:
                 session.commands.append((int(record["cycle"]), command_from_json(record["command"])))
             elif kind == "checkpoint":
                 q = np.array(record["q"], dtype=float)
-                if q.shape != (7,):
-                    raise ValueError("a checkpoint's q has 7 angles")
+                n = session.header.geometry.n_joints
+                if q.shape != (n,):
+                    raise ValueError(f"a checkpoint's q has {n} angles (the {session.header.geometry.arm} arm)")
                 session.checkpoints.append((int(record["cycle"]), q, float(record["lambda_hat"])))
             elif kind == "end":
                 session.end_cycle = int(record["cycle"])

@@ -70,7 +70,7 @@ class Simulation:
         self.controller = Controller(solver)
         self._kinematics = self.robot.kinematics(self.plant.q)
         self.estimator = FulcrumEstimator(self.plant.lambda_true + lambda_error, self._kinematics)
-        self._previous_dq = np.zeros(7)
+        self._previous_dq = np.zeros(self.geometry.n_joints)
 
     def kinematics(self) -> Kinematics:
         """Kinematics of the current joint state (computed once per cycle)."""

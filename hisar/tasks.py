@@ -3,7 +3,8 @@
 Every task has the same constraints: the fulcrum constraint on {f} (Eq. 6) and the joint limits of
 {j}, plus two that a real scope holder needs and the paper leaves implicit: the insertion range of the
 scope along {f}'s z, and the joint velocity limits of one control period. And the same joint-space objective
-‖W_j Δq‖, w_j = [L ... L] (minimum motion). They differ in their task-frame objectives, which each
+‖W_j Δq‖, w_j = [L ... L] (minimum motion), and on the 8-axis arm the torso-axis clearance that uses its
+redundancy (TorsoAxisClearance). They differ in their task-frame objectives, which each
 mode's spec lists: ‖W_f (Δᶠx − Δᶠx_d)‖ per task frame f, with the weights of Appendix I, e.g.
 
 ==============  =====  ==========================================================
@@ -42,6 +43,7 @@ from hisar.control.objectives import (
     JointSmoothnessObjective,
     Objective,
     TaskFrameObjective,
+    TorsoAxisClearance,
 )
 from hisar.geometry import Geometry
 from hisar.modes import Mode, mode_spec
@@ -82,7 +84,9 @@ def task_weights(letters: str) -> NDArray[np.float64]:
 
 # The terms every task shares. They are immutable and read only the context, so one instance of
 # each serves every cycle.
-MINIMUM_MOTION = JointMotionObjective(weights=_readonly(*[L] * 7))  # ‖W_j Δq‖, w_j = [L ... L]
+MINIMUM_MOTION = JointMotionObjective(weights=L)  # ‖W_j Δq‖, w_j = [L ... L], for either arm
+# The 8-axis arm's use of its redundancy (silent on the 7-axis arm).
+TORSO_AXIS_CLEARANCE = TorsoAxisClearance(weight=np.sqrt(M * H))
 HORIZON = HorizonObjective(weight=M)
 TELEOP_SMOOTHNESS = JointSmoothnessObjective(weight=TELEOP_SMOOTHING)
 COMMON_CONSTRAINTS: tuple[Constraint | Bound, ...] = (
@@ -95,6 +99,7 @@ COMMON_CONSTRAINTS: tuple[Constraint | Bound, ...] = (
 
 
 def _common(mode: Mode | None, objectives: list[Objective], horizon: bool, smoothing: float) -> ViewTask:
+    objectives.append(TORSO_AXIS_CLEARANCE)
     objectives.append(MINIMUM_MOTION)
     if horizon:
         objectives.append(HORIZON)
@@ -131,5 +136,6 @@ def joint_goal(delta_q_d: ArrayLike, *, smoothing: float = 0.0) -> ViewTask:
     Used to go home or to a saved view; the fulcrum constraint still holds, so the passive wrist's
     entries of Δq_d are only what the port allows.
     """
-    j = JointMotionObjective(weights=np.full(7, H), delta_q_d=np.asarray(delta_q_d, dtype=float))
+    delta_q_d = np.asarray(delta_q_d, dtype=float)
+    j = JointMotionObjective(weights=np.full(len(delta_q_d), H), delta_q_d=delta_q_d)
     return _common(None, [j], False, smoothing)

@@ -16,10 +16,9 @@ from numpy.typing import NDArray
 
 from hisar import commands as cmd
 from hisar.control.constraints import PASSIVE_LIMIT_MARGIN, SingularityDamper
-from hisar.geometry import JOINT_NAMES, PASSIVE_JOINTS
 from hisar.modes import Mode, ModeSpec
 from hisar.simulation import CycleReport, Simulation, fulcrum_point_motion
-from hisar.singularity import eq9_measure
+from hisar.singularity import singularity_distance as torso_axis_distance_of
 from hisar.tasks import TELEOP_SMOOTHING, ViewTask, build_task, joint_goal
 from hisar.transforms import Mat, make_pose, pose_displacement, rotation_from_quat_wxyz, rotation_from_vector
 
@@ -85,7 +84,7 @@ class TeleopReport:
     delta_g_x: NDArray[np.float64]  # what the gaze frame actually did (its own frame)
     tracking_error: NDArray[np.float64]  # Σ(actual − commanded) since the motion began (m, rad)
     fulcrum_motion: NDArray[np.float64]  # the instrument's point at the fulcrum this cycle, in {f} (m)
-    singularity_distance: float  # m, Eq. (9)
+    singularity_distance: float  # m, Eq. (9) (Eq. 9' on the 8-axis arm): the wrist from the torso axis
     blocked_by: tuple[str, ...]  # limits the commanded motion is pressing against
     refusal: str | None  # why motion was refused or stopped this cycle, if it was
     cycle_report: CycleReport
@@ -411,7 +410,7 @@ class Teleoperator:
             # The passive wrist cannot follow: stop, and let the operator decide when to go on.
             self.protective_stop(f"passive wrist {report.plant.status} ({report.plant.detail})")
             refusal = self.stopped
-        singularity_distance = abs(eq9_measure(report.q, self.sim.geometry))
+        singularity_distance = torso_axis_distance_of(report.q, self.sim.geometry)
         near = singularity_distance < SingularityDamper.influence
         if near and not self._near_singularity and refusal is None:
             refusal = "approaching the torso-axis singularity (Eq. 9): motion slowed"
@@ -448,10 +447,12 @@ class Teleoperator:
         g = self.sim.geometry
         q = self.sim.plant.q
         names = []
-        for i, name in enumerate(JOINT_NAMES):
-            margin = PASSIVE_LIMIT_MARGIN if i in PASSIVE_JOINTS else 0.0
+        arm = g.arm_spec
+        for i, name in enumerate(arm.joint_names):
+            passive = i in arm.passive_joints
+            margin = PASSIVE_LIMIT_MARGIN if passive else 0.0
             if q[i] <= g.q_min[i] + margin + 1e-3 or q[i] >= g.q_max[i] - margin - 1e-3:
-                names.append(f"θ{i + 1} {name}{' (passive)' if i in PASSIVE_JOINTS else ''} limit")
+                names.append(f"{arm.symbols[i]} {name}{' (passive)' if passive else ''} limit")
         lo, hi = g.lambda_range
         lam = self.sim.estimator.lambda_hat
         if lam <= lo + 1e-4:

@@ -3,7 +3,8 @@
 The kinematic joints reproduce Eq. (5) one factor group per joint; the visuals are primitives
 (cylinders and boxes) so the file needs no mesh files. ``assets/hisar.urdf`` is this module's
 output for the default geometry (``python -m hisar.urdf assets/hisar.urdf`` rewrites it; a test keeps
-the two equal).
+the two equal), ``assets/hisar8.urdf`` the 8-axis arm's (``python -m hisar.urdf assets/hisar8.urdf
+hisar8``): the same links, with the upper arm split at its roll bearing (hisar.arm).
 """
 
 from __future__ import annotations
@@ -14,13 +15,22 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike
 
-from hisar.geometry import JOINT_NAMES, Geometry
+from hisar.geometry import Geometry
 from hisar.transforms import Mat, rot, trans
 
 # Link names; the pinocchio frames the library reads are these links.
 LINKS = ("base", "torso_link", "upper_arm", "forearm", "wrist_gimbal", "holder", "scope", "camera")
 FRAME_LINKS = {"wrist": "wrist", "r": "scope", "c": "camera", "g": "gaze"}
-JOINT_AXES = ("0 0 1", "1 0 0", "1 0 0", "1 0 0", "0 1 0", "0 0 1", "0 0 1")
+JOINT_AXES = {
+    "torso": "0 0 1",
+    "shoulder": "1 0 0",
+    "upper_arm_roll": "0 0 1",  # along the upper arm (hisar8)
+    "elbow": "1 0 0",
+    "wrist_x": "1 0 0",
+    "wrist_y": "0 1 0",
+    "instrument_roll": "0 0 1",
+    "camera_rotation": "0 0 1",
+}
 
 COLORS = {
     "frame": "0.55 0.58 0.62 1",
@@ -85,22 +95,24 @@ def _link(name: str, *visuals: str) -> str:
     return f'  <link name="{name}">{"".join(visuals)}</link>'
 
 
-def _joint(name: str, parent: str, child: str, T: Mat, index: int | None, g: Geometry) -> str:
-    if index is None:
+def _joint(name: str, parent: str, child: str, T: Mat, moving: bool, g: Geometry) -> str:
+    if not moving:
         return (
             f'  <joint name="{name}" type="fixed"><parent link="{parent}"/><child link="{child}"/>{_origin(T)}</joint>'
         )
+    index = g.joint_names.index(name)
     return (
         f'  <joint name="{name}" type="revolute"><parent link="{parent}"/><child link="{child}"/>'
-        f'{_origin(T)}<axis xyz="{JOINT_AXES[index]}"/>'
+        f'{_origin(T)}<axis xyz="{JOINT_AXES[name]}"/>'
         f'<limit lower="{_num(g.q_min[index])}" upper="{_num(g.q_max[index])}" '
         f'effort="10" velocity="{_num(g.v_max[index])}"/></joint>'
     )
 
 
 def build_urdf(g: Geometry | None = None) -> str:
-    """URDF text for HISAR with this geometry; joint order and frames as DESIGN.md defines."""
+    """URDF text for HISAR with this geometry (and its arm); joint order and frames as DESIGN.md defines."""
     g = g or Geometry()
+    redundant = g.arm_spec.redundant
     L = g.scope_length
     holder_T = trans("y", g.d) @ trans("z", -g.e) @ rot("x", -g.alpha_prime) @ trans("y", g.f)
     clamp = (trans("y", g.d) @ trans("z", -g.e))[:3, 3]
@@ -114,7 +126,19 @@ def build_urdf(g: Geometry | None = None) -> str:
         _link(
             "upper_arm",
             _cylinder([-0.06, 0, 0], [0.06, 0, 0], 0.05, "joint"),
-            _cylinder([0, 0, 0], [0, 0, -g.a], 0.035, "link"),
+            _cylinder([0, 0, 0], [0, 0, -g.a / 2 if redundant else -g.a], 0.035, "link"),
+        ),
+        *(
+            # The distal half of the upper arm, behind the roll bearing halfway to the elbow.
+            [
+                _link(
+                    "upper_arm_distal",
+                    _cylinder([0, 0, 0.02], [0, 0, -0.02], 0.045, "joint"),
+                    _cylinder([0, 0, 0], [0, 0, -g.a / 2], 0.035, "link"),
+                )
+            ]
+            if redundant
+            else []
         ),
         _link(
             "forearm",
@@ -140,30 +164,43 @@ def build_urdf(g: Geometry | None = None) -> str:
         _link("camera"),
         _link("gaze"),
     ]
-    T_elbow = trans("z", -g.a)
     T_wrist = trans("z", -g.b) @ trans("y", g.c)
+    if redundant:  # R(x,θ2) R(z,θu) T(z,-a) = R(x,θ2) T(z,-a/2) R(z,θu) T(z,-a/2)
+        upper_arm = [
+            _joint("upper_arm_roll", "upper_arm", "upper_arm_distal", trans("z", -g.a / 2), True, g),
+            _joint("elbow", "upper_arm_distal", "forearm", trans("z", -g.a / 2), True, g),
+        ]
+    else:
+        upper_arm = [_joint("elbow", "upper_arm", "forearm", trans("z", -g.a), True, g)]
     joints = [
-        _joint(JOINT_NAMES[0], "base", "torso_link", np.eye(4), 0, g),
-        _joint(JOINT_NAMES[1], "torso_link", "upper_arm", np.eye(4), 1, g),
-        _joint(JOINT_NAMES[2], "upper_arm", "forearm", T_elbow, 2, g),
-        _joint("wrist_center", "forearm", "wrist", T_wrist, None, g),
-        _joint(JOINT_NAMES[3], "forearm", "wrist_gimbal", T_wrist, 3, g),
-        _joint(JOINT_NAMES[4], "wrist_gimbal", "holder", np.eye(4), 4, g),
-        _joint(JOINT_NAMES[5], "holder", "scope", holder_T, 5, g),
-        _joint(JOINT_NAMES[6], "scope", "camera", g.r_T_c, 6, g),
-        _joint("gaze_point", "camera", "gaze", g.c_T_g, None, g),
+        _joint("torso", "base", "torso_link", np.eye(4), True, g),
+        _joint("shoulder", "torso_link", "upper_arm", np.eye(4), True, g),
+        *upper_arm,
+        _joint("wrist_center", "forearm", "wrist", T_wrist, False, g),
+        _joint("wrist_x", "forearm", "wrist_gimbal", T_wrist, True, g),
+        _joint("wrist_y", "wrist_gimbal", "holder", np.eye(4), True, g),
+        _joint("instrument_roll", "holder", "scope", holder_T, True, g),
+        _joint("camera_rotation", "scope", "camera", g.r_T_c, True, g),
+        _joint("gaze_point", "camera", "gaze", g.c_T_g, False, g),
     ]
     materials = [f'  <material name="{k}"><color rgba="{v}"/></material>' for k, v in COLORS.items()]
     body = "\n".join(materials + links + joints)
+    if not redundant:
+        return (
+            '<?xml version="1.0"?>\n'
+            "<!-- Generated by hisar.urdf from the default hisar.Geometry; do not edit by hand. -->\n"
+            f'<robot name="hisar">\n{body}\n</robot>\n'
+        )
     return (
         '<?xml version="1.0"?>\n'
-        "<!-- Generated by hisar.urdf from the default hisar.Geometry; do not edit by hand. -->\n"
-        f'<robot name="hisar">\n{body}\n</robot>\n'
+        f"<!-- Generated by hisar.urdf from hisar.Geometry.for_arm({g.arm!r}); do not edit by hand. -->\n"
+        f'<robot name="{g.arm}">\n{body}\n</robot>\n'
     )
 
 
 def main() -> None:
-    text = build_urdf()
+    """``python -m hisar.urdf [OUT.urdf [ARM]]``: the default geometry's URDF for an arm (default hisar7)."""
+    text = build_urdf(Geometry.for_arm(sys.argv[2]) if len(sys.argv) > 2 else None)
     if len(sys.argv) > 1:
         Path(sys.argv[1]).write_text(text)
     else:

@@ -10,8 +10,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hisar.control.context import ControlContext
-from hisar.geometry import N_JOINTS, PASSIVE_MASK, Geometry
-from hisar.singularity import eq9_gradient, eq9_measure
+from hisar.geometry import Geometry
+from hisar.singularity import torso_axis_measure
 
 Rows = tuple[NDArray[np.float64], NDArray[np.float64]]
 
@@ -106,7 +106,7 @@ class JointLimits:
         g, q = ctx.geometry, ctx.q
         cached = self._range[0]
         if cached is None or cached[0] is not g:  # geometries are immutable: the same object, the same range
-            margin = self.passive_margin * PASSIVE_MASK
+            margin = self.passive_margin * g.arm_spec.passive_mask()
             cached = self._range[0] = (g, g.q_min + margin, g.q_max - margin)
         _, lower, upper = cached
         return _recovering_bounds(lower - q, upper - q, self.recovery)
@@ -125,7 +125,8 @@ class VelocityLimits:
 class SingularityDamper:
     """Keep the wrist off the torso axis (Eq. 9) by slowing its approach, never by a jump.
 
-    A velocity damper on the signed distance ρ = a·sin θ2 + l·cos β: inside ``influence`` the wrist
+    A velocity damper on the signed distance ρ = a·sin θ2 + l·cos β (on the 8-axis arm ρ8 of Eq. 9',
+    hisar.singularity): inside ``influence`` the wrist
     may approach the axis at most at ``approach_speed`` · (|ρ| − stop) / (influence − stop), a speed that
     falls smoothly to zero at ``stop``; moving away is always free. Found inside ``stop``, it may not
     get closer, and is asked to back away by at most ``recovery`` per cycle.
@@ -137,13 +138,13 @@ class SingularityDamper:
     recovery: float = 1e-6  # m per cycle
 
     def constraint_rows(self, ctx: ControlContext) -> Rows:
-        rho = eq9_measure(ctx.q, ctx.geometry)
+        rho, gradient = torso_axis_measure(ctx.q, ctx.geometry)
         s = 1.0 / ctx.length_scale
         sign = 1.0 if rho >= 0 else -1.0
         distance = abs(rho)
         if distance >= self.influence:
-            return np.zeros((0, N_JOINTS)), np.zeros(0)
+            return np.zeros((0, len(ctx.q))), np.zeros(0)
         allowed = self.approach_speed * ctx.dt * (distance - self.stop) / (self.influence - self.stop)
         # d|ρ| ≥ −allowed; inside the stop distance −allowed > 0 asks for recovery, capped.
-        G = (s * sign) * eq9_gradient(ctx.q, ctx.geometry)
+        G = (s * sign) * gradient
         return G[None, :], np.array([s * min(-allowed, self.recovery)])

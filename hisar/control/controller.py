@@ -13,7 +13,7 @@ import math
 import operator
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import daqp
 import numpy as np
@@ -23,7 +23,6 @@ from numpy.typing import NDArray
 from hisar.control.constraints import Bound, Constraint
 from hisar.control.context import ControlContext
 from hisar.control.objectives import JointObjective, Objective
-from hisar.geometry import N_JOINTS
 
 QP_OK = "ok"
 QP_INFEASIBLE = "infeasible"  # the solver found no solution
@@ -73,13 +72,13 @@ class StackedProblem:
     h: NDArray[np.float64]
     lb: NDArray[np.float64]  # lb ≤ Δq ≤ ub (ʲJ = I constraints)
     ub: NDArray[np.float64]
-    joint_diagonal: NDArray[np.float64] = field(default_factory=lambda: np.zeros(N_JOINTS))  # Σ w²
-    joint_target: NDArray[np.float64] = field(default_factory=lambda: np.zeros(N_JOINTS))  # Σ w² Δq_d
+    joint_diagonal: float | NDArray[np.float64] = 0.0  # Σ w², one per joint (or for all)
+    joint_target: float | NDArray[np.float64] = 0.0  # Σ w² Δq_d
 
     def cost(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """P = EᵀE + Σ W_j² and c = −(Eᵀf + Σ W_j² Δq_d): the QP ½ Δqᵀ P Δq + cᵀ Δq."""
         P = self.E.T @ self.E
-        P.flat[:: N_JOINTS + 1] += self.joint_diagonal
+        P.flat[:: len(self.lb) + 1] += self.joint_diagonal
         c = self.E.T @ self.f
         c += self.joint_target
         return P, -c
@@ -96,7 +95,8 @@ def stack(
     joint-space constraints are intersected into the box lb ≤ Δq ≤ ub.
     """
     E_rows, f_rows, G_rows, h_rows = [], [], [], []
-    diagonal, target = np.zeros(N_JOINTS), np.zeros(N_JOINTS)
+    n = len(ctx.q)  # 7, or 8 on the redundant arm
+    diagonal, target = np.zeros(n), np.zeros(n)
     lb = ub = None
     for term in objectives:
         if hasattr(term, "joint_weights"):
@@ -117,12 +117,12 @@ def stack(
             G_rows.append(G)
             h_rows.append(h)
     return StackedProblem(
-        E=_rows(E_rows, (0, N_JOINTS)),
+        E=_rows(E_rows, (0, n)),
         f=_rows(f_rows, (0,)),
-        G=_rows(G_rows, (0, N_JOINTS)),
+        G=_rows(G_rows, (0, n)),
         h=_rows(h_rows, (0,)),
-        lb=np.full(N_JOINTS, -np.inf) if lb is None else lb,
-        ub=np.full(N_JOINTS, np.inf) if ub is None else ub,
+        lb=np.full(n, -np.inf) if lb is None else lb,
+        ub=np.full(n, np.inf) if ub is None else ub,
         joint_diagonal=diagonal,
         joint_target=target,
     )
@@ -173,7 +173,7 @@ class Controller:
         return self.solve_stacked(problem)
 
     def solve_stacked(self, problem: StackedProblem) -> QPResult:
-        zero = np.zeros(N_JOINTS)
+        zero = np.zeros(len(problem.lb))
         P, c = problem.cost()
         G, h = problem.G, problem.h
         # NaN or inf anywhere in E, f, G, h shows in P, c, G, h. Their sum is finite only if every
@@ -209,12 +209,12 @@ class Controller:
     def _solve_daqp(
         self, P: NDArray[np.float64], c: NDArray[np.float64], problem: StackedProblem
     ) -> NDArray[np.float64] | None:
-        """daqp.solve: the first N_JOINTS bounds are simple bounds on Δq, the rest h ≤ G Δq ≤ ∞."""
-        m = problem.G.shape[0]
-        upper, lower = np.empty(N_JOINTS + m), np.empty(N_JOINTS + m)
-        upper[:N_JOINTS], upper[N_JOINTS:] = problem.ub, DAQP_INFINITY
-        lower[:N_JOINTS], lower[N_JOINTS:] = problem.lb, problem.h
-        sense = np.zeros(N_JOINTS + m, dtype=np.intc)  # all plain inequalities
+        """daqp.solve: the first n bounds are simple bounds on Δq (n joints), the rest h ≤ G Δq ≤ ∞."""
+        n, m = len(problem.lb), problem.G.shape[0]
+        upper, lower = np.empty(n + m), np.empty(n + m)
+        upper[:n], upper[n:] = problem.ub, DAQP_INFINITY
+        lower[:n], lower[n:] = problem.lb, problem.h
+        sense = np.zeros(n + m, dtype=np.intc)  # all plain inequalities
         options = SOLVER_OPTIONS.get(self.solver, {})  # read per call: bench/solvers.py varies them
         x, _, exitflag, _ = daqp.solve(P, c, problem.G, upper, lower, sense, **options)
         return np.asarray(x, dtype=float) if exitflag > 0 else None  # as qpsolvers: found when exitflag > 0

@@ -10,10 +10,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hisar.control.context import ControlContext
-from hisar.geometry import N_JOINTS
+from hisar.singularity import wrist_in_linkage_frame
 
 Rows = tuple[NDArray[np.float64], NDArray[np.float64]]
-JointRows = tuple[float | NDArray[np.float64], NDArray[np.float64]]  # (w, Δq_d)
+JointRows = tuple[float | NDArray[np.float64], float | NDArray[np.float64]]  # (w, Δq_d)
 
 
 class Objective(Protocol):
@@ -30,7 +30,8 @@ class JointObjective(Protocol):
     """
 
     def joint_weights(self, ctx: ControlContext) -> JointRows:
-        """(w, Δq_d): the term contributes ‖diag(w) (Δq − Δq_d)‖², w a 7-vector (or a scalar for all joints)."""
+        """(w, Δq_d): the term contributes ‖diag(w) (Δq − Δq_d)‖², w an n-vector (or a scalar for all
+        joints), Δq_d an n-vector (or 0.0)."""
         ...
 
 
@@ -76,26 +77,42 @@ class TaskFrameObjective:
         return ws[:, None] * ctx.jacobian(self.frame), ws * self.delta_x_d
 
 
+def _joint_vector(value: float | ArrayLike) -> float | NDArray[np.float64]:
+    """A scalar stays a float (it applies to every joint, whichever arm); a vector becomes read-only."""
+    if np.ndim(value) == 0:
+        return float(value)  # type: ignore[arg-type]
+    v = _frozen(value, np.shape(value)[0])
+    if v is None or v.ndim != 1:
+        raise ValueError(f"a joint-space vector must be one-dimensional, got shape {np.shape(value)}")
+    return v
+
+
 @dataclass(frozen=True)
 class JointMotionObjective:
-    """‖W_j (Δq − Δq_d)‖: the joint-space frame with ʲJ = I (Section 2); Δq_d = 0 is minimum motion."""
+    """‖W_j (Δq − Δq_d)‖: the joint-space frame with ʲJ = I (Section 2); Δq_d = 0 is minimum motion.
 
-    weights: NDArray[np.float64]
-    delta_q_d: NDArray[np.float64] = field(default_factory=lambda: np.zeros(N_JOINTS))
+    ``weights`` and ``delta_q_d`` are vectors over the arm's joints, or scalars for all of them (a
+    scalar term serves the 7- and the 8-axis arm alike).
+    """
+
+    weights: float | NDArray[np.float64]
+    delta_q_d: float | NDArray[np.float64] = 0.0
 
     def __post_init__(self) -> None:
-        weights = np.full(N_JOINTS, self.weights) if np.ndim(self.weights) == 0 else self.weights
-        w, d = _frozen(weights, N_JOINTS), _frozen(self.delta_q_d, N_JOINTS)
-        if w is None or d is None:
-            raise ValueError(f"weights (or a scalar) and delta_q_d must be {N_JOINTS}-vectors")
+        w, d = _joint_vector(self.weights), _joint_vector(self.delta_q_d)
+        sizes = {np.size(v) for v in (w, d) if np.ndim(v)}
+        if len(sizes) > 1:
+            raise ValueError(f"weights and delta_q_d have different lengths {sorted(sizes)}")
         object.__setattr__(self, "weights", w)
         object.__setattr__(self, "delta_q_d", d)
 
     def joint_weights(self, ctx: ControlContext) -> JointRows:
-        return self.weights, self.delta_q_d
+        return self.weights, self.delta_q_d  # type: ignore[return-value]
 
     def objective_rows(self, ctx: ControlContext) -> Rows:
-        return np.diag(self.weights), self.weights * self.delta_q_d
+        n = len(ctx.q)
+        w = np.broadcast_to(self.weights, (n,))
+        return np.diag(w), w * np.broadcast_to(self.delta_q_d, (n,))
 
 
 @dataclass(frozen=True)
@@ -115,7 +132,7 @@ class JointSmoothnessObjective:
         return self.weight, ctx.previous_dq
 
     def objective_rows(self, ctx: ControlContext) -> Rows:
-        return self.weight * np.eye(N_JOINTS), self.weight * ctx.previous_dq
+        return self.weight * np.eye(len(ctx.q)), self.weight * ctx.previous_dq
 
 
 @dataclass(frozen=True)
@@ -138,12 +155,51 @@ class HorizonObjective:
         A, B = float(R[2, 0]), -float(R[2, 1])  # x·z_b and −(y·z_b), z_b = (0, 0, 1)
         norm2 = A * A + B * B
         if norm2 < 1e-6:
-            return np.zeros((0, N_JOINTS)), np.zeros(0)
+            return np.zeros((0, len(ctx.q))), np.zeros(0)
         # dφ/dt = ω_b · (B (x × z_b) + A (y × z_b)) / (A² + B²), with x × z_b = (x_y, −x_x, 0) and
         # likewise for y; expressed in {c} for ᶜJ's ω rows.
         omega = np.array([B * R[1, 0] + A * R[1, 1], -(B * R[0, 0] + A * R[0, 1]), 0.0])
         gradient = R.T @ (omega / norm2)
         phi = math.atan2(A, B)
-        step_limit = float(ctx.geometry.v_max[6]) * ctx.dt
+        step_limit = float(ctx.geometry.v_max[-1]) * ctx.dt  # θ7, the last joint of either arm
         E = self.weight * (gradient @ ctx.jacobian("c")[3:])
         return E[None, :], np.array([-self.weight * min(max(phi, -step_limit), step_limit)])
+
+
+@dataclass(frozen=True)
+class TorsoAxisClearance:
+    """Use the 8-axis arm's redundancy to take the wrist around the torso axis (Section 5).
+
+    One row, ‖w (∂ρ̃/∂q Δq − Δρ̃_d)‖, asking ρ̃ to grow by Δρ̃_d = ``speed`` · dt · (``influence`` − ρ) /
+    ``influence`` per cycle while the wrist is within ``influence`` of the torso axis. ρ̃ is the
+    wrist's distance (Eq. 9', in the frame after R(z,θ1)) from a line parallel to the torso axis,
+    ``side_offset`` to one side of the linkage's plane: on that plane the true distance ρ has no
+    out-of-plane gradient (it grows with the square of the swing), so a linearised push on ρ alone
+    would drive the wrist straight at the axis; ρ̃ chooses a side, +x, and the push turns into a
+    swing of the forearm out of the plane (θu), which the 7-axis arm does not have.
+
+    Its weight sits between the Appendix I weights M and H: it loses against the tracked (H)
+    degrees of freedom whenever they need the wrist, and picks, among the motions that track them,
+    the one that takes the wrist away, which the 4-DOF linkage has to spare. The SingularityDamper
+    stays the hard limit. On the 7-axis arm the term is silent: with no redundancy, distance from
+    the axis could only be bought with tracking error.
+    """
+
+    weight: float
+    influence: float = 0.25  # m
+    speed: float = 0.05  # m/s asked for on the axis
+    side_offset: float = 0.01  # m
+
+    def objective_rows(self, ctx: ControlContext) -> Rows:
+        n = len(ctx.q)
+        if not ctx.geometry.arm_spec.redundant:
+            return np.zeros((0, n)), np.zeros(0)
+        x, y, dx, dy = wrist_in_linkage_frame(ctx.q, ctx.geometry)
+        if math.hypot(x, y) >= self.influence:
+            return np.zeros((0, n)), np.zeros(0)
+        x_side = x + self.side_offset
+        rho_side = math.hypot(x_side, y)
+        s = self.weight / ctx.length_scale  # a position row, in the QP's units (PAPER_LENGTH_UNIT)
+        wanted = self.speed * ctx.dt * (self.influence - math.hypot(x, y)) / self.influence
+        gradient = (x_side * dx + y * dy) / rho_side
+        return (s * gradient)[None, :], np.array([s * wanted])
