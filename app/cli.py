@@ -23,6 +23,7 @@ from app.server import (
     print_ready,
     serve_loop,
 )
+from hisar.arm import ARMS, DEFAULT_ARM
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.script import ScriptError
 from hisar.session import SessionFormatError
@@ -75,6 +76,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     parser.add_argument(
         "--duration", type=float, default=None, help="stop after this many seconds (default: run until Ctrl-C)"
+    )
+    parser.add_argument(
+        "--arm",
+        choices=tuple(ARMS),
+        default=DEFAULT_ARM,
+        help="hisar7: the paper's 7-axis arm (default); hisar8: Section 5's redundant arm, with an upper-arm "
+        "roll that takes the wrist around the torso-axis singularity (a replay uses the recorded arm)",
     )
     parser.add_argument("--solver", default=DEFAULT_SOLVER, help=f"qpsolvers backend (default {DEFAULT_SOLVER})")
     parser.add_argument(
@@ -166,6 +174,7 @@ def run(args: argparse.Namespace) -> int:
         control_token=args.control_token,
         allowed_hosts=tuple(args.allowed_host),
         control_process=args.loop == "process",
+        arm=args.arm,
     )
     stop_requested = []
 

@@ -37,14 +37,14 @@ from numpy.typing import NDArray
 
 from app.loop import HISTORY_SECONDS, STATS_WINDOW, ControlLoop, LoopSignals, LoopStats, RingBuffer, timing_stats
 from hisar import commands as cmd
+from hisar.arm import DEFAULT_ARM
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.geometry import Geometry
 from hisar.monitor import InvariantMonitor
-from hisar.replay import SessionPlayer, teleop_for
+from hisar.replay import SessionPlayer, scripted_simulation, teleop_for
 from hisar.robot import Kinematics
 from hisar.script import ScriptRunner, load_script
 from hisar.session import read_session
-from hisar.simulation import Simulation
 from hisar.teleop import Teleoperator, TeleopReport
 
 log = logging.getLogger("hisar.demo")
@@ -85,6 +85,7 @@ class LoopRecipe:
     script: str | None = None  # a script to run
     record: str | None = None  # record from the first cycle to this file
     stop_when_source_ends: bool = False
+    arm: str = DEFAULT_ARM  # hisar.arm.ARMS; a replay takes the recorded one
 
     def check(self) -> None:
         """Read the files it names, raising their format errors (SessionFormatError, ScriptError)."""
@@ -100,10 +101,11 @@ class LoopRecipe:
             loop = ControlLoop(teleop_for(session.header), session.header.rate_hz, busy_wait=busy_wait)
             loop.source = SessionPlayer(session)
         else:
-            sim = Simulation(dt=1.0 / self.rate_hz, solver=self.solver)
+            steps = load_script(self.script) if self.script else []
+            sim = scripted_simulation(steps, Geometry.for_arm(self.arm), 1.0 / self.rate_hz, self.solver)
             loop = ControlLoop(Teleoperator(sim), self.rate_hz, busy_wait=busy_wait)
             if self.script:
-                loop.source = ScriptRunner(load_script(self.script), self.rate_hz)
+                loop.source = ScriptRunner(steps, self.rate_hz)
         loop.stop_when_source_ends = self.stop_when_source_ends and loop.source is not None
         if self.record:
             loop.record(self.record)

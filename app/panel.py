@@ -21,7 +21,7 @@ from app.ownership import ControlOwnership
 from app.scene import set_pose
 from app.seam import InputSeam
 from hisar import commands as cmd
-from hisar.geometry import JOINT_NAMES, PASSIVE_JOINTS, Geometry
+from hisar.geometry import Geometry
 from hisar.modes import DOF_NAMES, Mode, ModeSpec, mode_spec
 from hisar.monitor import InvariantMonitor
 from hisar.teleop import TeleopReport
@@ -448,11 +448,12 @@ def status_markdown(
         "|---|---|---|",
     ]
     q = cycle.q
-    for i, name in enumerate(JOINT_NAMES):
+    arm = geometry.arm_spec  # 7 or 8 joints
+    for i, name in enumerate(arm.joint_names):
         lo, hi = np.rad2deg(geometry.q_min[i]), np.rad2deg(geometry.q_max[i])
-        tag = " *(passive)*" if i in PASSIVE_JOINTS else ""
+        tag = " *(passive)*" if i in arm.passive_joints else ""
         lines.append(
-            f"| θ{i + 1} {name}{tag} | {np.rad2deg(q[i]):6.1f}° "
+            f"| {arm.symbols[i]} {name}{tag} | {np.rad2deg(q[i]):6.1f}° "
             f"| {lo:.0f}° {_bar(np.rad2deg(q[i]), lo, hi)} {hi:.0f}° |"
         )
     if report.motion == "stopped":

@@ -28,6 +28,7 @@ from app.scene import SceneView
 from app.seam import InputSeam
 from app.watchdog import LoopWatchdog
 from hisar import commands as cmd
+from hisar.arm import DEFAULT_ARM
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.tasks import Mode
 
@@ -55,6 +56,7 @@ class DemoConfig:
     record_dir: Path | None = Path("recordings")  # where the GUI's Record button writes sessions
     # The control loop in a process of its own (app.control_process); False: a thread in the server's.
     control_process: bool = True
+    arm: str = DEFAULT_ARM  # hisar.arm.ARMS: the paper's 7-axis arm or Section 5's 8-axis one
 
 
 def serve_loop(recipe: LoopRecipe, config: DemoConfig) -> ServedLoop:
@@ -69,7 +71,7 @@ def serve_loop(recipe: LoopRecipe, config: DemoConfig) -> ServedLoop:
 
 
 def build_loop(config: DemoConfig) -> ServedLoop:
-    return serve_loop(LoopRecipe(config.rate_hz, config.solver), config)
+    return serve_loop(LoopRecipe(config.rate_hz, config.solver, arm=config.arm), config)
 
 
 class DemoServer:

@@ -13,11 +13,11 @@ from tqdm import tqdm
 from app.control_process import LoopRecipe
 from app.loop import ControlLoop
 from app.server import DemoConfig
+from hisar.geometry import Geometry
 from hisar.monitor import InvariantMonitor
-from hisar.replay import CommandSource, SessionPlayer, replay_headless, run_offline, teleop_for
+from hisar.replay import CommandSource, SessionPlayer, replay_headless, run_offline, scripted_simulation, teleop_for
 from hisar.script import ScriptRunner, load_script
 from hisar.session import read_session
-from hisar.simulation import Simulation
 from hisar.teleop import Teleoperator
 
 EXPORT_TAIL_S = 1.0  # a script's export runs this long after its last step, to show the arm at rest
@@ -32,6 +32,7 @@ def recipe_for(args: argparse.Namespace, config: DemoConfig) -> LoopRecipe:
         script=str(args.script) if args.script else None,
         record=str(args.record) if args.record else None,
         stop_when_source_ends=bool(args.headless and args.duration is None),
+        arm=config.arm,
     )
 
 
@@ -55,6 +56,8 @@ def summary(loop: ControlLoop, monitor: InvariantMonitor) -> dict[str, Any]:
         "max_joint_limit_excess_rad": monitor.max_joint_limit_excess_rad,
         "velocity_violations": monitor.velocity_violations,
         "final_lambda_error_m": monitor.final_lambda_error_m(),
+        "min_singularity_distance_m": monitor.min_singularity_distance_m,
+        "final_gaze_error_m": monitor.final_gaze_error_m(),
         "invariants_broken": monitor.broken,
     }
 
@@ -115,8 +118,9 @@ def export(args: argparse.Namespace) -> int:
         max_cycles = session.last_cycle + 1
     else:
         rate_hz = args.rate
-        teleop = Teleoperator(Simulation(dt=1.0 / rate_hz, solver=args.solver))
-        source = ScriptRunner(load_script(args.script), rate_hz)
+        steps = load_script(args.script)
+        teleop = Teleoperator(scripted_simulation(steps, Geometry.for_arm(args.arm), 1.0 / rate_hz, args.solver))
+        source = ScriptRunner(steps, rate_hz)
         max_cycles = round((args.duration or 600.0) * rate_hz)
     sinks: list[Any] = []
     if args.export_csv:

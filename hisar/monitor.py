@@ -4,12 +4,14 @@ Checked every cycle: joints within limits, |Δq| within the velocity limits of o
 port on the instrument axis (≤ 1e-9 m), the commanded step's fulcrum x, y motion within ε_f (Eq. 6,
 the linear bound the QP enforces), nothing non-finite. The fulcrum point's measured motion is
 reported too: it adds the linearisation's second-order error (up to ~2e-7 m per cycle when pivoting
-at full speed), which Eq. 6 does not bound.
+at full speed), which Eq. 6 does not bound. Two figures of how well the run went, not invariants:
+the wrist's closest approach to the torso axis (Eq. 9, 9'), and the gaze error the operator's
+Cartesian commands (jogs and drags) were left with.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -32,6 +34,10 @@ class InvariantMonitor:
     max_joint_limit_excess_rad: float = 0.0
     velocity_violations: int = 0  # cycles whose |Δq| exceeded the velocity limits of one period
     non_finite: int = 0
+    min_singularity_distance_m: float = float("inf")  # the wrist's closest approach to the torso axis
+    # Σ (Δᵍx − Δᵍx_d) over the cycles of jogs and drags, each cycle's shortfall in its own gaze frame
+    # (as TeleopReport.tracking_error, which restarts with every motion): the commanded motion not delivered.
+    gaze_shortfall: np.ndarray = field(default_factory=lambda: np.zeros(3))
     last: TeleopReport | None = None
 
     def __call__(self, report: TeleopReport) -> None:
@@ -52,6 +58,9 @@ class InvariantMonitor:
         self.velocity_violations += bool(np.any(step > g.v_max * cycle.context.dt * (1 + 1e-9)))
         excess = np.maximum(g.q_min - q, q - g.q_max).max()
         self.max_joint_limit_excess_rad = max(self.max_joint_limit_excess_rad, float(max(excess, 0.0)))
+        self.min_singularity_distance_m = min(self.min_singularity_distance_m, report.singularity_distance)
+        if report.motion in ("jog", "gizmo"):
+            self.gaze_shortfall += report.delta_g_x[:3] - report.delta_g_x_d[:3]
         self.last = report
 
     @property
@@ -69,6 +78,10 @@ class InvariantMonitor:
         if self.max_joint_limit_excess_rad > 0:
             problems.append(f"joint limit exceeded by {self.max_joint_limit_excess_rad:.3g} rad")
         return problems
+
+    def final_gaze_error_m(self) -> float:
+        """How far (m) the gaze ended from where the run's jogs and drags asked it to go (0 if none)."""
+        return float(np.linalg.norm(self.gaze_shortfall))
 
     def final_lambda_error_m(self) -> float:
         if self.last is None:

@@ -15,6 +15,8 @@ from typing import Protocol
 import numpy as np
 
 from hisar import commands as cmd
+from hisar.geometry import Geometry
+from hisar.script import ScriptSetup, Step
 from hisar.session import Session, SessionHeader
 from hisar.simulation import Simulation
 from hisar.teleop import Teleoperator, TeleopReport
@@ -61,6 +63,12 @@ class ReplayResult:
     @property
     def identical(self) -> bool:
         return not self.mismatches and self.checkpoints_compared > 0
+
+
+def scripted_simulation(steps: list[Step], geometry: Geometry, dt: float, solver: str) -> Simulation:
+    """The simulation a script runs in: the geometry's arm, with the script's trocar and start pose if it sets them."""
+    setup = ScriptSetup.of(steps)
+    return Simulation(geometry, dt=dt, solver=solver, port=setup.port, q0=setup.q0(geometry))
 
 
 def run_offline(

@@ -13,6 +13,12 @@ One step per line; ``#`` starts a comment; times in seconds, lengths in mm, angl
     home                          # go home and wait until there (at most 20 s)
     store 1                       # store view 1; "goto 1" goes back to it and waits
 
+Two setup lines may come before the first step: they set up the run instead of driving it, and
+the server and the headless runner read them (:class:`ScriptSetup`) when they build the simulation::
+
+    port 0 -50 -840               # the trocar, in {b} (mm), instead of the geometry's
+    start 0 45 -70                # θ1 θ2 θ3 (deg) of the start pose (θu = 0, θ6, θ7 as at home)
+
 The runner turns steps into the same commands the browser sends (hold messages at the browser's
 10 Hz, gizmo updates at 30 Hz), counted in control cycles, so a script runs identically every time.
 """
@@ -24,14 +30,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from hisar import commands as cmd
+from hisar.geometry import Geometry
 from hisar.modes import Mode, by_script_name
 from hisar.transforms import make_pose, quat_wxyz, rotation_from_vector
 
 HOLD_PERIOD = 0.1  # s, as the browser's hold-to-move messages
 GIZMO_PERIOD = 1 / 30  # s, as the browser's drag updates
 ARRIVAL_TIMEOUT = 20.0  # s, for home and goto
+SETUP_VERBS = ("port", "start")
 
 
 class ScriptError(ValueError):
@@ -46,7 +55,7 @@ class Step:
 
 
 def parse_script(text: str, name: str = "<script>") -> list[Step]:
-    steps = []
+    steps: list[Step] = []
     mode = Mode.TRANSLATE_GAZE
     for number, raw in enumerate(text.splitlines(), start=1):
         words = raw.split("#", 1)[0].split()
@@ -54,6 +63,10 @@ def parse_script(text: str, name: str = "<script>") -> list[Step]:
             continue
         step = Step(number, words[0].lower(), tuple(words[1:]))
         try:
+            if step.verb in SETUP_VERBS and any(s.verb not in SETUP_VERBS for s in steps):
+                raise ValueError(f"{step.verb} sets up the run: it comes before the first step")
+            if step.verb in SETUP_VERBS and any(s.verb == step.verb for s in steps):
+                raise ValueError(f"{step.verb} is given twice")
             mode = _check(step, mode)
         except ValueError as error:
             raise ScriptError(f"{name}:{number}: {error}") from None
@@ -109,12 +122,39 @@ def _check(step: Step, mode: Mode) -> Mode:
     elif verb in ("store", "goto"):
         if len(args) != 1 or args[0] not in ("1", "2", "3"):
             raise ValueError(f"{verb} takes a view slot 1, 2 or 3")
+    elif verb in SETUP_VERBS:
+        _numbers(step, 3)
     elif verb in ("stop", "resume", "home"):
         if args:
             raise ValueError(f"{verb} takes no arguments")
     else:
         raise ValueError(f"unknown step {verb!r}")
     return mode
+
+
+@dataclass(frozen=True)
+class ScriptSetup:
+    """A script's setup lines: where the trocar is and the start pose, each None if not given."""
+
+    port: NDArray[np.float64] | None = None  # m, in {b}
+    start: tuple[float, float, float] | None = None  # rad, θ1 θ2 θ3
+
+    @classmethod
+    def of(cls, steps: list[Step]) -> ScriptSetup:
+        values = {s.verb: [float(a) for a in s.args] for s in steps if s.verb in SETUP_VERBS}
+        port = np.array(values["port"]) * 1e-3 if "port" in values else None
+        start = tuple(np.deg2rad(values["start"]).tolist()) if "start" in values else None
+        return cls(port, start)  # type: ignore[arg-type]
+
+    def q0(self, geometry: Geometry) -> NDArray[np.float64] | None:
+        """The arm's start pose (None: home): the geometry's home with θ1, θ2, θ3 replaced; the plant
+        solves the passive θ4, θ5."""
+        if self.start is None:
+            return None
+        q = geometry.q_home.copy()
+        for name, value in zip(("torso", "shoulder", "elbow"), self.start, strict=True):
+            q[geometry.arm_spec.index(name)] = value
+        return q
 
 
 class ScriptRunner:
@@ -148,6 +188,8 @@ class ScriptRunner:
         for step in steps:
             self.current_line = step.line
             verb, args = step.verb, step.args
+            if verb in SETUP_VERBS:  # read by whoever built the simulation (ScriptSetup)
+                continue
             if verb == "mode":
                 mode = Mode(by_script_name(args[0]))
                 yield [cmd.SetMode(mode)]

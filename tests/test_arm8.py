@@ -167,3 +167,28 @@ def test_the_plant_solves_the_passive_wrist_of_the_8_axis_arm():
         assert step.status == "ok" and step.port_distance < 1e-9
     assert plant.q[2] > 0.1 and abs(plant.q[5]) > 1e-3  # θu moved; θ5 (passive) complied
     assert plant.step(np.zeros(7)).status == "bad_command"
+
+
+def test_the_scene_draws_the_8_axis_urdf_visuals_in_place(rng):
+    from test_meshes import test_link_meshes_are_the_urdf_visuals_in_place
+
+    from app.meshes import link_meshes
+
+    assert "upper_arm_distal" in link_meshes(ROBOT8.model, ROBOT8.urdf)  # the link behind the roll bearing
+    test_link_meshes_are_the_urdf_visuals_in_place(ROBOT8, rng)
+
+
+def test_the_status_panel_lists_the_arms_joints():
+    from app.loop import LoopStats
+    from app.panel import status_markdown
+    from hisar.simulation import Simulation
+    from hisar.teleop import Teleoperator
+
+    stats = LoopStats(0, 0, 500.0, 0.002, 0.002, 0.0, 1e-4, 1e-4, 1e-5, 1e-5)
+    for geometry in (Geometry(), G8):
+        report = Teleoperator(Simulation(geometry)).cycle()
+        text = status_markdown(report, stats, geometry, 500.0, None, "")
+        rows = [line for line in text.splitlines() if line.startswith("| θ")]
+        assert [row.split()[1] for row in rows] == list(geometry.arm_spec.symbols)
+        assert sum("*(passive)*" in row for row in rows) == 2
+        assert ("θu upper_arm_roll" in text) == (geometry.n_joints == 8)
