@@ -38,7 +38,7 @@ class ControlContext:
     dt: float  # s, the control period
     geometry: Geometry
     length_scale: float = PAPER_LENGTH_UNIT  # m
-    previous_dq: NDArray[np.float64] = field(default_factory=lambda: np.zeros(7))  # rad, last cycle's motion
+    previous_dq: NDArray[np.float64] = None  # type: ignore[assignment]  # rad, last cycle's motion; None: at rest
 
     # Read by several terms each cycle (ᶠJ by Eq. 6 and the insertion range), so computed once, in
     # __post_init__, and read-only: the terms share them.
@@ -46,6 +46,8 @@ class ControlContext:
     scale: NDArray[np.float64] = field(init=False, repr=False)  # see task_scale
 
     def __post_init__(self) -> None:
+        if self.previous_dq is None:  # one zero per joint of the arm (7, or 8 on the redundant arm)
+            object.__setattr__(self, "previous_dq", np.zeros(len(self.kinematics.q)))
         J = self.kinematics.fulcrum_jacobian(self.lambda_hat)
         J.setflags(write=False)
         object.__setattr__(self, "fulcrum_jacobian", J)
