@@ -39,10 +39,11 @@ from numpy.typing import NDArray
 
 from app.loop import ControlLoop, LoopRings, LoopSignals, LoopStats, timing_stats
 from hisar import commands as cmd
+from hisar.arm import DEFAULT_ARM
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.geometry import Geometry
 from hisar.monitor import InvariantMonitor
-from hisar.replay import SessionPlayer, teleop_for
+from hisar.replay import SessionPlayer, scripted_simulation, teleop_for
 from hisar.robot import Kinematics
 from hisar.script import ScriptRunner, load_script
 from hisar.session import read_session
@@ -88,6 +89,7 @@ class LoopRecipe:
     record: str | None = None  # record from the first cycle to this file
     stop_when_source_ends: bool = False
     options: SimulationOptions = field(default_factory=SimulationOptions)  # port model, encoder noise, estimators
+    arm: str = DEFAULT_ARM  # hisar.arm.ARMS; a replay takes the recorded one
 
     def check(self) -> None:
         """Read the files it names, raising their format errors (SessionFormatError, ScriptError)."""
@@ -103,10 +105,11 @@ class LoopRecipe:
             loop = ControlLoop(teleop_for(session.header), session.header.rate_hz, busy_wait=busy_wait)
             loop.source = SessionPlayer(session)
         else:
-            sim = self.options.simulation(1.0 / self.rate_hz, self.solver)
+            steps = load_script(self.script) if self.script else []
+            sim = scripted_simulation(steps, Geometry.for_arm(self.arm), 1.0 / self.rate_hz, self.solver, self.options)
             loop = ControlLoop(Teleoperator(sim), self.rate_hz, busy_wait=busy_wait)
             if self.script:
-                loop.source = ScriptRunner(load_script(self.script), self.rate_hz)
+                loop.source = ScriptRunner(steps, self.rate_hz)
         loop.stop_when_source_ends = self.stop_when_source_ends and loop.source is not None
         if self.record:
             loop.record(self.record)

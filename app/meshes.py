@@ -162,7 +162,7 @@ def ray_hit(mesh: trimesh.Trimesh, origin: ArrayLike, direction: ArrayLike) -> N
         q = np.cross(s, e1)
         v = (q @ d) * inv
         t = np.einsum("ij,ij->i", e2, q) * inv
-    hit = (np.abs(det) > 1e-15) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
+        hit = (np.abs(det) > 1e-15) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
     if not np.any(hit):
         return None
     return o + d * float(np.min(t[hit]))

@@ -13,9 +13,10 @@ from app.control_process import LoopRecipe
 from app.loop import ControlLoop
 from app.server import DemoConfig
 from hisar.estimator import ESTIMATORS
+from hisar.geometry import Geometry
 from hisar.monitor import InvariantMonitor
 from hisar.port import PortOptions
-from hisar.replay import CommandSource, SessionPlayer, replay_headless, run_offline, teleop_for
+from hisar.replay import CommandSource, SessionPlayer, replay_headless, run_offline, scripted_simulation, teleop_for
 from hisar.script import ScriptRunner, load_script
 from hisar.session import read_session
 from hisar.simulation import SimulationOptions
@@ -41,6 +42,7 @@ def recipe_for(args: argparse.Namespace, config: DemoConfig) -> LoopRecipe:
         record=str(args.record) if args.record else None,
         stop_when_source_ends=bool(args.headless and args.duration is None),
         options=config.simulation,
+        arm=config.arm,
     )
 
 
@@ -64,6 +66,8 @@ def summary(loop: ControlLoop, monitor: InvariantMonitor) -> dict[str, Any]:
         "max_joint_limit_excess_rad": monitor.max_joint_limit_excess_rad,
         "velocity_violations": monitor.velocity_violations,
         "final_lambda_error_m": monitor.final_lambda_error_m(),
+        "min_singularity_distance_m": monitor.min_singularity_distance_m,
+        "final_gaze_error_m": monitor.final_gaze_error_m(),
         "invariants_broken": monitor.broken,
     }
 
@@ -124,8 +128,12 @@ def export(args: argparse.Namespace) -> int:
         max_cycles = session.last_cycle + 1
     else:
         rate_hz = args.rate
-        teleop = Teleoperator(simulation_options(args).simulation(1.0 / rate_hz, args.solver))
-        source = ScriptRunner(load_script(args.script), rate_hz)
+        steps = load_script(args.script)
+        options = simulation_options(args)
+        teleop = Teleoperator(
+            scripted_simulation(steps, Geometry.for_arm(args.arm), 1.0 / rate_hz, args.solver, options)
+        )
+        source = ScriptRunner(steps, rate_hz)
         max_cycles = round((args.duration or 600.0) * rate_hz)
     sinks: list[Any] = []
     if args.export_csv:

@@ -30,6 +30,7 @@ from app.scene import SceneView
 from app.seam import InputSeam
 from app.watchdog import LoopWatchdog
 from hisar import commands as cmd
+from hisar.arm import DEFAULT_ARM
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.simulation import SimulationOptions
 from hisar.tasks import Mode
@@ -59,6 +60,7 @@ class DemoConfig:
     # The control loop in a process of its own (app.control_process); False: a thread in the server's.
     control_process: bool = True
     simulation: SimulationOptions = field(default_factory=SimulationOptions)  # port, noise, estimators (issue 13)
+    arm: str = DEFAULT_ARM  # hisar.arm.ARMS: the paper's 7-axis arm or Section 5's 8-axis one
 
 
 def serve_loop(recipe: LoopRecipe, config: DemoConfig) -> ServedLoop:
@@ -73,7 +75,7 @@ def serve_loop(recipe: LoopRecipe, config: DemoConfig) -> ServedLoop:
 
 
 def build_loop(config: DemoConfig) -> ServedLoop:
-    return serve_loop(LoopRecipe(config.rate_hz, config.solver, options=config.simulation), config)
+    return serve_loop(LoopRecipe(config.rate_hz, config.solver, options=config.simulation, arm=config.arm), config)
 
 
 class DemoServer:

@@ -23,7 +23,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hisar.geometry import PASSIVE_JOINTS, PASSIVE_MASK
 from hisar.port import CompliantPort, PortModel, PortOptions, WallState, make_port
 from hisar.robot import Robot
 from hisar.transforms import off_axis_distance, rot, trans
@@ -73,7 +72,7 @@ def _wrap_near(angle: float, reference: float) -> float:
 
 
 class Plant:
-    """The "real" robot: holds the true port and the joint state q = (θ1..θ7).
+    """The "real" robot: holds the true port and the joint state q = (θ1..θ7), or the 8-axis arm's.
 
     ``port`` is the port's rest position; ``port_options`` says whether it stays there (ideal, the
     paper's model) or is a pivot in a compliant wall (:mod:`hisar.port`).
@@ -101,15 +100,17 @@ class Plant:
         self._u0 = holder[:3, 2]  # the instrument axis in the same frame
         self._o0_xyz, self._u0_xyz = tuple(self._o0.tolist()), tuple(self._u0.tolist())  # for scalar math
         self._ou, self._oo = float(self._o0 @ self._u0), float(self._o0 @ self._o0)
-        passive = list(PASSIVE_JOINTS)
+        self._n = g.n_joints
+        self._i4, self._i5 = i4, i5 = g.passive_joints  # θ4, θ5 (3, 4; 4, 5 on the 8-axis arm)
+        passive = [i4, i5]
         self._passive_limits = tuple(zip(g.q_min[passive].tolist(), g.q_max[passive].tolist(), strict=True))
-        self._active = 1.0 - PASSIVE_MASK  # 1 on θ1-θ3, θ6, θ7
+        self._active = 1.0 - g.arm_spec.passive_mask()  # 1 on the active joints
         self._step_limit = g.v_max * self.dt  # rad per step
         q = np.array(g.q_home if q0 is None else q0, dtype=float)
-        solution = self.solve_passive(q, reference=(q[3], q[4]))
+        solution = self.solve_passive(q, reference=(q[i4], q[i5]))
         if solution.status != PLANT_OK:
             raise PassiveWristError(solution.status, f"at the initial configuration: {solution.detail}")
-        q[3], q[4] = solution.theta4, solution.theta5
+        q[i4], q[i5] = solution.theta4, solution.theta5
         self._q = q
         self._lambda_true = solution.lambda_true
 
@@ -138,7 +139,7 @@ class Plant:
         g = self.geometry
         q = np.asarray(q, dtype=float)
         pivot = self.port_model.pivot if pivot is None else pivot
-        px, py, pz = self.robot.in_frame(q, "wrist", pivot)  # p_w; the wrist depends on θ1..θ3 only
+        px, py, pz = self.robot.in_frame(q, "wrist", pivot)  # p_w; the wrist depends on the linkage only
         rho2 = px * px + py * py + pz * pz
         ou = self._ou  # o0 · u0
         disc = ou * ou - self._oo + rho2
@@ -186,8 +187,8 @@ class Plant:
         g = self.geometry
         dq = np.asarray(dq, dtype=float)
         # (A sum is finite only if every entry is; the entry-wise check decides when it is not.)
-        if dq.shape != (7,) or (not math.isfinite(sum(dq.tolist())) and not np.isfinite(dq).all()):
-            return self._refuse(BAD_COMMAND, "Δq must be 7 finite numbers")
+        if dq.shape != (self._n,) or (not math.isfinite(sum(dq.tolist())) and not np.isfinite(dq).all()):
+            return self._refuse(BAD_COMMAND, f"Δq must be {self._n} finite numbers")
         step = dq * self._active  # the passive entries are zero
         ratio = max(map(abs, (step / self._step_limit).tolist()))
         scaled = ratio > 1.0
@@ -198,10 +199,11 @@ class Plant:
         port = self.port_model
         wall = self._pushed_wall(q_new) if port.moves else None
         pivot = port.pivot_of(wall) if wall is not None else port.pivot  # type: ignore[union-attr]
-        solution = self.solve_passive(q_new, reference=(self._q[3], self._q[4]), pivot=pivot)
+        i4, i5 = self._i4, self._i5
+        solution = self.solve_passive(q_new, reference=(self._q[i4], self._q[i5]), pivot=pivot)
         if solution.status != PLANT_OK:
             return self._refuse(solution.status, solution.detail)
-        q_new[3], q_new[4] = solution.theta4, solution.theta5
+        q_new[i4], q_new[i5] = solution.theta4, solution.theta5
         applied = q_new - self._q
         self._q = q_new
         self._lambda_true = solution.lambda_true
@@ -227,7 +229,8 @@ class Plant:
         follows it sideways within its play (:meth:`hisar.port.CompliantPort.pushed_to`).
         """
         locked = q_new.copy()
-        locked[3], locked[4] = self._q[3], self._q[4]
+        i4, i5 = self._i4, self._i5
+        locked[i4], locked[i5] = self._q[i4], self._q[i5]
         pose = self.robot.pose(locked, "r")
         assert isinstance(self.port_model, CompliantPort)
         return self.port_model.pushed_to(pose[:3, 3] - self._lambda_true * pose[:3, 2], pose[:3, 2])
@@ -237,7 +240,7 @@ class Plant:
         return PlantStep(
             status,
             self.q,
-            np.zeros(7),
+            np.zeros(self._n),
             False,
             self.port_distance(),
             self._lambda_true,

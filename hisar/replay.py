@@ -15,8 +15,10 @@ from typing import Protocol
 import numpy as np
 
 from hisar import commands as cmd
+from hisar.geometry import Geometry
+from hisar.script import ScriptSetup, Step
 from hisar.session import Session, SessionHeader
-from hisar.simulation import Simulation
+from hisar.simulation import Simulation, SimulationOptions
 from hisar.teleop import Teleoperator, TeleopReport
 
 
@@ -61,6 +63,15 @@ class ReplayResult:
     @property
     def identical(self) -> bool:
         return not self.mismatches and self.checkpoints_compared > 0
+
+
+def scripted_simulation(
+    steps: list[Step], geometry: Geometry, dt: float, solver: str, options: SimulationOptions | None = None
+) -> Simulation:
+    """The simulation a script runs in: the geometry's arm, with the script's trocar and start pose if it sets them."""
+    setup = ScriptSetup.of(steps)
+    options = options or SimulationOptions()
+    return options.simulation(dt, solver, geometry=geometry, port=setup.port, q0=setup.q0(geometry))
 
 
 def run_offline(

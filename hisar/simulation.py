@@ -42,10 +42,21 @@ class SimulationOptions:
     estimator: str = FulcrumEstimator.name  # the one the controller reads
     watch: tuple[str, ...] = ()  # run alongside, for comparison
 
-    def simulation(self, dt: float, solver: str = DEFAULT_SOLVER) -> Simulation:
+    def simulation(
+        self,
+        dt: float,
+        solver: str = DEFAULT_SOLVER,
+        geometry: Geometry | None = None,
+        port: NDArray[np.float64] | None = None,
+        q0: NDArray[np.float64] | None = None,
+    ) -> Simulation:
+        """The simulation with these options, for ``geometry``'s arm, and a script's trocar and start pose if given."""
         return Simulation(
+            geometry,
             dt=dt,
             solver=solver,
+            port=port,
+            q0=q0,
             estimator=self.estimator,
             watch=self.watch,
             port_options=self.port,
@@ -112,7 +123,7 @@ class Simulation:
         self.watched: dict[str, Estimator] = {
             name: make_estimator(name, lambda0, self._kinematics) for name in watch if name != estimator
         }
-        self._previous_dq = np.zeros(7)
+        self._previous_dq = np.zeros(self.geometry.n_joints)
 
     def _read(self) -> Kinematics:
         """The kinematics of the joints as the encoders read them (with their noise, if any)."""

@@ -18,7 +18,7 @@ from hisar import commands as cmd
 from hisar.control.constraints import SingularityDamper
 from hisar.modes import Mode, ModeSpec
 from hisar.simulation import CycleReport, Simulation, fulcrum_point_motion
-from hisar.singularity import eq9_measure
+from hisar.singularity import singularity_distance as torso_axis_distance_of
 from hisar.tasks import TELEOP_SMOOTHING, ViewTask, build_task, joint_goal
 from hisar.transforms import Mat, make_pose, pose_displacement, rotation_from_quat_wxyz, rotation_from_vector
 
@@ -95,7 +95,7 @@ class TeleopReport:
     delta_g_x: NDArray[np.float64]  # what the gaze frame actually did (its own frame)
     tracking_error: NDArray[np.float64]  # Σ(actual − commanded) since the motion began (m, rad)
     fulcrum_motion: NDArray[np.float64]  # the instrument's point at the fulcrum this cycle, in {f} (m)
-    singularity_distance: float  # m, Eq. (9)
+    singularity_distance: float  # m, Eq. (9) (Eq. 9' on the 8-axis arm): the wrist from the torso axis
     blocked_by: tuple[str, ...]  # limits the commanded motion is pressing against
     refusal: str | None  # why motion was refused or stopped this cycle, if it was
     cycle_report: CycleReport
@@ -483,7 +483,7 @@ class Teleoperator:
             # The passive wrist cannot follow: stop, and let the operator decide when to go on.
             self.protective_stop(f"passive wrist {report.plant.status} ({report.plant.detail})")
             refusal = self.stopped
-        singularity_distance = abs(eq9_measure(report.q, self.sim.geometry))
+        singularity_distance = torso_axis_distance_of(report.q, self.sim.geometry)
         # What holds the motion back comes from the terms themselves (QPResult.binding).
         binding = report.qp.binding
         slowing = tuple(b.limit for b in binding if b.term == SingularityDamper.name)

@@ -183,7 +183,9 @@ def test_the_tableau_is_eq4(robot, geometry):
     ctx = ControlContext(kin, 0.2, 0.01, geometry, previous_dq=np.linspace(-1e-3, 1e-3, 7))
     task = build_task(Mode.ZOOM_GAZE, [0, 0, 1e-3, 0, 0, 0], smoothing=TELEOP_SMOOTHING)
     tableau = Controller().fill(ctx, (*task.objectives, *task.constraints))
-    assert tableau.E.shape == (6 + 6, 7)  # {c}, {g}; the {j} terms (ʲJ = I) go to the diagonal
+    # {c}, {g} and the torso-axis clearance (a zero row: inactive on the 7-axis arm); the {j} terms
+    # (ʲJ = I) go to the diagonal
+    assert tableau.E.shape == (6 + 6 + 1, 7) and not tableau.E[12].any()
     assert tableau.G.shape == (4 + 2 + 1, 7)  # Eq. (6) as ±x, ±y; the insertion range as ±z; the damper
     assert np.all(tableau.lb <= 0) and np.all(tableau.ub >= 0)
     # The same QP as Eq. (4) with every term's rows written out: ½ Δqᵀ EᵀE Δq − (Eᵀf)ᵀ Δq.

@@ -12,10 +12,11 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+from hisar.arm import HISAR7, Arm
 from hisar.control.context import ControlContext
 from hisar.control.tableau import BOUND, CONSTRAINT, Kind, Limit
-from hisar.geometry import JOINT_NAMES, N_JOINTS, PASSIVE_JOINTS, PASSIVE_MASK, Geometry
-from hisar.singularity import eq9_gradient, eq9_measure
+from hisar.geometry import Geometry
+from hisar.singularity import singularity_distance, torso_axis_measure
 
 FULCRUM_EPSILON = 1e-7  # m: ε_f = 0.0001 mm (Section 3.2)
 SOLVER_MARGIN = 1e-9  # in the QP's scaled units (mm): 1e-12 m, above the backends' primal tolerances
@@ -25,8 +26,14 @@ Constraint = Limit
 Bound = Limit
 
 
-def _joint_label(i: int) -> str:
-    return f"θ{i + 1} {JOINT_NAMES[i]}{' (passive)' if i in PASSIVE_JOINTS else ''}"
+def _joint_label(arm: Arm, i: int) -> str:
+    return f"{arm.symbols[i]} {arm.joint_names[i]}{' (passive)' if i in arm.passive_joints else ''}"
+
+
+def _limit_label(ctx: ControlContext, row: int, what: str) -> str:
+    """A box row's meaning: joint i's lower side is row i, its upper side row n + i."""
+    arm = ctx.geometry.arm_spec
+    return f"{_joint_label(arm, row % arm.n_joints)} {what}"
 
 
 @dataclass(frozen=True)
@@ -118,7 +125,8 @@ class JointLimits:
     kind: ClassVar[Kind] = BOUND
     rows: ClassVar[int] = 1
     name: ClassVar[str] = "joint limits"
-    LIMITS: ClassVar[tuple[str, ...]] = tuple(f"{_joint_label(i % N_JOINTS)} limit" for i in range(2 * N_JOINTS))
+    what: ClassVar[str] = "limit"
+    LIMITS: ClassVar[tuple[str, ...]] = tuple(f"{_joint_label(HISAR7, i % 7)} limit" for i in range(14))  # 7-axis
 
     passive_margin: float = PASSIVE_LIMIT_MARGIN
     recovery: float = 1e-5  # rad per cycle
@@ -130,7 +138,7 @@ class JointLimits:
         g, q = ctx.geometry, ctx.q
         cached = self._range[0]
         if cached is None or cached[0] is not g:  # geometries are immutable: the same object, the same range
-            margin = self.passive_margin * PASSIVE_MASK
+            margin = self.passive_margin * g.arm_spec.passive_mask()
             cached = self._range[0] = (g, g.q_min + margin, g.q_max - margin)
         _, lower, upper = cached
         np.subtract(lower, q, out=lb)
@@ -139,7 +147,7 @@ class JointLimits:
         return True
 
     def limit(self, ctx: ControlContext, row: int) -> str | None:
-        return self.LIMITS[row]
+        return _limit_label(ctx, row, self.what)
 
 
 @dataclass(frozen=True)
@@ -149,7 +157,8 @@ class VelocityLimits:
     kind: ClassVar[Kind] = BOUND
     rows: ClassVar[int] = 1
     name: ClassVar[str] = "joint speed limits"
-    LIMITS: ClassVar[tuple[str, ...]] = tuple(f"{_joint_label(i % N_JOINTS)} speed limit" for i in range(2 * N_JOINTS))
+    what: ClassVar[str] = "speed limit"
+    LIMITS: ClassVar[tuple[str, ...]] = tuple(f"{_joint_label(HISAR7, i % 7)} speed limit" for i in range(14))
 
     def fill(self, ctx: ControlContext, lb: NDArray[np.float64], ub: NDArray[np.float64]) -> bool:
         np.multiply(ctx.geometry.v_max, ctx.dt, out=ub)
@@ -157,7 +166,7 @@ class VelocityLimits:
         return True
 
     def limit(self, ctx: ControlContext, row: int) -> str | None:
-        return self.LIMITS[row]
+        return _limit_label(ctx, row, self.what)
 
 
 @dataclass(frozen=True)
@@ -180,7 +189,7 @@ class SingularityDamper:
     recovery: float = 1e-6  # m per cycle
 
     def fill(self, ctx: ControlContext, G: NDArray[np.float64], h: NDArray[np.float64]) -> bool:
-        rho = eq9_measure(ctx.q, ctx.geometry)
+        rho, gradient = torso_axis_measure(ctx.q, ctx.geometry)  # Eq. 9, or 9' on the 8-axis arm
         s = 1.0 / ctx.length_scale
         sign = 1.0 if rho >= 0 else -1.0
         distance = abs(rho)
@@ -188,10 +197,10 @@ class SingularityDamper:
             return False  # outside the influence zone: no row
         allowed = self.approach_speed * ctx.dt * (distance - self.stop) / (self.influence - self.stop)
         # d|ρ| ≥ −allowed; inside the stop distance −allowed > 0 asks for recovery, capped.
-        np.multiply(eq9_gradient(ctx.q, ctx.geometry), s * sign, out=G[0])
+        np.multiply(gradient, s * sign, out=G[0])
         h[0] = s * min(-allowed, self.recovery)
         return True
 
     def limit(self, ctx: ControlContext, row: int) -> str | None:
-        distance = abs(eq9_measure(ctx.q, ctx.geometry))
+        distance = singularity_distance(ctx.q, ctx.geometry)
         return f"slowed: wrist {distance * 1e3:.0f} mm from the torso axis"

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from hisar.control.context import ControlContext
 from hisar.control.tableau import Binding, Tableau, Term
-from hisar.geometry import N_JOINTS
+from hisar.geometry import N_JOINTS  # the default arm's
 
 QP_OK = "ok"
 QP_INFEASIBLE = "infeasible"  # the solver found no solution
@@ -76,19 +76,19 @@ class Controller:
             )
         self.solver = solver
         self._backend = self._solve_daqp if solver == "daqp" else self._solve_qpsolvers
-        self._tableaus: dict[tuple[type, ...], Tableau] = {}  # one per task shape
+        self._tableaus: dict[tuple[object, ...], Tableau] = {}  # one per task shape and joint count
 
-    def tableau(self, terms: tuple[Term, ...]) -> Tableau:
-        """The tableau for this task shape (its terms' classes, in order), reserved on first use."""
-        key = tuple(map(type, terms))
+    def tableau(self, terms: tuple[Term, ...], n: int = N_JOINTS) -> Tableau:
+        """The tableau for this task shape (its terms' classes, in order) over n joints, reserved on first use."""
+        key = (n, *map(type, terms))
         tableau = self._tableaus.get(key)
         if tableau is None:
-            tableau = self._tableaus[key] = Tableau(terms)
+            tableau = self._tableaus[key] = Tableau(terms, n)
         return tableau
 
     def fill(self, ctx: ControlContext, terms: tuple[Term, ...]) -> Tableau:
         """This cycle's problem: the terms fill their rows of the tableau of their shape."""
-        tableau = self.tableau(terms)
+        tableau = self.tableau(terms, len(ctx.q))
         tableau.fill(ctx, terms)
         return tableau
 
@@ -97,7 +97,7 @@ class Controller:
 
     def solve_tableau(self, tableau: Tableau) -> QPResult:
         """Solve the tableau as its terms last filled it; an ok answer says which terms bind."""
-        zero = np.zeros(N_JOINTS)
+        zero = np.zeros(tableau.n)
         if not tableau.finite():
             return QPResult(zero, QP_NON_FINITE, 0.0, np.inf, "the problem contains NaN or inf")
         lb, ub = tableau.lb.tolist(), tableau.ub.tolist()
@@ -125,7 +125,7 @@ class Controller:
         return QPResult(dq, QP_OK, elapsed, violation, binding=tableau.binding(dq))
 
     def _solve_daqp(self, tableau: Tableau) -> NDArray[np.float64] | None:
-        """daqp.solve on lower ≤ [I; G] Δq ≤ upper: the first N_JOINTS rows are simple bounds on Δq."""
+        """daqp.solve on lower ≤ [I; G] Δq ≤ upper: the first n rows are simple bounds on Δq."""
         options = SOLVER_OPTIONS.get(self.solver, {})  # read per call: bench/solvers.py varies them
         P, c = tableau.cost()
         x, _, exitflag, _ = daqp.solve(P, c, tableau.G, tableau.upper, tableau.lower, tableau.sense, **options)

@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hisar.control.context import ControlContext
 from hisar.control.tableau import JOINT_OBJECTIVE, OBJECTIVE, Kind, Term
-from hisar.geometry import N_JOINTS
+from hisar.singularity import wrist_in_linkage_frame
 
 # An objective is any term of kind OBJECTIVE or JOINT_OBJECTIVE (see tableau.Term).
 Objective = Term
@@ -69,6 +69,16 @@ class TaskFrameObjective:
         return True
 
 
+def _joint_vector(value: float | ArrayLike) -> float | NDArray[np.float64]:
+    """A scalar stays a float (it applies to every joint, whichever arm); a vector becomes read-only."""
+    if np.ndim(value) == 0:
+        return float(value)  # type: ignore[arg-type]
+    v = _frozen(value, np.shape(value)[0])
+    if v is None or v.ndim != 1:
+        raise ValueError(f"a joint-space vector must be one-dimensional, got shape {np.shape(value)}")
+    return v
+
+
 @dataclass(frozen=True)
 class JointMotionObjective:
     """‖W_j (Δq − Δq_d)‖: the joint-space frame with ʲJ = I (Section 2); Δq_d = 0 is minimum motion."""
@@ -77,14 +87,16 @@ class JointMotionObjective:
     rows: ClassVar[int] = 1
     name: ClassVar[str] = "joint motion"
 
-    weights: NDArray[np.float64]
-    delta_q_d: NDArray[np.float64] = field(default_factory=lambda: np.zeros(N_JOINTS))
+    # Vectors over the arm's joints, or scalars for all of them (a scalar term serves the 7- and the
+    # 8-axis arm alike).
+    weights: float | NDArray[np.float64]
+    delta_q_d: float | NDArray[np.float64] = 0.0
 
     def __post_init__(self) -> None:
-        weights = np.full(N_JOINTS, self.weights) if np.ndim(self.weights) == 0 else self.weights
-        w, d = _frozen(weights, N_JOINTS), _frozen(self.delta_q_d, N_JOINTS)
-        if w is None or d is None:
-            raise ValueError(f"weights (or a scalar) and delta_q_d must be {N_JOINTS}-vectors")
+        w, d = _joint_vector(self.weights), _joint_vector(self.delta_q_d)
+        sizes = {np.size(v) for v in (w, d) if np.ndim(v)}
+        if len(sizes) > 1:
+            raise ValueError(f"weights and delta_q_d have different lengths {sorted(sizes)}")
         object.__setattr__(self, "weights", w)
         object.__setattr__(self, "delta_q_d", d)
 
@@ -143,9 +155,51 @@ class HorizonObjective:
         omega = np.array([B * R[1, 0] + A * R[1, 1], -(B * R[0, 0] + A * R[0, 1]), 0.0])
         gradient = R.T @ (omega / norm2)
         phi = math.atan2(A, B)
-        step_limit = float(ctx.geometry.v_max[6]) * ctx.dt
+        step_limit = float(ctx.geometry.v_max[-1]) * ctx.dt  # θ7, the last joint of either arm
         row = E[0]
         np.matmul(gradient, ctx.jacobian("c")[3:], out=row)
         row *= self.weight
         f[0] = -self.weight * min(max(phi, -step_limit), step_limit)
+        return True
+
+
+@dataclass(frozen=True)
+class TorsoAxisClearance:
+    """Use the 8-axis arm's redundancy to take the wrist around the torso axis (Section 5).
+
+    One row, ‖w (∂ρ̃/∂q Δq − Δρ̃_d)‖, asking ρ̃ to grow by Δρ̃_d = ``speed`` · dt · (``influence`` − ρ) /
+    ``influence`` per cycle while the wrist is within ``influence`` of the torso axis. ρ̃ is the
+    wrist's distance (Eq. 9', in the frame after R(z,θ1)) from a line parallel to the torso axis,
+    ``side_offset`` to one side of the linkage's plane: on that plane the true distance ρ has no
+    out-of-plane gradient (it grows with the square of the swing), so a linearised push on ρ alone
+    would drive the wrist straight at the axis; ρ̃ chooses a side, +x, and the push turns into a
+    swing of the forearm out of the plane (θu), which the 7-axis arm does not have.
+
+    Its weight sits between the Appendix I weights M and H: it loses against the tracked (H)
+    degrees of freedom whenever they need the wrist, and picks, among the motions that track them,
+    the one that takes the wrist away, which the 4-DOF linkage has to spare. The SingularityDamper
+    stays the hard limit. On the 7-axis arm the term is inactive: with no redundancy, distance from
+    the axis could only be bought with tracking error.
+    """
+
+    kind: ClassVar[Kind] = OBJECTIVE
+    rows: ClassVar[int] = 1
+    name: ClassVar[str] = "torso-axis clearance"
+
+    weight: float
+    influence: float = 0.25  # m
+    speed: float = 0.05  # m/s asked for on the axis
+    side_offset: float = 0.01  # m
+
+    def fill(self, ctx: ControlContext, E: NDArray[np.float64], f: NDArray[np.float64]) -> bool:
+        if not ctx.geometry.arm_spec.redundant:
+            return False
+        x, y, dx, dy = wrist_in_linkage_frame(ctx.q, ctx.geometry)
+        if math.hypot(x, y) >= self.influence:
+            return False
+        x_side = x + self.side_offset
+        s = self.weight / ctx.length_scale  # a position row, in the QP's units (PAPER_LENGTH_UNIT)
+        wanted = self.speed * ctx.dt * (self.influence - math.hypot(x, y)) / self.influence
+        np.multiply((x_side * dx + y * dy) / math.hypot(x_side, y), s, out=E[0])
+        f[0] = s * wanted
         return True

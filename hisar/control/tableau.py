@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hisar.control.context import ControlContext
-from hisar.geometry import N_JOINTS
+from hisar.geometry import N_JOINTS  # the default arm's
 
 Vector = NDArray[np.float64]
 
@@ -84,8 +84,8 @@ class Term(Protocol):
     def fill(self, ctx: ControlContext, A: Vector, b: Vector) -> bool:
         """Write this cycle's rows into the views A, b; False if the term is inactive this cycle.
 
-        OBJECTIVE: A = E rows (rows × 7), b = f. CONSTRAINT: A = G rows, b = h. JOINT_OBJECTIVE:
-        A = w, b = Δq_d (7-vectors). BOUND: A = lb, b = ub (7-vectors).
+        OBJECTIVE: A = E rows (rows × n joints), b = f. CONSTRAINT: A = G rows, b = h.
+        JOINT_OBJECTIVE: A = w, b = Δq_d (n-vectors). BOUND: A = lb, b = ub (n-vectors).
         """
         ...
 
@@ -99,7 +99,7 @@ class Limit(Term, Protocol):
 
     def limit(self, ctx: ControlContext, row: int) -> str | None:
         """What holds the motion when ``row`` binds (BOUND: joint i's lower side is row i, its upper
-        side row 7 + i), or None if that is no limit to tell the operator about."""
+        side row n + i), or None if that is no limit to tell the operator about."""
         ...
 
 
@@ -113,13 +113,15 @@ class Binding(NamedTuple):
 class Tableau:
     """The arrays of Eq. (4) for one task shape (the kinds and row counts of its terms, in order)."""
 
-    def __init__(self, terms: tuple[Term, ...]) -> None:
+    def __init__(self, terms: tuple[Term, ...], n: int = N_JOINTS) -> None:
+        """Reserve the arrays for these terms over n joints (7, or 8 on the redundant arm)."""
         counts = dict.fromkeys(Kind, 0)
         placement = []  # (kind, first row, rows) per term
         for term in terms:
             placement.append((term.kind, counts[term.kind], term.rows))
             counts[term.kind] += term.rows
-        n, m, k = N_JOINTS, counts[CONSTRAINT], counts[JOINT_OBJECTIVE]
+        self.n = n
+        m, k = counts[CONSTRAINT], counts[JOINT_OBJECTIVE]
         self.E, self.f = np.zeros((counts[OBJECTIVE], n)), np.zeros(counts[OBJECTIVE])
         self.W, self.delta_q_d = np.zeros((k, n)), np.zeros((k, n))
         self.bound_lb, self.bound_ub = np.zeros((counts[BOUND], n)), np.zeros((counts[BOUND], n))
@@ -225,7 +227,7 @@ class Tableau:
         """A snapshot of this cycle's problem (the arrays copied), e.g. to solve it again later; not fillable."""
         other = object.__new__(Tableau)
         other.__dict__.update(self.__dict__)
-        n = N_JOINTS
+        n = self.n
         other._numbers = numbers = self._numbers.copy()
         other.P = numbers[: n * n].reshape(n, n)
         other.c = numbers[n * n : n * n + n]
@@ -254,7 +256,7 @@ class Tableau:
         A row binds when its residual is within BINDING_TOLERANCE of zero. A side of the box binds for
         the bound terms whose own side it is (the box is their intersection).
         """
-        n = N_JOINTS
+        n = self.n
         tight = np.flatnonzero(self._binds).tolist()
         if not tight or self.filled_by is None:
             return ()
