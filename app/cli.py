@@ -24,6 +24,7 @@ from app.server import (
     print_ready,
     serve_loop,
 )
+from app.watchdog import STOP_AFTER_S
 from hisar.arm import ARMS, DEFAULT_ARM
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.estimator import ESTIMATORS
@@ -108,6 +109,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         help="read the control token from FILE (its first line; any Unicode text)",
     )
     parser.add_argument(
+        "--watchdog-stop-ms",
+        type=float,
+        default=1e3 * STOP_AFTER_S,
+        help=f"a control loop that runs no cycle for this long latches a protective stop "
+        f"(default {1e3 * STOP_AFTER_S:.0f} ms; a machine that also renders the page in software may need more)",
+    )
+    parser.add_argument(
         "--allowed-host",
         action="append",
         default=[],
@@ -160,6 +168,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         parser.error("--plot needs --export-csv")
     if args.summary and not args.headless:
         parser.error("--summary needs --headless")
+    if not args.watchdog_stop_ms > 0:
+        parser.error("--watchdog-stop-ms must be positive")
     if args.duration is not None and not args.duration > 0:
         parser.error("--duration must be positive")
     return args
@@ -188,6 +198,7 @@ def run(args: argparse.Namespace) -> int:
         solver=args.solver,
         control_token=args.control_token,
         allowed_hosts=tuple(args.allowed_host),
+        watchdog_stop_s=args.watchdog_stop_ms / 1e3,
         control_process=args.loop == "process",
         simulation=runs.simulation_options(args),
         arm=args.arm,

@@ -28,7 +28,7 @@ from app.ownership import ControlOwnership
 from app.panel import ClientControls, RecordingPanel, StatusPanel
 from app.scene import SceneView
 from app.seam import InputSeam
-from app.watchdog import LoopWatchdog
+from app.watchdog import STOP_AFTER_S, LoopWatchdog
 from hisar import commands as cmd
 from hisar.arm import DEFAULT_ARM
 from hisar.control.controller import DEFAULT_SOLVER
@@ -56,6 +56,7 @@ class DemoConfig:
     solver: str = DEFAULT_SOLVER
     control_token: str | None = None  # if set, a browser must enter it before it may drive
     allowed_hosts: tuple[str, ...] = ()  # more names the page may be reached by (behind a proxy)
+    watchdog_stop_s: float = STOP_AFTER_S  # no cycle for this long latches a protective stop (app.watchdog)
     record_dir: Path | None = Path("recordings")  # where the GUI's Record button writes sessions
     # The control loop in a process of its own (app.control_process); False: a thread in the server's.
     control_process: bool = True
@@ -104,7 +105,9 @@ class DemoServer:
         self.ownership = ControlOwnership(config.control_token, on_change=self._control_changed)
         self.seam = InputSeam(self.loop, self.ownership, self.notify, replay=replay)
         self.gate: MessageGate | None = None
-        self.watchdog = LoopWatchdog(self.loop, self._watchdog_state, self._loop_stalled)
+        self.watchdog = LoopWatchdog(
+            self.loop, self._watchdog_state, self._loop_stalled, stop_after=config.watchdog_stop_s
+        )
 
     @property
     def port(self) -> int:

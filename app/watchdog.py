@@ -31,8 +31,12 @@ class LoopWatchdog:
         on_state: Callable[[str], None],
         on_stall: Callable[[str], None],
         clock: Callable[[], float] = time.perf_counter,
+        stop_after: float = STOP_AFTER_S,
     ) -> None:
+        if not stop_after > 0:
+            raise ValueError(f"the watchdog's stop time must be positive, got {stop_after} s")
         self.loop = loop
+        self.stop_after = stop_after
         self.on_state = on_state  # the status panel's line: "" while the loop beats
         self.on_stall = on_stall  # told once per stall, with the reason of the protective stop
         self.clock = clock
@@ -56,7 +60,7 @@ class LoopWatchdog:
         if beat == 0.0 or not self.loop.running:
             return  # not started yet, or stopped: the server reports that itself
         silent = self.clock() - beat
-        if silent >= STOP_AFTER_S:
+        if silent >= self.stop_after:
             if self.state != "stalled":
                 self.state = "stalled"
                 self.stalls += 1

@@ -34,9 +34,17 @@ CHANGE_MS = 15_000
 CHANGE_S = CHANGE_MS / 1000  # the same for what a page sends the server (a click, its camera)
 
 
+# These tests are about the page. With two software-rendering pages on this 2-core VM (and other
+# test runs beside them) the control loop has gone 110-220 ms without a cycle now and then (the
+# watchdog's log), which latches the watchdog's protective stop (100 ms, the figure) and
+# would fail a test for a reason it is not about. The watchdog itself is tested, at 100 ms, against
+# a SIGSTOPped control process in tests/test_hardening.py; here it stops after a second.
+PAGE_TEST_WATCHDOG_S = 1.0
+
+
 @pytest.fixture(scope="module")
 def demo() -> Iterator[DemoServer]:
-    server = DemoServer(DemoConfig(port=0))
+    server = DemoServer(DemoConfig(port=0, watchdog_stop_s=PAGE_TEST_WATCHDOG_S))
     server.start()
     yield server
     server.stop()

@@ -242,7 +242,7 @@ def test_a_replay_in_the_browser_has_a_timeline(tmp_path: Path, request) -> None
     # 45 s: still playing after a click that took 18 s in software rendering on a loaded 2-core VM (measured)
     record_script(path, SCRIPT + "wait 40\n", 22500)
     args = argparse.Namespace(replay=str(path), script=None, record=None, headless=False, duration=None)
-    config = DemoConfig(port=0)
+    config = DemoConfig(port=0, watchdog_stop_s=1.0)  # (a page test: see test_browser.PAGE_TEST_WATCHDOG_S)
     demo = DemoServer(config, loop=serve_loop(recipe_for(args, config), config), replay=True)  # as hisar-demo --replay
     demo.start()
     try:
