@@ -15,10 +15,11 @@ becomes a viser client (``on_client_connect``) with its first ``ViewerCameraMess
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import time
-from collections.abc import Sequence
+from collections.abc import Coroutine, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import msgspec
 import numpy as np
@@ -31,6 +32,7 @@ from websockets.typing import Subprotocol
 
 from hisar.transforms import rotation_from_quat_wxyz
 
+T = TypeVar("T")
 SUBPROTOCOL = Subprotocol(f"viser-v{viser.__version__}")
 GIZMO = "/gizmo"  # app.panel.ClientControls's per-browser transform controls
 MOVING_PREFIXES = ("/robot/", "/camera")  # nodes app.scene.SceneView moves with the arm
@@ -231,3 +233,10 @@ class RawClient:
         await self.send({"type": "TransformControlsDragEndMessage", "name": GIZMO, "owner": owner})
         self.trials.append(trial)
         return trial
+
+
+def run(coroutine: Coroutine[Any, Any, T]) -> T:
+    """``asyncio.run`` on a thread of its own: a loop already running on this thread (playwright's
+    sync API keeps one while a browser is open) forbids ``asyncio.run`` here."""
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        return pool.submit(asyncio.run, coroutine).result()

@@ -62,7 +62,7 @@ def test_a_click_on_the_gallbladder_over_the_protocol_centres_it() -> None:
     import pytest
 
     from app.server import DemoConfig, DemoServer
-    from bench.wsclient import RawClient
+    from bench.wsclient import RawClient, run
 
     server = DemoServer(DemoConfig(port=0))
     server.start()
@@ -94,7 +94,7 @@ def test_a_click_on_the_gallbladder_over_the_protocol_centres_it() -> None:
             receiver.cancel()
             await client.close()
 
-        asyncio.run(click())
+        run(click())
         poses = server.loop.latest.cycle_report.kinematics_after.poses
         in_camera = np.linalg.inv(poses["c"]) @ np.append(top, 1.0)
         assert np.hypot(in_camera[0], in_camera[1]) < 3e-3  # within a few mm of the image centre

@@ -23,7 +23,7 @@ import websockets
 
 from app.control_process import ControlProcess
 from app.server import TRIM_INTERVAL_S, DemoConfig, DemoServer
-from bench.wsclient import RawClient
+from bench.wsclient import RawClient, run
 from hisar.tasks import Mode
 
 pytestmark = pytest.mark.slow
@@ -109,7 +109,7 @@ def test_stop_from_a_watcher_halts_within_a_quarter_second_under_a_flood(demo: D
         assert not driver.notified("Too many messages") and not stopper.notified("Too many messages")
         return raised, latency
 
-    raised, latency = asyncio.run(scenario())
+    raised, latency = run(scenario())
     counts = demo.gate.counts
     print(f"flood: {counts}; Stop raised {raised * 1e3:.0f} ms after the press, shown {latency * 1e3:.0f} ms later")
     assert counts["told: Too many messages"] >= 1  # the flooder was told, and nobody else (above)
@@ -127,7 +127,7 @@ def test_another_page_cannot_connect_and_another_host_name_is_refused(demo: Demo
             await RawClient(url, "evil").connect(origin="http://evil.example")
         return refused.value.response.status_code
 
-    assert asyncio.run(foreign()) == 403
+    assert run(foreign()) == 403
 
     async def own_page() -> bool:
         client = RawClient(url, "own")
@@ -138,7 +138,7 @@ def test_another_page_cannot_connect_and_another_host_name_is_refused(demo: Demo
         await client.close()
         return True
 
-    assert asyncio.run(own_page())
+    assert run(own_page())
     page = urllib.request.Request(f"http://127.0.0.1:{demo.port}/", headers={"Host": "evil.example"})
     with pytest.raises(urllib.error.HTTPError) as refused:
         urllib.request.urlopen(page, timeout=10)
@@ -181,7 +181,7 @@ def test_a_non_ascii_token_works_and_wrong_ones_are_throttled_in_the_page() -> N
             await client.close()
             return refusals, client
 
-        refusals, _ = asyncio.run(scenario())
+        refusals, _ = run(scenario())
         assert refusals[:3] == ["wrong control token"] * 3
         assert refusals[3].startswith("too many wrong tokens")
     finally:
@@ -239,7 +239,7 @@ def test_quick_connects_and_closes_leave_no_ghost_driver_and_no_leak(demo: DemoS
         await client.close()
         return before, after, driver, sessions
 
-    before, after, driver, sessions = asyncio.run(scenario())
+    before, after, driver, sessions = run(scenario())
     print(f"RSS before 100 connect+close pairs {before:.0f} MB, after {after:.0f} MB")
     assert sessions == {driver}  # the newcomer drives, and no ghost of the churn is left
     assert after - before < 20.0
@@ -285,7 +285,7 @@ def test_an_upload_is_refused_at_its_first_message(demo: DemoServer) -> None:
         await client.close()
         return before, after, client
 
-    before, after, _ = asyncio.run(scenario())
+    before, after, _ = run(scenario())
     assert after - before < 20.0
     assert not demo.server.gui._current_file_upload_states
     assert demo.gate.counts["refused type"] >= 61
@@ -321,7 +321,7 @@ def test_a_watchers_property_and_value_messages_change_nothing(demo: DemoServer)
             receiver.cancel()
             await client.close()
 
-    asyncio.run(scenario())
+    run(scenario())
     assert demo.gate.counts["property"] == 2 and demo.gate.counts["watcher"] >= 3 and demo.gate.counts["value"] == 2
 
 
@@ -350,7 +350,7 @@ def test_a_stopped_control_process_is_shown_within_half_a_second_and_latches_a_s
         await client.close()
         return shown
 
-    shown = asyncio.run(scenario())
+    shown = run(scenario())
     print(f"SIGSTOP shown in the page after {shown * 1e3:.0f} ms")
     assert shown < 0.5 and demo.watchdog.stalls == 1
 
@@ -380,7 +380,7 @@ def test_a_click_on_a_jog_button_moves_one_step_and_warns_nothing(demo: DemoServ
         await client.close()
         return steps, client
 
-    steps, client = asyncio.run(scenario())
+    steps, client = run(scenario())
     click_step = Mode.TRANSLATE_GAZE.spec.click_step
     assert all(0.9 * click_step < step < 2.5 * click_step for step in steps), steps
     assert not client.notified("Motion refused"), client.notifications
@@ -426,7 +426,7 @@ def test_a_replay_belongs_to_its_driver_and_takes_only_its_speeds(tmp_path: Path
                 await client.close()
             return driver, watcher
 
-        driver, watcher = asyncio.run(scenario())
+        driver, watcher = run(scenario())
         assert watcher.notified("You are watching")
         assert driver.notified("Value refused") and driver.notified("This is a replay")
     finally:
