@@ -32,6 +32,7 @@ from app.watchdog import LoopWatchdog
 from hisar import commands as cmd
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.tasks import Mode
+from hisar.teleop import DRAG_LOST, HOLD_LOST
 
 log = logging.getLogger("hisar.demo")
 
@@ -267,8 +268,9 @@ class DemoServer:
                 continue  # the same message again: the status panel already shows it
             self._recent_notices = {t: at for t, at in self._recent_notices.items() if now - at < NOTICE_REPEAT_S}
             self._recent_notices[text] = now
+            title = "Motion stopped" if text in (HOLD_LOST, DRAG_LOST) else "Motion refused"  # a lost hold
             for client in list(self.server.get_clients().values()):
-                client.add_notification("Motion refused", text, auto_close_seconds=4.0, color="orange")
+                client.add_notification(title, text, auto_close_seconds=4.0, color="orange")
             self.status.show_refusal(text)
             self._refusal_shown_at = time.perf_counter()
         if self._refusal_shown_at and time.perf_counter() - self._refusal_shown_at > REFUSAL_SHOWN_S:

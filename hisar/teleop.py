@@ -45,7 +45,11 @@ class TeleopLimits:
     view_slots: int = 3
 
 
-HOLD_LOST = "jog stopped: the hold signal stopped arriving"
+# Plain words for the surgeon: the dead-man fired because the page stopped saying "still held".
+HOLD_LOST = (
+    "The arm stopped: this page stopped telling it that the button or key is held "
+    "(connection lost, tab closed, or the window left). Press and hold again to move."
+)
 STEER_COS = float(np.cos(np.deg2rad(30)))  # a jog whose direction turns less than this goes on
 DRAG_LOST = "drag stopped: no gizmo update arrived"
 

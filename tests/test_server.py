@@ -21,7 +21,7 @@ from app.loop import ServedLoop
 from app.server import DemoConfig, DemoServer
 from hisar import commands as cmd
 from hisar.tasks import Mode
-from hisar.teleop import TeleopReport
+from hisar.teleop import HOLD_LOST, TeleopReport
 from hisar.transforms import pose_displacement
 
 HOLD_PERIOD = 0.1  # s, as the browser's on_hold at app.panel.HOLD_HZ
@@ -158,7 +158,7 @@ def test_a_jog_without_holds_stops_by_itself(demo: DemoServer) -> None:
     assert stopped_after < 1.0
     # Why it stopped is in the status panel (and was a notification), at its next update (8 Hz).
     deadline = time.monotonic() + 1.0
-    while "hold signal stopped arriving" not in demo.status.refusal.content:
+    while HOLD_LOST not in demo.status.refusal.content:
         assert time.monotonic() < deadline, f"no reason shown: {demo.status.refusal.content!r}"
         time.sleep(0.02)
 
