@@ -14,7 +14,9 @@ from typing import Any, TypeVar
 import numpy as np
 import viser
 
+from app.camera_pin import CameraPin
 from app.gate import MessageGate
+from app.keyboard import KeyboardControls, key_table
 from app.loop import LoopStats, ServedLoop
 from app.ownership import ControlOwnership
 from app.scene import set_pose
@@ -183,6 +185,7 @@ class ClientControls:
         self._shown_stopped: bool | None = None
         self._last_q: bytes | None = None
         self._snap_gizmo = True  # put the gizmo back on the gaze frame at the next publish
+        self.camera_pin = CameraPin(client)  # the surgeon's view: viser's own camera moves are undone
         gui = client.gui
         settings = loop.settings()
         self.mode = Mode(settings["mode"])
@@ -228,9 +231,12 @@ class ClientControls:
         with gui.add_folder("Camera", order=2):
             self.surgeon = gui.add_checkbox("Surgeon's view (through the scope)", initial_value=False)
             self.surgeon.on_update(self._surgeon_toggled)
+        with gui.add_folder("Keyboard", order=2.5, expand_by_default=False):
+            gui.add_markdown(key_table(MODE_LABELS.__getitem__))
         if gate is not None:
             gate.stop_button(stop)
             gate.open_to_all(self.take_control, self.token, self.surgeon)  # nothing shared changes
+        self.keyboard = KeyboardControls(client, seam, gate, lambda: self.mode, on_mode, self._key_held)
         self.decorations = ViewDecorations(client, loop.geometry)
         axes, rotations = GIZMO_AXES[self.mode]
         self.gizmo = client.scene.add_transform_controls(
@@ -329,6 +335,16 @@ class ClientControls:
 
         return release
 
+    def _key_held(self, held: bool) -> None:
+        """A jog key went down or up: viser's camera keys overlap ours, so the camera stays put meanwhile."""
+        with self._lock:
+            if self.surgeon_view:
+                return  # pinned to the scope already
+            if held:
+                self.camera_pin.hold_here()
+            else:
+                self.camera_pin.release()
+
     def _speed_changed(self, event: viser.GuiEvent) -> None:
         if event.client is None:
             return
@@ -368,8 +384,14 @@ class ClientControls:
                 self.decorations.visible = False
                 self.gizmo.visible = False
                 camera.near = 0.002  # the default near plane would clip tissue close to the lens
+                camera.fov = self.loop.geometry.angle_of_view
+                report = self.loop.latest
+                if report is not None:  # pinned at rest too, from this moment (the publisher keeps it on c)
+                    c = report.cycle_report.kinematics_after.poses["c"]
+                    self.camera_pin.hold(c[:3, 3], quat_wxyz(c[:3, :3]))
             elif not self.surgeon.value and self.surgeon_view:
                 self.surgeon_view = False
+                self.camera_pin.release()
                 self.decorations.visible = True
                 self.gizmo.visible = self.driving and not self.seam.replay
                 saved = self._saved_camera
@@ -398,12 +420,8 @@ class ClientControls:
                 set_pose(self.gizmo, poses["g"])
                 self._snap_gizmo = False
             self.decorations.update(poses["c"], poses["g"])
-            if self.surgeon_view:
-                camera = self.client.camera
-                with self.client.atomic():
-                    camera.wxyz = quat_wxyz(poses["c"][:3, :3])  # both OpenCV: +z forward, +y down
-                    camera.position = poses["c"][:3, 3]
-                    camera.fov = geometry.angle_of_view
+            if self.surgeon_view:  # both OpenCV: +z forward, +y down
+                self.camera_pin.hold(poses["c"][:3, 3], quat_wxyz(poses["c"][:3, :3]))
 
 
 def _qp_times(stats: LoopStats) -> str:

@@ -125,6 +125,11 @@ class RawClient:
         uuid = await self.wait_for_element(label)
         await self.send({"type": "GuiButtonHoldMessage", "uuid": uuid, "frequency": hz})
 
+    async def key(self, label: str) -> None:
+        """A command's hotkey pressed: the browser sends this on its keydown and on every auto-repeat."""
+        uuid = await self.wait_for_element(label)
+        await self.send({"type": "CommandTriggerMessage", "uuid": uuid})
+
     def notified(self, title: str) -> bool:
         return any(t == title for t, _ in self.notifications)
 
@@ -163,6 +168,8 @@ class RawClient:
                 self.elements.setdefault(props["label"], m["uuid"])
                 if "value" in m:
                     self.values[m["uuid"]] = m["value"]
+            elif kind == "RegisterCommandMessage" and isinstance(props, dict):  # a command with its hotkey
+                self.elements.setdefault(props["label"], m["uuid"])
             elif kind == "GuiUpdateMessage" and "value" in m.get("updates", {}):
                 self.values[m["uuid"]] = m["updates"]["value"]
             elif kind in ("NotificationShowMessage", "NotificationUpdateMessage") and isinstance(props, dict):
