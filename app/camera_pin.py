@@ -33,6 +33,7 @@ class CameraPin:
         self._lock = threading.Lock()
         self._pose: tuple[np.ndarray, np.ndarray] | None = None
         self._off_since: float | None = None  # when the browser first reported a pose off the pin
+        self._release_at: float | None = None  # a release waiting for the page to settle on the pin
         self.undone = 0  # moves undone
         self.undo_times: list[float] = []  # s from the first report off the pin to the first back on it
         self.reports = 0  # camera reports from the browser while pinned
@@ -46,6 +47,7 @@ class CameraPin:
     def hold(self, position: np.ndarray, wxyz: np.ndarray) -> None:
         """Pin the camera to this pose and send it (a no-op for viser if the browser is already there)."""
         with self._lock:
+            self._release_at = None
             self._pose = (np.array(position, dtype=float), np.array(wxyz, dtype=float))
             self._send(*self._pose)
 
@@ -54,10 +56,17 @@ class CameraPin:
         camera = self.client.camera
         self.hold(np.array(camera.position), np.array(camera.wxyz))
 
-    def release(self) -> None:
+    def release(self, settle_s: float = 0.0) -> None:
+        """Unpin now, or (``settle_s`` > 0) once the page reports its camera back on the pin: a move the
+        page made just before (its camera keys act until their keyup) is still undone. After
+        ``settle_s`` the next report is the page's own."""
         with self._lock:
+            if settle_s > 0 and self._pose is not None and not self.back_on_pin:
+                self._release_at = time.monotonic() + settle_s
+                return
             self._pose = None
             self._off_since = None
+            self._release_at = None
 
     def on_pin(self, position: np.ndarray, wxyz: np.ndarray) -> bool:
         """Whether a camera pose is the pinned one, within the tolerances (True when not pinned)."""
@@ -81,12 +90,17 @@ class CameraPin:
             pose = self._pose
             if pose is None:
                 return
+            if self._release_at is not None and time.monotonic() > self._release_at:
+                self._pose = self._off_since = self._release_at = None
+                return
             self.reports += 1
             self.back_on_pin = self.on_pin(position, wxyz)
             if self.back_on_pin:
                 if self._off_since is not None:
                     self.undo_times.append(time.monotonic() - self._off_since)
                     self._off_since = None
+                if self._release_at is not None:  # settled: the release asked for
+                    self._pose = self._release_at = None
                 return
             if self._off_since is None:
                 self._off_since = time.monotonic()

@@ -97,6 +97,7 @@ GIZMO_AXES: Mapping[Mode, tuple[tuple[bool, bool, bool], bool]] = _PerMode({}, _
 SPEED_MIN = 10  # %
 HOLD_HZ = 10.0  # hold-to-move messages per second (the browser caps GUI messages at ~20 Hz)
 MASK = "•"  # what the token field shows for each character typed
+KEY_CAMERA_SETTLE_S = 5.0  # after a jog key's release, the camera stays held until the page reports it back, or this
 
 
 def unmask(secret: str, shown: str) -> str:
@@ -343,7 +344,7 @@ class ClientControls:
             if held:
                 self.camera_pin.hold_here()
             else:
-                self.camera_pin.release()
+                self.camera_pin.release(settle_s=KEY_CAMERA_SETTLE_S)
 
     def _speed_changed(self, event: viser.GuiEvent) -> None:
         if event.client is None:
