@@ -57,11 +57,11 @@ class CameraPin:
         self.hold(np.array(camera.position), np.array(camera.wxyz))
 
     def release(self, settle_s: float = 0.0) -> None:
-        """Unpin now, or (``settle_s`` > 0) once the page reports its camera back on the pin: a move the
-        page made just before (its camera keys act until their keyup) is still undone. After
-        ``settle_s`` the next report is the page's own."""
+        """Unpin now, or (``settle_s`` > 0) at the page's next report on the pin: a move the page
+        made just before (its camera keys act until their keyup) is still undone. After ``settle_s``
+        the next report is the page's own."""
         with self._lock:
-            if settle_s > 0 and self._pose is not None and not self.back_on_pin:
+            if settle_s > 0 and self._pose is not None:
                 self._release_at = time.monotonic() + settle_s
                 return
             self._pose = None
