@@ -42,7 +42,9 @@ class CameraPin:
 
     @property
     def pinned(self) -> bool:
-        return self._pose is not None
+        """Whether a report of the page now would be undone (a pending release counts until it is due)."""
+        release_at = self._release_at
+        return self._pose is not None and (release_at is None or time.monotonic() <= release_at)
 
     def hold(self, position: np.ndarray, wxyz: np.ndarray) -> None:
         """Pin the camera to this pose and send it (a no-op for viser if the browser is already there)."""

@@ -249,22 +249,25 @@ def test_the_keys_drive_and_space_latches_a_stop(page, demo: DemoServer) -> None
         assert time.monotonic() < deadline, "the key 2 did not choose the second mode"
         time.sleep(0.02)
     for key, mode, dof, sign in KEYS:
-        wait_idle(demo, page)
-        camera = np.array(client.camera.position), np.array(client.camera.wxyz)
-        before = gaze(demo)
-        modifier, _, name = key.rpartition("+")
-        if modifier:
-            page.keyboard.down(modifier)
-        hold_key(page, name, 0.8)
-        if modifier:
-            page.keyboard.up(modifier)
+        for _attempt in range(3):  # again if a watchdog's stop cut the motion short
+            wait_idle(demo, page)
+            camera = np.array(client.camera.position), np.array(client.camera.wxyz)
+            before = gaze(demo)
+            modifier, _, name = key.rpartition("+")
+            if modifier:
+                page.keyboard.down(modifier)
+            hold_key(page, name, 0.8)
+            if modifier:
+                page.keyboard.up(modifier)
+            wait_still(demo, before)
+            if not protective_stop(demo):
+                break
         assert Mode(demo.loop.settings()["mode"]) is mode, f"{key} did not choose {mode}"
-        wait_idle(demo, page)
         moved = pose_displacement(before, gaze(demo))
         threshold = 0.002 if dof < 3 else np.deg2rad(0.5)
-        assert sign * moved[dof] > threshold, f"{key} moved the gaze by {moved}"
+        assert sign * moved[dof] > threshold, f"{key} moved the gaze by {moved} ({demo.loop.latest.stopped})"
         deadline = time.monotonic() + CHANGE_S
-        while controls.camera_pin.pinned:  # held until the page reports it back (or a second after the key)
+        while controls.camera_pin.pinned:  # held until the page reports it back (or 5 s after the key)
             assert time.monotonic() < deadline, "the camera stayed pinned after the key went up"
             time.sleep(0.02)
         time.sleep(1.0)  # unpinned now: a late report of the page would move the server's copy
