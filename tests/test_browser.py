@@ -50,15 +50,21 @@ def demo() -> Iterator[DemoServer]:
     server.stop()
 
 
-@pytest.fixture(scope="module")
-def page(browser, demo: DemoServer):  # type: ignore[no-untyped-def]
+def open_page(browser, demo: DemoServer, status: str = "motion idle"):  # type: ignore[no-untyped-def]
+    """A page on the demo, connected, its status panel live (showing ``status``), the toast closed."""
     page = browser.new_page(viewport={"width": 1400, "height": 850})
     page.goto(f"http://127.0.0.1:{demo.port}/")
     page.wait_for_selector("svg.tabler-icon-cloud-check", timeout=FIRST_CONTENT_MS)  # connected
-    page.get_by_text("motion idle").first.wait_for(timeout=FIRST_CONTENT_MS)  # the status panel is live
+    page.get_by_text(status).first.wait_for(timeout=FIRST_CONTENT_MS)  # the status panel is live
     toast = page.locator(".mantine-Notification-closeButton")  # "software WebGL" warning
     if toast.count():
         toast.first.dispatch_event("click")
+    return page
+
+
+@pytest.fixture(scope="module")
+def page(browser, demo: DemoServer):  # type: ignore[no-untyped-def]
+    page = open_page(browser, demo)
     yield page
     page.close()
 

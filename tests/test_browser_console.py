@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 import pytest
-from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, FIRST_CONTENT_MS, SURGEON, demo, gaze, press
+from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, SURGEON, demo, gaze, open_page, press
 
 from app.camera_pin import ANGLE_TOLERANCE_RAD, POSITION_TOLERANCE_M, CameraPin, rotation_angle
 from app.server import DemoServer
@@ -27,13 +27,7 @@ KEY_PERIOD_S = 1 / 30  # a system's key auto-repeat
 @pytest.fixture(scope="module")
 def page(browser, demo: DemoServer):  # type: ignore[no-untyped-def]
     """test_browser.py's page, but a watchdog's protective stop at start (a loaded machine) is resumed."""
-    page = browser.new_page(viewport={"width": 1400, "height": 850})
-    page.goto(f"http://127.0.0.1:{demo.port}/")
-    page.wait_for_selector("svg.tabler-icon-cloud-check", timeout=FIRST_CONTENT_MS)  # connected
-    page.get_by_text("· motion").first.wait_for(timeout=FIRST_CONTENT_MS)  # the status panel is live
-    toast = page.locator(".mantine-Notification-closeButton")  # "software WebGL" warning
-    if toast.count():
-        toast.first.dispatch_event("click")
+    page = open_page(browser, demo, status="· motion")
     wait_idle(demo, page)
     yield page
     page.close()
