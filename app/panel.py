@@ -21,6 +21,7 @@ from app.keyboard import KeyboardControls, key_table
 from app.loop import LoopStats, ServedLoop
 from app.ownership import ControlOwnership
 from app.scene import set_pose
+from app.scope_monitor import ScopeMonitor, View, look_at_pose
 from app.seam import InputSeam
 from hisar import commands as cmd
 from hisar.geometry import Geometry
@@ -233,13 +234,24 @@ class ClientControls:
         with gui.add_folder("Camera", order=2):
             self.surgeon = gui.add_checkbox("Surgeon's view (through the scope)", initial_value=False)
             self.surgeon.on_update(self._surgeon_toggled)
+            self.monitor_on = gui.add_checkbox(
+                "Scope monitor", initial_value=True, hint="The image through the scope, in a panel of its own"
+            )
+            self.shadows = gui.add_checkbox(
+                "Shadows", initial_value=False, hint="A depth cue; costly where the browser renders WebGL in software"
+            )
+            self.shadows.on_update(self._shadows_toggled)
+            self.monitor_on.on_update(self._monitor_toggled)
         with gui.add_folder("Keyboard", order=2.5, expand_by_default=False):
             gui.add_markdown(key_table(MODE_LABELS.__getitem__))
         if gate is not None:
             gate.stop_button(stop)
-            gate.open_to_all(self.take_control, self.token, self.surgeon)  # nothing shared changes
+            gate.open_to_all(
+                self.take_control, self.token, self.surgeon, self.monitor_on, self.shadows
+            )  # nothing shared changes
         self.keyboard = KeyboardControls(client, seam, gate, lambda: self.mode, on_mode, self._key_held)
         self.decorations = ViewDecorations(client, loop.geometry)
+        self.monitor = ScopeMonitor(client, loop.geometry, self._swap, MODE_LABELS.__getitem__)
         axes, rotations = GIZMO_AXES[self.mode]
         self.gizmo = client.scene.add_transform_controls(
             "/gizmo",
@@ -373,12 +385,30 @@ class ClientControls:
         self._submit(cmd.GizmoTarget(tuple(self.gizmo.position), tuple(self.gizmo.wxyz), event.phase))
 
     def _surgeon_toggled(self, event: viser.GuiEvent) -> None:
-        if event.client is None:
-            return
+        if event.client is not None:
+            self._set_surgeon_view(bool(self.surgeon.value))
+
+    def _shadows_toggled(self, event: viser.GuiEvent) -> None:
+        self.client.scene.configure_default_lights(enabled=True, cast_shadow=bool(self.shadows.value))
+
+    def _monitor_toggled(self, event: viser.GuiEvent) -> None:
+        self.monitor.turn(bool(self.monitor_on.value))
+
+    def _swap(self) -> None:
+        """The monitor's swap: the scope into the main view (the surgeon's view) or back."""
+        on = not self.surgeon_view
+        self.surgeon.value = on  # (its callback ignores a change made here)
+        self._set_surgeon_view(on)
+
+    def close(self) -> None:
+        """The browser left."""
+        self.monitor.close()
+
+    def _set_surgeon_view(self, on: bool) -> None:
         camera = self.client.camera
         with self._lock:
             self._last_q = None  # the next publish sends the camera and the decorations, at rest too
-            if self.surgeon.value and not self.surgeon_view:
+            if on and not self.surgeon_view:
                 self._saved_camera = SavedCamera(
                     np.array(camera.position), np.array(camera.look_at), np.array(camera.up_direction), camera.fov
                 )
@@ -391,7 +421,7 @@ class ClientControls:
                 if report is not None:  # pinned at rest too, from this moment (the publisher keeps it on c)
                     c = report.cycle_report.kinematics_after.poses["c"]
                     self.camera_pin.hold(c[:3, 3], quat_wxyz(c[:3, :3]))
-            elif not self.surgeon.value and self.surgeon_view:
+            elif not on and self.surgeon_view:
                 self.surgeon_view = False
                 self.camera_pin.release()
                 self.decorations.visible = True
@@ -403,8 +433,16 @@ class ClientControls:
                         camera.look_at = saved.look_at  # after position: the position setter moves look_at
                         camera.up_direction = saved.up
                         camera.fov = saved.fov
+            self.monitor.swapped(self.surgeon_view)
 
     # -- publisher thread -------------------------------------------------------------------
+
+    def _monitor_view(self, c: np.ndarray, geometry: Geometry) -> View:
+        """The scope's view; swapped (the surgeon's view in the main view), the overview camera."""
+        saved = self._saved_camera
+        if self.surgeon_view and saved is not None:
+            return View(look_at_pose(saved.position, saved.look_at, saved.up), saved.fov, scope=False)
+        return View(c, geometry.angle_of_view, scope=True)
 
     def update(self, report: TeleopReport, geometry: Geometry) -> None:
         poses = report.cycle_report.kinematics_after.poses
@@ -416,6 +454,7 @@ class ClientControls:
             if stopped != self._shown_stopped:
                 self.resume.disabled = not stopped
                 self._shown_stopped = stopped
+            self.monitor.show(self._monitor_view(poses["c"], geometry), self.mode, q)
             if not moved and not self._snap_gizmo:
                 return  # at rest: the scene already shows this state
             if not self.dragging:

@@ -61,6 +61,10 @@ class SceneView:
     def _add_room(self) -> None:
         scene = self.server.scene
         scene.set_up_direction("+z")
+        # Shadows off by default: the key light's three shadow cascades draw the scene three more times
+        # a frame, which in software WebGL (hospital PCs, VMs, remote desktops) is most of a core. Each
+        # browser may turn them on (app.panel: "Shadows").
+        scene.configure_default_lights(enabled=True, cast_shadow=False)
         scene.add_grid("/room/floor", width=6, height=6, cell_size=0.25, position=(0, 0.4, FLOOR), shadow_opacity=0.2)
         frame_color = (150, 155, 165)
         scene.add_box("/room/gantry/beam", frame_color, (1.9, 0.12, 0.08), position=(0, 0, 0.09))

@@ -42,8 +42,14 @@ DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8080
 DEFAULT_RATE_HZ = 500.0
 DEFAULT_SCENE_HZ = 30.0
-STATUS_HZ = 8.0
+# Readouts cost the page more than the scene at rest: each is a React re-render and a re-layout of the
+# panel, and with software WebGL an idle page spent ~0.3 core on them at 8 Hz (status) and 4 Hz (plots).
+# So they run at these rates while the arm moves, at a slow rate at rest, and the plots stop once the
+# motion has scrolled out of them (their traces are flat at rest).
+STATUS_HZ = 4.0
+STATUS_AT_REST_HZ = 1.0
 PLOT_HZ = 4.0
+PLOT_TAIL_S = 3.0  # after the arm comes to rest, the plots go on this long (the traces come to zero)
 REFUSAL_SHOWN_S = 6.0  # how long the last refusal stays in the status panel
 NOTICE_REPEAT_S = 3.0  # the same notification is not shown again within this time
 
@@ -179,8 +185,11 @@ class DemoServer:
     def _client_disconnected(self, client: viser.ClientHandle) -> None:
         client_id = client.client_id
         with self._clients_lock:
-            if self.clients.pop(client_id, None) is None:
+            controls = self.clients.pop(client_id, None)
+            if controls is None:
                 self._left_early.add(client_id)
+            else:
+                controls.close()
             self.ownership.disconnected(client_id)
         self._clients_left = True
         self.seam.forget(client_id)
@@ -227,11 +236,15 @@ class DemoServer:
     def _publish(self) -> None:
         period = 1.0 / self.config.scene_hz
         next_frame = time.perf_counter()
-        last_status = last_plot = last_trim = 0.0
+        last_status = last_plot = last_trim = last_motion = 0.0
+        last_q: bytes | None = None
         while not self._stop.is_set():
             self.loop.refresh()
             report = self.loop.latest
             if report is not None:
+                q = report.cycle_report.q.tobytes()
+                if q != last_q or report.motion != "idle":
+                    last_motion, last_q = time.perf_counter(), q
                 self.scene.update(report)
                 with self._clients_lock:
                     clients = list(self.clients.values())
@@ -241,12 +254,13 @@ class DemoServer:
                 # latency p95 falls from 55 to 28 ms (bench/).
                 self.server.flush()
                 now = time.perf_counter()
-                if now - last_status >= 1.0 / STATUS_HZ:
+                resting = now - last_motion > 1.0 / STATUS_HZ
+                if now - last_status >= 1.0 / (STATUS_AT_REST_HZ if resting else STATUS_HZ):
                     self.status.update_text(report)
                     self.recording_panel.update(report)
-                    self._show_refusals()
                     last_status = now
-                if now - last_plot >= 1.0 / PLOT_HZ:
+                self._show_refusals()  # at once, at rest too: a refusal answers what the person just did
+                if now - last_plot >= 1.0 / PLOT_HZ and now - last_motion <= PLOT_TAIL_S:
                     self.status.update_plots()
                     last_plot = now
                 if self._clients_left and now - last_trim >= TRIM_INTERVAL_S:
