@@ -32,7 +32,7 @@ log = logging.getLogger("hisar.demo")
 
 WIDTH, HEIGHT = 320, 240  # px: the 4:3 of the view cone; small enough for software rendering
 MAX_HZ = 15.0  # renders per second at most (the issue asks >= 10 Hz while the arm moves)
-RENDER_TIMEOUT_S = 2.0  # a page that sends no frame this long (a hidden tab) is asked again later
+RENDER_TIMEOUT_S = 10.0  # s without a frame (a hidden tab, software WebGL under load): ask again later
 JPEG_QUALITY = 80
 
 
@@ -86,7 +86,7 @@ class ScopeMonitor:
             self.caption = gui.add_markdown("Through the scope (70°)")
             self.swap = gui.add_button("Swap: scope in the main view", icon=viser.Icon.ARROWS_EXCHANGE)
             self.swap.on_click(lambda _: on_swap())
-        self.panel.float(x=-15, y=15, width=WIDTH + 24)
+        self.panel.float(x=15, y=-15, width=WIDTH + 24)  # bottom left: clear of the control panel
         self._wanted: tuple[View, Mode, bytes] | None = None
         self._shown: tuple[bytes, bool, Mode, bytes] | None = None
         self._wake = threading.Event()

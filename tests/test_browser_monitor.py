@@ -1,0 +1,168 @@
+"""The scope monitor and click-to-centre in a real browser (issue 12, items 1 and 6).
+
+What a person sees is checked where they see it: the monitor's picture in the page (an element
+screenshot), the main view's picture after a swap or a click on tissue.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+
+import numpy as np
+import pytest
+from PIL import Image
+from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, demo, open_page, press
+from test_browser_console import WATCHDOG_STOPS, wait_camera_on, wait_idle
+
+from app import meshes
+from app.scope_monitor import WIDTH
+from app.server import DemoServer
+from hisar.transforms import quat_wxyz
+
+pytestmark = pytest.mark.browser
+__all__ = ["demo"]  # the module's server, as in test_browser.py
+
+MONITOR_S = 60.0  # a software-rendering page renders its first frames slowly (see test_browser.py)
+CENTRED_MM = 3.0  # "within a few mm of the image centre"
+
+
+@pytest.fixture(scope="module")
+def page(browser, demo: DemoServer):  # type: ignore[no-untyped-def]
+    page = open_page(browser, demo, status="· motion")
+    wait_idle(demo, page)
+    yield page
+    page.close()
+
+
+def controls(demo: DemoServer):  # type: ignore[no-untyped-def]
+    return next(iter(demo.clients.values()))
+
+
+def monitor_picture(page) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """The monitor's image as the page shows it (RGB): the page's picture of the monitor's size."""
+    deadline = time.monotonic() + CHANGE_S
+    while True:
+        images = page.locator("img")
+        for i in range(images.count()):
+            image = images.nth(i)
+            if image.evaluate("e => e.naturalWidth") == WIDTH:
+                return np.asarray(Image.open(io.BytesIO(image.screenshot())).convert("RGB")).astype(int)
+        assert time.monotonic() < deadline, "no monitor image in the page"
+        time.sleep(0.2)
+
+
+def wait_frames(monitor, after: int, timeout: float = MONITOR_S) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while monitor.frames <= after:
+        assert time.monotonic() < deadline, f"no new monitor image in {timeout} s ({monitor.failures} renders failed)"
+        time.sleep(0.05)
+
+
+def wait_picture_changed(page, before: np.ndarray, timeout: float = CHANGE_S) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """The monitor's picture once it differs from ``before`` (the page decodes the new image late)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        now = monitor_picture(page)
+        if now.shape == before.shape and np.abs(now - before).mean() > 2.0:
+            return now
+        assert time.monotonic() < deadline, "the monitor's picture did not change"
+        time.sleep(0.2)
+
+
+def tissue(picture: np.ndarray) -> float:
+    """The share of reddish (tissue) pixels."""
+    r, g, b = picture[..., 0], picture[..., 1], picture[..., 2]
+    return float(np.mean((r > g + 30) & (r > b + 30)))
+
+
+def test_the_monitor_shows_the_scope_image_and_follows_the_arm(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
+    monitor = controls(demo).monitor
+    wait_frames(monitor, 0)
+    first = monitor_picture(page)
+    before = wait_picture_changed(page, np.zeros_like(first)) if not first.any() else first
+    assert tissue(before) > 0.3, "the scope looks into the abdomen: the picture is mostly tissue"
+    frames = monitor.frames
+    press(page, "→ Right", 0.8)  # a person's hold of the pan button
+    wait_idle(demo, page)
+    wait_frames(monitor, frames)
+    after = wait_picture_changed(page, before)
+    Image.fromarray(after.astype(np.uint8)).save(ARTIFACTS / "monitor-after-pan.png")
+    assert tissue(after) > 0.3
+    # Panning right brings what was right of centre to the centre: the picture moved left.
+    shifts = range(2, before.shape[1] // 3)
+    errors = [np.abs(after[:, :-s] - before[:, s:]).mean() for s in shifts]
+    assert int(np.argmin(errors)) + 2 > 4, "the picture did not move left with the pan"
+
+
+def test_swap_puts_the_scope_in_the_main_view_and_the_overview_in_the_monitor(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
+    ctl = controls(demo)
+    client, monitor = ctl.client, ctl.monitor
+    before = monitor_picture(page)
+    frames = monitor.frames
+    page.get_by_role("button", name="Swap: scope in the main view").click()
+    page.get_by_role("button", name="Swap: overview in the main view").wait_for(timeout=CHANGE_MS)
+
+    def scope() -> tuple[np.ndarray, np.ndarray]:
+        c = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
+        return c[:3, 3], quat_wxyz(c[:3, :3])
+
+    wait_camera_on(client, scope)
+    wait_frames(monitor, frames)
+    overview = wait_picture_changed(page, before)
+    page.screenshot(path=str(ARTIFACTS / "monitor-swapped.png"))
+    assert tissue(overview) < tissue(before) / 2, "the monitor shows the room, not the scope's image"
+    main = np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("RGB")).astype(int)
+    h, w = main.shape[:2]
+    assert tissue(main[h // 3 : 2 * h // 3, w // 3 : 2 * w // 3]) > 0.3, "the main view looks through the scope"
+    page.get_by_role("button", name="Swap: overview in the main view").click()
+    page.get_by_role("button", name="Swap: scope in the main view").wait_for(timeout=CHANGE_MS)
+    assert not ctl.surgeon_view
+
+
+def test_a_click_on_the_gallbladder_brings_it_to_the_image_centre(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
+    ctl = controls(demo)
+    frames = ctl.monitor.frames
+    page.get_by_role("button", name="Swap: scope in the main view").click()
+    page.get_by_role("button", name="Swap: overview in the main view").wait_for(timeout=CHANGE_MS)
+    wait_idle(demo, page)
+    wait_frames(ctl.monitor, frames)  # the overview, in the monitor
+    gallbladder = next(mesh for handle, mesh in demo.scene._tissue if handle.name.endswith("gallbladder"))
+    c = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
+    viewport = page.viewport_size
+    w, h = viewport["width"], viewport["height"]
+    f = (h / 2) / np.tan(demo.loop.geometry.angle_of_view / 2)  # the page's vertical angle of view
+    top = gallbladder.vertices[np.argmax(gallbladder.vertices[:, 2])]  # its highest point: in plain view
+    in_c = c[:3, :3].T @ (top - c[:3, 3])
+    assert in_c[2] > 0, "the gallbladder is in front of the scope at home"
+    x, y = w / 2 + f * in_c[0] / in_c[2], h / 2 + f * in_c[1] / in_c[2]
+    assert 0 < x < w * 0.7 and 0 < y < h, f"the gallbladder is at ({x:.0f}, {y:.0f}), off the canvas"
+    ray = c[:3, :3] @ np.array([(x - w / 2) / f, (y - h / 2) / f, 1.0])
+    hit = meshes.ray_hit(gallbladder, c[:3, 3], ray / np.linalg.norm(ray))
+    assert hit is not None
+    for _ in range(3):  # a protective stop of the watchdog (a loaded machine) cuts a motion short: click again
+        stops = len(WATCHDOG_STOPS)
+        start = demo.loop.latest.cycle_report.q.copy()
+        page.mouse.click(x, y)
+        deadline = time.monotonic() + CHANGE_S
+        while np.array_equal(demo.loop.latest.cycle_report.q, start):
+            assert time.monotonic() < deadline, "the click moved nothing"
+            time.sleep(0.05)
+        wait_idle(demo, page)
+        if len(WATCHDOG_STOPS) == stops:
+            break
+        c = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
+        in_c = c[:3, :3].T @ (hit - c[:3, 3])  # the same point, where it is in the image now
+        x, y = w / 2 + f * in_c[0] / in_c[2], h / 2 + f * in_c[1] / in_c[2]
+    c = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
+    offset = c[:3, :3].T @ (hit - c[:3, 3])
+    off_axis_mm = float(np.hypot(offset[0], offset[1])) * 1e3
+    assert off_axis_mm < CENTRED_MM, f"the clicked point is {off_axis_mm:.1f} mm from the image centre"
+    frames = ctl.monitor.frames
+    wait_frames(ctl.monitor, frames)  # the overview with the arm where it came to rest
+    time.sleep(1.0)  # the page draws the last pose
+    main = np.asarray(Image.open(io.BytesIO(page.screenshot(path=str(ARTIFACTS / "centred.png")))).convert("RGB"))
+    r, g, b = (int(v) for v in main[h // 2, w // 2])
+    assert g > r and g > b, f"the image centre shows ({r}, {g}, {b}), not the gallbladder's green"
+    page.get_by_role("button", name="Swap: overview in the main view").click()
+    assert ctl is controls(demo)
