@@ -13,7 +13,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from app import runs
+from app import evdev, runs
 from app.server import (
     DEFAULT_HOST,
     DEFAULT_PORT,
@@ -46,6 +46,17 @@ def control_token(given: str | None, path: str | None) -> str | None:
             raise SystemExit(f"hisar-demo: cannot read the control token from {path}: {error}") from error
         return lines[0].strip() if lines else ""
     return os.environ.get(TOKEN_ENV) or None
+
+
+def input_devices(given: Sequence[str]) -> tuple[str, ...]:
+    """The device paths, with ``auto`` replaced by what app.evdev.discover finds (said if nothing)."""
+    paths: list[str] = []
+    for path in given:
+        found = evdev.discover() if path == "auto" else [path]
+        if path == "auto" and not found:
+            print("hisar-demo: --input-device auto: no joystick or 3D mouse in /dev/input", file=sys.stderr)
+        paths += [p for p in found if p not in paths]
+    return tuple(paths)
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -122,6 +133,15 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         metavar="NAME",
         help="another host name the page may be reached by (behind a proxy); repeatable. Requests for any "
         "other name, and websockets from any other page, are refused",
+    )
+    parser.add_argument(
+        "--input-device",
+        action="append",
+        default=[],
+        metavar="PATH",
+        help="a gamepad or 3D mouse to drive with, read on this machine: an evdev node such as "
+        "/dev/input/by-id/...-event-joystick, or 'auto' for every joystick and 3Dconnexion device found "
+        "(repeatable; default: none). See README: gamepad and 3D mouse",
     )
     beyond = parser.add_argument_group("beyond the paper (see README: a non-ideal port, estimators side by side)")
     beyond.add_argument(
@@ -202,6 +222,7 @@ def run(args: argparse.Namespace) -> int:
         control_process=args.loop == "process",
         simulation=runs.simulation_options(args),
         arm=args.arm,
+        input_devices=input_devices(args.input_device),
     )
     stop_requested = []
 

@@ -257,6 +257,17 @@ class ClientControls:
     def driving(self) -> bool:
         return self.ownership.may_drive(self.client.client_id)
 
+    def add_device_readout(self) -> None:
+        """The gamepad / 3D mouse folder (app/gamepad.py), for a server that reads such a device."""
+        with self.client.gui.add_folder("Gamepad / 3D mouse", order=2.6):
+            self.device_text: viser.GuiMarkdownHandle | None = self.client.gui.add_markdown("")
+
+    def show_devices(self, text: str) -> None:
+        """The device readout, sent only when it changed (the publisher calls this at ≤ 10 Hz)."""
+        handle = getattr(self, "device_text", None)
+        if handle is not None and handle.content != text:
+            handle.content = text
+
     def _submit(self, command: cmd.Command) -> bool:
         """Hand a command to the input seam (it passes only the driver's, and says why not)."""
         return self.seam.submit(self.client.client_id, command)

@@ -22,6 +22,7 @@ from pathlib import Path
 import viser
 
 from app.control_process import ControlProcess, LoopRecipe
+from app.gamepad import DeviceSource, readout_markdown
 from app.gate import MessageGate, allowed_hosts, install_hooks
 from app.loop import ServedLoop
 from app.ownership import ControlOwnership
@@ -63,6 +64,7 @@ class DemoConfig:
     control_process: bool = True
     simulation: SimulationOptions = field(default_factory=SimulationOptions)  # port, noise, estimators (issue 13)
     arm: str = DEFAULT_ARM  # hisar.arm.ARMS: the paper's 7-axis arm or Section 5's 8-axis one
+    input_devices: tuple[str, ...] = ()  # evdev paths of gamepads and 3D mice (app.gamepad); none: no readout
 
 
 def serve_loop(recipe: LoopRecipe, config: DemoConfig) -> ServedLoop:
@@ -106,6 +108,9 @@ class DemoServer:
         self.ownership = ControlOwnership(config.control_token, on_change=self._control_changed)
         self.seam = InputSeam(self.loop, self.ownership, self.notify, replay=replay)
         self.gate: MessageGate | None = None
+        self.mode = Mode.TRANSLATE_GAZE  # what every panel shows (a device jogs in it); the loop's at start
+        devices = config.input_devices
+        self.devices = DeviceSource(devices, self.seam, lambda: self.mode) if devices else None
         self.watchdog = LoopWatchdog(
             self.loop, self._watchdog_state, self._loop_stalled, stop_after=config.watchdog_stop_s
         )
@@ -123,6 +128,7 @@ class DemoServer:
                 "watch (driving needs the control token)" if self.config.control_token else "drive the robot",
             )
         self.loop.start()  # first: a control process tells the scene its geometry and port
+        self.mode = Mode(self.loop.settings()["mode"])
         install_hooks()  # before viser starts listening: its handshake is checked from the first request
         self.gate = MessageGate(
             None,
@@ -150,10 +156,14 @@ class DemoServer:
         self.server.on_client_disconnect(self._client_disconnected)
         self._publisher.start()
         self.watchdog.start()
+        if self.devices is not None:
+            self.devices.start()
         gc.freeze()  # what start-up built lives as long as the server: later collections skip it (Stop's path too)
 
     def stop(self) -> None:
         self._stop.set()
+        if self.devices is not None:
+            self.devices.stop()  # first: its hold ends before the loop does
         self.watchdog.stop()
         if self.gate is not None:
             self.gate.uninstall()
@@ -173,6 +183,8 @@ class DemoServer:
                 return
             self.ownership.connected(client_id)  # first: by the time its controls show, who drives is decided
             controls = ClientControls(client, self.loop, self.seam, self.gate, self._mode_changed)
+            if self.devices is not None:
+                controls.add_device_readout()
             self.clients[client_id] = controls
             controls.show_control(self.ownership.driver)
 
@@ -217,6 +229,7 @@ class DemoServer:
         log.info("control: %s -> %s", previous, new)
 
     def _mode_changed(self, mode: Mode) -> None:
+        self.mode = mode
         with self._clients_lock:
             clients = list(self.clients.values())
         for controls in clients:
@@ -245,6 +258,7 @@ class DemoServer:
                     self.status.update_text(report)
                     self.recording_panel.update(report)
                     self._show_refusals()
+                    self._show_devices(clients)
                     last_status = now
                 if now - last_plot >= 1.0 / PLOT_HZ:
                     self.status.update_plots()
@@ -263,6 +277,13 @@ class DemoServer:
                 self._stop.wait(delay)
             else:
                 next_frame = time.perf_counter()
+
+    def _show_devices(self, clients: list[ClientControls]) -> None:
+        if self.devices is None:
+            return
+        readouts, driver = self.devices.readouts(), self.ownership.driver
+        for controls in clients:
+            controls.show_devices(readout_markdown(readouts, controls.client.client_id, driver))
 
     def _show_refusals(self) -> None:
         """Notify every browser of each new refusal; keep the last one in the status for a while."""
