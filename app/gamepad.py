@@ -385,6 +385,7 @@ def readout_markdown(readouts: Sequence[DeviceReadout], viewer: int, driver: int
             *(f"| {label} | {value:+.2f} | {_bar(value)} |" for label, value in r.axes),
             "",
             f"Buttons held: {', '.join(r.buttons) or 'none'} (any button is **Stop**).",
+            "",
             f"Now: {r.doing}.",
         ]
     return "\n".join(parts)
