@@ -65,6 +65,35 @@ def test_events_are_the_kernels_24_byte_records_and_survive_any_split(rng: np.ra
     assert [(e.type, e.code, e.value) for e in parsed] == events
 
 
+def test_the_ioctl_numbers_are_linux_input_hs() -> None:
+    # EVIOCGID, EVIOCGNAME(256), EVIOCGABS(ABS_X), EVIOCGABS(ABS_RZ) as gcc computes them from
+    # /usr/include/linux/input.h on x86-64 (and every 64-bit Linux with the generic _IOC layout)
+    assert (evdev.EVIOCGID, evdev.eviocgname(256)) == (0x80084502, 0x81004506)
+    assert (evdev.eviocgabs(evdev.ABS_X), evdev.eviocgabs(evdev.ABS_RZ)) == (0x80184540, 0x80184545)
+
+
+def test_a_fifo_cannot_be_asked_and_gets_its_name_and_no_ranges(tmp_path: Path) -> None:
+    path = tmp_path / "my-pad"
+    os.mkfifo(path)
+    fd = os.open(path, os.O_RDWR | os.O_NONBLOCK)
+    try:
+        info = evdev.query(fd, str(path))
+    finally:
+        os.close(fd)
+    assert info == evdev.DeviceInfo("my-pad") and not info.spacemouse
+    assert evdev.DeviceInfo("x", 0x046D, 0xC626).spacemouse and not evdev.DeviceInfo("x", 0x046D, 0xC52B).spacemouse
+
+
+def test_the_command_line_takes_paths_and_auto(capsys: pytest.CaptureFixture[str]) -> None:
+    from app.cli import input_devices, parse_args
+
+    assert parse_args(["--input-device", "/a", "--input-device", "/b"]).input_device == ["/a", "/b"]
+    assert input_devices(["/a", "/a", "/b"]) == ("/a", "/b")
+    if not evdev.discover():  # (this machine has no /dev/input)
+        assert input_devices(["auto"]) == ()
+        assert "no joystick or 3D mouse" in capsys.readouterr().err
+
+
 def test_an_axis_range_maps_to_minus_one_one_about_its_centre() -> None:
     for low, high in ((-32768, 32767), (0, 255), (-350, 350)):
         axis = evdev.AbsRange(low, high)
