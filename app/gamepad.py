@@ -12,8 +12,9 @@ whose length is the fraction of the jog speed (hisar.commands.Jog), times the sp
   down, zoom's in/out on up/down), in proportion. A 3D mouse's cap is the gaze frame: its six axes
   are (vx, vy, vz, ωx, ωy, ωz) of {g} (image right, image up, towards the viewer), and each mode takes
   its own DOF of them (zoom's {c} is {g} turned half a turn about x: ``gaze_in_camera``).
-* Any button is Stop, latched like Space. After a Stop, a handover or a (re)opened device, the axes
-  must come back to centre before they move the arm again: the arm never jumps into motion on Resume.
+* Any button is Stop, latched like Space. After a Stop, a handover, a mode change or a (re)opened
+  device, the axes must come back to centre before they move the arm again: the arm never jumps
+  into motion on Resume, nor off in a new mode's direction.
 * The device acts for the browser that drives (app/ownership.py) through the input seam; with nobody
   driving, or in a replay, it moves nothing (its readout says so), and its Stop still works.
 """
@@ -247,10 +248,11 @@ class DeviceSource:
         self.seam = seam
         self.current_mode = current_mode
         self.clock = clock
-        self.holds = 0  # hold messages sent (for tests and the readout)
+        self.holds = 0  # hold messages the seam passed
         self._holding = False
-        self._armed = False  # the axes came back to centre since the last Stop, handover or open
+        self._armed = False  # the axes came back to centre since the last Stop, handover, mode change or open
         self._driver: int | None = None
+        self._mode: Mode | None = None
         self._doing = "centred"
         self._next_hold = 0.0
         self._readouts: tuple[DeviceReadout, ...] = ()
@@ -316,9 +318,12 @@ class DeviceSource:
         spec = mode_spec(mode)
         direction = next((c for d in self.devices if (c := d.command(spec, now)) is not None), None)
         driver = self.seam.ownership.driver
-        if driver != self._driver:
-            self._driver = driver
-            self._disarm()  # a handover stops the robot; the new driver's stick starts from centre
+        if (driver, mode) != (self._driver, self._mode):
+            # A handover stops the robot, a mode change ends the jog and gives the axes another
+            # meaning: either way the axes start again from centre.
+            self._driver, self._mode = driver, mode
+            self._holding = False  # (the loop ended that jog itself)
+            self._disarm()
         latest = self.seam.loop.latest
         stopped = latest is not None and latest.motion == "stopped"
         if direction is None:

@@ -238,6 +238,23 @@ def test_a_button_latches_a_stop_and_the_stick_must_come_back_to_centre_after_re
     assert pose_displacement(before, rig.gaze())[0] > 0.002
 
 
+def test_a_mode_change_with_the_stick_held_waits_for_centre(rig: Rig) -> None:
+    rig.run(0.1)
+    rig.write(stick(1.0))
+    rig.run(0.5)
+    assert rig.loop.latest.motion == "jog"
+    rig.loop.submit(cmd.SetMode(Mode.ROTATE_VIEW))  # as a panel does: the loop first, then the panels
+    rig.mode = Mode.ROTATE_VIEW
+    rig.run(0.5)
+    assert rig.loop.latest.motion == "idle" and not rig.loop.latest.refusal
+    before = rig.gaze()
+    rig.write(stick(0.0))
+    rig.run(0.2)
+    rig.write(stick(0.5))  # right: rotate right, clockwise about the line of sight (-z of {g})
+    rig.run(0.5)
+    assert pose_displacement(before, rig.gaze())[5] < -np.deg2rad(2)
+
+
 def test_an_unplugged_device_ends_the_hold_at_once_without_the_dead_man(rig: Rig) -> None:
     rig.run(0.1)
     rig.write(stick(1.0))
@@ -284,3 +301,24 @@ def test_a_3d_mouse_axis_that_stops_being_reported_is_back_at_zero(rig: Rig) -> 
     assert readout.kind == "3D mouse" and dict(readout.axes)["X"] == pytest.approx(0.5, abs=0.01)
     rig.run(2 * REL_STALE_S)  # the kernel drops zero REL values: silence is the cap at rest
     assert dict(rig.source.readouts()[0].axes)["X"] == 0.0
+
+
+def test_a_session_driven_by_the_stick_replays_bit_for_bit(rig: Rig, tmp_path: Path) -> None:
+    """Recording is the seam's: what the device's holds and releases did is in the file, as commands."""
+    from hisar.replay import replay_headless
+    from hisar.session import read_session
+
+    path = tmp_path / "stick.jsonl"
+    rig.loop.record(path)
+    rig.run(0.1)
+    for x, y in ((0.4, 0.0), (0.8, -0.3), (1.0, -1.0), (0.0, 0.0), (-0.6, 0.5)):
+        rig.write(stick(x, y))
+        rig.run(0.5)
+    rig.write(stick(0.0))
+    rig.run(0.5)
+    rig.loop.stop()
+    session = read_session(path)
+    jogs = [c for _, c in session.commands if isinstance(c, cmd.Jog)]
+    assert len({c.direction for c in jogs}) >= 4 and any(c.phase == "release" for c in jogs)
+    result = replay_headless(session)
+    assert result.identical and result.checkpoints_compared >= 2, result.mismatches
