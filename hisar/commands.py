@@ -97,6 +97,17 @@ class GoToView:
     slot: int
 
 
+@dataclass(frozen=True)
+class SetPortModel:
+    """Switch the plant's port (hisar.port.PORT_MODELS: "ideal" or "compliant") between two cycles.
+
+    A simulation option, not an operator's: the controller still never reads the true port. The new
+    port starts at the current pivot, at rest (hisar.plant.Plant.switch_port), so nothing moves.
+    """
+
+    model: str
+
+
 Command = (
     SetMode
     | Jog
@@ -110,4 +121,5 @@ Command = (
     | SetHorizon
     | StoreView
     | GoToView
+    | SetPortModel
 )

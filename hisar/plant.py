@@ -17,6 +17,7 @@ A step that fails leaves the state untouched (the port, not the wrist, would giv
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -94,7 +95,8 @@ class Plant:
         self.port = np.array(g.port if port is None else port, dtype=float)
         if self.port.shape != (3,) or not np.all(np.isfinite(self.port)):
             raise ValueError("port must be a finite 3-vector")
-        self.port_model: PortModel = make_port(self.port, port_options)
+        self._port_options = port_options or PortOptions()  # the wall's constants, kept for a switch
+        self.port_model: PortModel = make_port(self.port, self._port_options)
         holder = trans("y", g.d) @ trans("z", -g.e) @ rot("x", -g.alpha_prime) @ trans("y", g.f)
         self._o0 = holder[:3, 3]  # origin of {r} in the holder frame at θ4 = θ5 = 0
         self._u0 = holder[:3, 2]  # the instrument axis in the same frame
@@ -126,6 +128,21 @@ class Plant:
     def pivot(self) -> NDArray[np.float64]:
         """The true pivot the instrument axis passes through now (the port itself, if ideal)."""
         return self.port_model.pivot
+
+    def switch_port(self, model: str) -> None:
+        """Change the port model between cycles, continuously: the new port starts at the current pivot, at rest.
+
+        Nothing moves at the switch: the instrument axis already passes through the pivot, so θ and λ
+        stay as they are. A compliant wall starts unloaded about that point (δ = 0, no force); an
+        ideal port becomes the fixed point where the wall left the pivot, up to ``lateral_play``
+        aside and ``thickness`` deep of where it rested (snapping back there would swing the wrist).
+        ``port`` (the rest position) becomes that point. A ValueError names an unknown model.
+        """
+        options = dataclasses.replace(self._port_options, model=model)  # (checks the name)
+        if model == self.port_model.options.model:
+            return
+        self.port = self.port_model.pivot.copy()
+        self.port_model = make_port(self.port, options)
 
     def solve_passive(
         self, q: ArrayLike, reference: tuple[float, float], pivot: NDArray[np.float64] | None = None

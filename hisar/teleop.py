@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from hisar import commands as cmd
 from hisar.control.constraints import SingularityDamper
 from hisar.modes import Mode, ModeSpec
+from hisar.port import PORT_MODELS
 from hisar.simulation import CycleReport, Simulation, fulcrum_point_motion
 from hisar.singularity import singularity_distance as torso_axis_distance_of
 from hisar.tasks import TELEOP_SMOOTHING, ViewTask, build_task, joint_goal
@@ -199,6 +200,11 @@ class Teleoperator:
             return None
         if isinstance(command, cmd.SetHorizon):
             self.horizon = bool(command.enabled)
+            return None
+        if isinstance(command, cmd.SetPortModel):
+            if command.model not in PORT_MODELS:
+                return f"port model must be one of {', '.join(PORT_MODELS)}, got {command.model!r}"
+            self.sim.plant.switch_port(command.model)  # continuous: any motion goes on through it
             return None
         if isinstance(command, cmd.Jog):
             return self._jog_command(command)
