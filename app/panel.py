@@ -26,6 +26,7 @@ from hisar import commands as cmd
 from hisar.geometry import Geometry
 from hisar.modes import DOF_NAMES, Mode, ModeSpec, mode_spec
 from hisar.monitor import InvariantMonitor
+from hisar.port import PORT_MODELS
 from hisar.session import default_recording_path
 from hisar.teleop import TeleopReport
 from hisar.transforms import quat_wxyz
@@ -230,6 +231,9 @@ class ClientControls:
             store.on_click(lambda ev: self._submit(cmd.StoreView(int(ev.target.value))))
             goto = gui.add_button_group("Go to view", ["1", "2", "3"])
             goto.on_click(lambda ev: self._submit(cmd.GoToView(int(ev.target.value))))
+        with gui.add_folder("Simulation", order=1.5):
+            model = loop.latest.cycle_report.plant.port_model if loop.latest is not None else PORT_MODELS[0]
+            self.port_switch = port_view.PortSwitch(gui, self._submit, model)
         with gui.add_folder("Camera", order=2):
             self.surgeon = gui.add_checkbox("Surgeon's view (through the scope)", initial_value=False)
             self.surgeon.on_update(self._surgeon_toggled)
@@ -316,6 +320,7 @@ class ClientControls:
             self.home.disabled = not robot
             self.speed.disabled = not robot
             self.horizon.disabled = not robot
+            self.port_switch.enable(robot)
             self.gizmo.visible = robot and not self.surgeon_view
             self._shown_driving = driving
 
@@ -412,6 +417,7 @@ class ClientControls:
         with self._lock:
             moved = q != self._last_q or self.dragging
             self._last_q = q
+            self.port_switch.show(report.cycle_report)
             stopped = report.motion == "stopped"
             if stopped != self._shown_stopped:
                 self.resume.disabled = not stopped

@@ -1,15 +1,20 @@
 """The port and the fulcrum estimators in the scene and the status panel (issue 13, items 1 and 2).
 
 The true pivot (it moves, with a compliant wall), the instrument's push on the wall as an arrow, each
-estimator's fulcrum point and the recent axes it is made of; and their rows of the status panel.
+estimator's fulcrum point and the recent axes it is made of; their rows of the status panel; and the
+driver's switch between the port models.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import viser
 
+from hisar import commands as cmd
 from hisar.estimator import EstimatorUpdate
+from hisar.port import PORT_MODELS
 from hisar.simulation import CycleReport
 
 PIVOT_COLOR = (40, 190, 90)  # the true port's green
@@ -107,3 +112,41 @@ def status_rows(cycle: CycleReport) -> list[str]:
     lam = plant.lambda_true
     errors = " · ".join(f"{u.name} {abs(u.lambda_hat - lam) * 1e3:.2f} mm" for u in _estimates(cycle))
     return [f"| port ({plant.port_model}) | {port} |", f"| λ̂ errors | {errors} |"]
+
+
+PORT_HINT = (
+    "The simulated patient's port, which the controller never reads: ideal, a fixed point (the paper's "
+    "model); compliant, an abdominal wall the instrument drags. The new port starts where the pivot is, at rest."
+)
+
+
+class PortSwitch:
+    """One browser's "Port: ideal | compliant" dropdown: the driver's, sent as a :class:`SetPortModel`.
+
+    ``submit`` hands a command to the input seam and says whether it passed (only the driver's do).
+    The dropdown follows the model in force, as the cycle reports give it (another browser may switch).
+    """
+
+    def __init__(self, gui: viser.GuiApi, submit: Callable[[cmd.Command], bool], model: str) -> None:
+        self._submit = submit
+        self._in_force = model  # as last reported
+        self.dropdown = gui.add_dropdown("Port", PORT_MODELS, initial_value=model, hint=PORT_HINT)
+        self.dropdown.on_update(self._chosen)
+
+    def _chosen(self, event: viser.GuiEvent) -> None:
+        if event.client is None:
+            return  # our own update (following the model in force)
+        model = self.dropdown.value
+        if model == self._in_force or self._submit(cmd.SetPortModel(model)):
+            return
+        self.dropdown.value = self._in_force  # refused: show what is in force
+
+    def enable(self, driving: bool) -> None:
+        self.dropdown.disabled = not driving
+
+    def show(self, cycle: CycleReport) -> None:
+        """Follow a change of the model in force (only a change: a choice on its way is not undone)."""
+        model = cycle.plant.port_model
+        if model != self._in_force:
+            self._in_force = model
+            self.dropdown.value = model

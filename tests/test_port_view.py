@@ -60,3 +60,55 @@ def test_the_scene_and_the_panel_show_the_moving_pivot_its_push_and_both_estimat
         assert loop.recording is None and not (tmp_path / "s.jsonl").exists()
     finally:
         demo.stop()
+
+
+def test_the_driver_switches_the_port_from_the_panel_and_every_page_follows() -> None:
+    """Over the protocol, as browsers send it: a watcher's choice is dropped, a value not among the
+    choices is refused, the driver's reaches the loop (in its own process) and every dropdown follows."""
+    import asyncio
+
+    from bench.wsclient import RawClient, run
+
+    demo = DemoServer(DemoConfig(port=0))
+    demo.start()
+
+    async def connected(name: str) -> tuple[RawClient, asyncio.Task]:  # type: ignore[type-arg]
+        client = RawClient(f"ws://127.0.0.1:{demo.port}", name)
+        await client.connect()
+        receiver = asyncio.create_task(client.receive())
+        await client.wait_for_element("Port", timeout=30.0)
+        return client, receiver
+
+    async def until(condition, timeout: float = 10.0) -> None:  # type: ignore[no-untyped-def]
+        deadline = time.monotonic() + timeout
+        while not condition():
+            assert time.monotonic() < deadline, "not within the time allowed"
+            await asyncio.sleep(0.02)
+
+    def model() -> str:
+        return demo.loop.latest.cycle_report.plant.port_model  # (the publisher refreshes it)
+
+    async def scenario() -> None:
+        driver, r1 = await connected("driver")  # the first page drives
+        watcher, r2 = await connected("watcher")
+        await watcher.set_value("Port", "compliant")
+        await driver.set_value("Port", "rubber")
+        await asyncio.sleep(0.5)
+        assert model() == "ideal"
+        assert watcher.notified("You are watching") and driver.notified("Value refused")
+        await driver.set_value("Port", "compliant")
+        await until(lambda: model() == "compliant")
+        uuid = watcher.elements["Port"]
+        await until(lambda: watcher.values.get(uuid) == "compliant")  # the watcher's page shows it too
+        await until(lambda: "port (compliant)" in demo.status.text.content)
+        await driver.set_value("Port", "ideal")
+        await until(lambda: model() == "ideal" and watcher.values.get(uuid) == "ideal")
+        for client, receiver in ((driver, r1), (watcher, r2)):
+            receiver.cancel()
+            await client.close()
+
+    try:
+        run(scenario())
+        assert demo.loop.monitor is not None and not demo.loop.monitor.broken
+    finally:
+        demo.stop()
