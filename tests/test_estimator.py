@@ -209,3 +209,52 @@ def test_under_encoder_noise_least_squares_beats_the_two_line_method():
         rms[name] = float(np.sqrt(np.mean(np.square(errors))))
     assert rms["least-squares"] <= 0.6e-3
     assert rms["two-line"] >= 3 * rms["least-squares"]
+
+
+def test_under_the_compliant_wall_with_noise_the_true_lambda_chatters_below_any_estimate():
+    """Issue 13's target, 0.5 mm RMS under the compliant port with 0.005° of noise, on pan-square.
+
+    Not reachable, by any estimator: the controller's joint-smoothness term asks each cycle for the
+    last cycle's applied Δq, the passive wrist's included, and the wall makes that step ~4× what a
+    fixed pivot would (its pivot sinks 10 mm over its 1 mm of play): the arm and the wall chatter,
+    two-cycle, and the true λ jumps millimetres from one cycle to the next. Even the mean of the true
+    λ over the last 5 cycles (10 ms) misses it by more than the target. The least-squares estimate
+    stays within a few millimetres, several times better than Fig. 3's pair of axes on the same readings.
+    """
+    import math
+
+    from hisar.assets import assets_dir
+    from hisar.port import PortOptions
+    from hisar.script import ScriptRunner, load_script
+    from hisar.teleop import Teleoperator
+
+    rate = 500.0
+    sim = Simulation(
+        dt=1 / rate,
+        estimator="least-squares",
+        watch=("two-line",),
+        port_options=PortOptions("compliant"),
+        encoder_noise=math.radians(0.005),
+    )
+    teleop = Teleoperator(sim)
+    runner = ScriptRunner(load_script(assets_dir() / "scripts" / "pan-square.script"), rate)
+    lam, least_squares, two_line = [], [], []
+    while not runner.finished:
+        for command in runner.commands(teleop.cycle_index, teleop):
+            teleop.submit(command)
+        cycle = teleop.cycle().cycle_report
+        lam.append(cycle.plant.lambda_true)
+        least_squares.append(cycle.estimator.lambda_hat)
+        two_line.append(cycle.watched[0][1].lambda_hat)
+    lam = np.array(lam)
+
+    def rms(x: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(np.square(x))))
+
+    recent = np.array([lam[max(0, k - 4) : k + 1].mean() for k in range(len(lam))])  # causal, 5 cycles
+    floor = rms(lam - recent)
+    assert floor > 0.5e-3  # the target is below what the plant's own λ does in 10 ms
+    assert rms(np.diff(lam)) > 1e-3  # millimetres from one cycle to the next
+    error = rms(np.array(least_squares) - lam)
+    assert error <= 5e-3  # measured 3.4 mm (the floor above: 1.3 mm; Δλ per cycle: 3.2 mm RMS)
+    assert rms(np.array(two_line) - lam) >= 3 * error  # measured 16.7 mm

@@ -8,7 +8,9 @@ compared with the true λ, the distance from {r} to the true pivot along the axi
 
 Outputs ``DIR/estimators.csv`` (``t,port_model,estimator,lambda_error_m``, λ̂ − λ at 50 Hz),
 ``DIR/estimators.png``, and prints the RMS of λ̂ − λ per port model and estimator, per script and
-over all.
+over all, and the run's floor: the RMS of λ minus its own mean over the last FLOOR_CYCLES cycles,
+what even an estimate that knew the true λ but smoothed it over 10 ms would miss it by. Under the
+compliant wall it is millimetres: the arm and the wall chatter from cycle to cycle (see the README).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import argparse
 import csv
 import math
 import sys
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +38,7 @@ ROW_HZ = 50.0  # CSV rows per second of simulated time
 DEFAULT_NOISE_DEG = 0.005  # σ of each joint reading: about a 16-bit encoder's count (360°/2¹⁶)
 MAX_SCRIPT_SECONDS = 120.0
 COLUMNS = ("t", "port_model", "estimator", "lambda_error_m")
+FLOOR_CYCLES = 5  # the floor's window: 10 ms at 500 Hz
 PLOT_RANGE_MM = 20.0  # the plot's λ̂ − λ axis is clipped here (the two-line method's outliers reach metres)
 
 
@@ -47,6 +51,7 @@ class Run:
     t: list[float] = field(default_factory=list)
     error: list[float] = field(default_factory=list)
     script: list[str] = field(default_factory=list)
+    floor: list[float] = field(default_factory=list)  # per row: λ − mean of the last FLOOR_CYCLES λ (m)
 
 
 def shipped_scripts() -> list[Path]:
@@ -63,16 +68,20 @@ def run(
     teleop = Teleoperator(sim)
     out = Run(port_model, estimator)
     every = max(1, round(rate_hz / ROW_HZ))
+    recent: deque[float] = deque(maxlen=FLOOR_CYCLES)
     for path in scripts:
         runner = ScriptRunner(load_script(path), rate_hz)
         for _ in range(int(MAX_SCRIPT_SECONDS * rate_hz)):
             for command in runner.commands(teleop.cycle_index, teleop):
                 teleop.submit(command)
             report = teleop.cycle()
+            lam = report.cycle_report.plant.lambda_true
+            recent.append(lam)
             if report.cycle % every == 0:
                 out.t.append(report.cycle / rate_hz)
-                out.error.append(report.cycle_report.estimator.lambda_hat - report.cycle_report.plant.lambda_true)
+                out.error.append(report.cycle_report.estimator.lambda_hat - lam)
                 out.script.append(path.stem)
+                out.floor.append(lam - sum(recent) / len(recent))
             if runner.finished:
                 break
     return out
@@ -92,13 +101,14 @@ def write_csv(runs: Sequence[Run], path: Path) -> None:
 
 
 def rms_table(runs: Sequence[Run]) -> str:
-    """RMS of λ̂ − λ (mm): a row per port model and estimator, a column per script and one for all."""
+    """RMS of λ̂ − λ (mm): a row per port model and estimator, a column per script, one for all, and the floor."""
     scripts = list(dict.fromkeys(s for r in runs for s in r.script))
-    head = ["port model", "estimator", *scripts, "all"]
+    head = ["port model", "estimator", *scripts, "all", "floor"]
     rows = []
     for r in runs:
         by_script = [rms([e for e, s in zip(r.error, r.script, strict=True) if s == name]) for name in scripts]
-        rows.append([r.port_model, r.estimator, *(f"{1e3 * v:.3f}" for v in [*by_script, rms(r.error)])])
+        values = [*by_script, rms(r.error), rms(r.floor)]
+        rows.append([r.port_model, r.estimator, *(f"{1e3 * v:.3f}" for v in values)])
     widths = [max(len(str(row[i])) for row in [head, *rows]) for i in range(len(head))]
     lines = ["RMS of λ̂ − λ (mm)", "  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True))]
     lines += ["  ".join(str(c).ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
@@ -163,6 +173,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     plot(runs, args.out / "estimators.png")
     print(f"encoder noise σ = {args.encoder_noise:g}° per joint; {len(scripts)} script(s) back to back")
     print(rms_table(runs))
+    print(f"floor: RMS of λ − its mean over the last {FLOOR_CYCLES} cycles, in the same run")
     return 0
 
 
