@@ -32,6 +32,7 @@ from hisar.replay import CommandSource, SessionPlayer
 from hisar.session import SessionHeader, SessionWriter
 from hisar.simulation import HOLDING_STILL
 from hisar.teleop import Teleoperator, TeleopReport
+from hisar.weights import PAPER_WEIGHTS
 
 STATS_WINDOW = 2048  # cycles kept for the timing statistics
 # A flood of commands (a stuck key, a hostile client) must not stall a cycle: beyond this many in one
@@ -121,13 +122,16 @@ class LoopRings:
     cycle_times: RingBuffer  # s of the cycles run in a period
     qp_times: RingBuffer  # s of each solve (NaN for a cycle at rest, which solves nothing)
     tracking: RingBuffer  # the gaze tracking error (m, rad: 6), for the plots
+    task_rows: RingBuffer  # the tracking error of the mode's H, M, L rows (m, TeleopReport.row_errors: 3)
     fulcrum: RingBuffer  # the fulcrum's motion per cycle (m: 3), for the plots
 
     @classmethod
     def for_rate(cls, rate_hz: float) -> LoopRings:
         history = int(HISTORY_SECONDS * rate_hz)
         timing = {name: RingBuffer(STATS_WINDOW) for name in ("periods", "cycle_times", "qp_times")}
-        return cls(**timing, tracking=RingBuffer(history, 6), fulcrum=RingBuffer(history, 3))
+        return cls(
+            **timing, tracking=RingBuffer(history, 6), task_rows=RingBuffer(history, 3), fulcrum=RingBuffer(history, 3)
+        )
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
@@ -403,6 +407,8 @@ class ControlLoop:
                 self.refusals.put((teleop.cycle_index, f"cannot record to {path}: {error.strerror or error}"))
                 return
             self._record_start = teleop.cycle_index
+            if teleop.weights != PAPER_WEIGHTS:  # (a reader that predates live weights then refuses the file)
+                self.recorder.command(0, cmd.SetWeights(teleop.weights))
 
     def _apply(self, command: cmd.Command) -> None:
         if self._timed:
@@ -473,6 +479,7 @@ class ControlLoop:
         if qp.detail != HOLDING_STILL:
             self._spin_until = time.perf_counter() + SPIN_AFTER_MOTION_S
         self.rings.tracking.push(report.tracking_error)
+        self.rings.task_rows.push(report.row_errors)
         self.rings.fulcrum.push(report.fulcrum_motion)
         if self.on_cycle is not None:
             self.on_cycle(report)

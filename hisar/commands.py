@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from hisar.modes import Mode
+from hisar.weights import Weights
 
 
 @dataclass(frozen=True)
@@ -88,6 +89,16 @@ class SetHorizon:
 
 
 @dataclass(frozen=True)
+class SetWeights:
+    """Objective weights from the next cycle on (Section 4: "other choices of weights could be used").
+
+    A :class:`~hisar.weights.Weights` is valid by construction; motion in progress goes on under them.
+    """
+
+    weights: Weights
+
+
+@dataclass(frozen=True)
 class StoreView:
     slot: int
 
@@ -108,6 +119,7 @@ Command = (
     | Home
     | SetSpeed
     | SetHorizon
+    | SetWeights
     | StoreView
     | GoToView
 )

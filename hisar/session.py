@@ -8,6 +8,8 @@ that a crash loses at most the line being written and a partial file is still re
      "state": {"q": [7 angles], "lambda_hat": ..., ...}, "settings": {"mode": "translate-gaze", ...}}
     (the geometry names its arm, "hisar7" when absent: then q has 8 angles on "hisar8")
     {"type": "command", "cycle": 1234, "command": {"kind": "Jog", "direction": [1, 0], "phase": "hold"}}
+    {"type": "command", "cycle": 1300, "command": {"kind": "SetWeights",
+     "weights": {"H": 1.0, "M": 0.1, "L": 0.05, "smooth": 3.0}}}
     {"type": "checkpoint", "cycle": 1500, "q": [7 angles], "lambda_hat": 0.2015}
     {"type": "end", "cycle": 4000}
 
@@ -36,10 +38,15 @@ from hisar import __version__
 from hisar import commands as cmd
 from hisar.geometry import Geometry
 from hisar.tasks import Mode
+from hisar.weights import Weights
 
 FORMAT = "hisar-session"
 # Version 2 adds the HoldLost command (the loop's dead-man in seconds); a version 1 file is version 2
-# without it, and replays as it always did.
+# without it, and replays as it always did. Version 2 files also carry the objective weights (issue
+# 13.5): "weights" in the settings, and SetWeights commands, the first at cycle 0 when the recording
+# starts at weights other than the paper's. A file without them ran at the paper's weights and replays
+# as it did; a reader that predates them refuses a file that changed the weights ("unknown command
+# kind SetWeights", naming the line) rather than replaying it at the wrong ones.
 VERSION = 2
 READABLE_VERSIONS = (1, 2)
 COMMAND_TYPES: dict[str, type] = {t.__name__: t for t in typing.get_args(cmd.Command)}
@@ -68,6 +75,8 @@ def command_from_json(data: dict[str, Any]) -> cmd.Command:
             args[key] = tuple(args[key])
     if cls is cmd.SetMode:
         args["mode"] = Mode(args["mode"])
+    if cls is cmd.SetWeights:
+        args["weights"] = Weights.from_json(args.get("weights"))
     return cls(**args)
 
 

@@ -15,6 +15,9 @@ rotate-view     {g}    ‖W_g (Δᵍx − Δᵍx_d)‖, w_g = [L L L H H H]
 pivot-gaze      {g}    ‖W_g (Δᵍx − Δᵍx_d)‖, w_g = [L L L H H H]
 ==============  =====  ==========================================================
 
+The weights are a :class:`hisar.weights.Weights` (the paper's by default, PAPER_WEIGHTS): each term
+reads its letter's value from it, so that another choice of weights (Section 4) is one argument.
+
 Increments are per control cycle (m, rad), in the mode's frame (the gaze frame, or for zoom the
 camera frame); each objective asks for the increment carried rigidly into its own frame
 (ModeSpec.in_frame), which for zoom's Δᶜx_d = [0, 0, dz, 0, 0, 0] is Appendix I's Δᵍx_d = −Δᶜx_d.
@@ -47,16 +50,15 @@ from hisar.control.objectives import (
 )
 from hisar.geometry import Geometry
 from hisar.modes import Mode, mode_spec
+from hisar.weights import PAPER_H, PAPER_L, PAPER_M, PAPER_WEIGHTS, Weights
+from hisar.weights import TELEOP_SMOOTHING as TELEOP_SMOOTHING  # (where the tasks' weights are read)
 
-# Weights of Appendix I. They weigh errors in mm and rad (see PAPER_LENGTH_UNIT): an H-weighted DOF
-# is tracked a hundred times more tightly than an L-weighted one. M weighs the horizon objective.
-H = 1.0
-M = 0.1
-L = 0.01
+# The paper's weights of Appendix I (hisar.weights). They weigh errors in mm and rad (see
+# PAPER_LENGTH_UNIT): an H-weighted DOF is tracked a hundred times more tightly than an L-weighted
+# one. M weighs the horizon objective. TELEOP_SMOOTHING weighs the joint-smoothness term that a fast
+# teleoperation loop adds (see JointSmoothnessObjective); 0 leaves the tasks exactly as Appendix I has them.
+H, M, L = PAPER_H, PAPER_M, PAPER_L
 WEIGHTS = {"H": H, "M": M, "L": L}
-# Weight of the joint-smoothness term that a fast teleoperation loop adds (see
-# JointSmoothnessObjective); 0 leaves the tasks exactly as Appendix I has them.
-TELEOP_SMOOTHING = 3.0
 # The default geometry's gaze distance (m): how far the gaze frame is carried from the camera's.
 GAZE_DISTANCE = Geometry.gaze_distance
 
@@ -76,19 +78,43 @@ def _readonly(*values: float) -> NDArray[np.float64]:
     return a
 
 
-@functools.cache
-def task_weights(letters: str) -> NDArray[np.float64]:
+# A few choices of weights are in use at a time (the paper's, the GUI's latest); each keeps its arrays
+# and terms, made once, so that a cycle allocates nothing for them.
+_CHOICES_KEPT = 32
+
+
+@functools.lru_cache(maxsize=4 * _CHOICES_KEPT)
+def task_weights(letters: str, weights: Weights = PAPER_WEIGHTS) -> NDArray[np.float64]:
     """A mode spec's weight letters (e.g. "HHHLLH") as the diagonal of W_f; one read-only array each."""
-    return _readonly(*(WEIGHTS[letter] for letter in letters))
+    return _readonly(*(weights.letter(letter) for letter in letters))
 
 
-# The terms every task shares. They are immutable and read only the context, so one instance of
-# each serves every cycle.
-MINIMUM_MOTION = JointMotionObjective(weights=L)  # ‖W_j Δq‖, w_j = [L ... L], for either arm
-# The 8-axis arm's use of its redundancy (silent on the 7-axis arm).
-TORSO_AXIS_CLEARANCE = TorsoAxisClearance(weight=np.sqrt(M * H))
-HORIZON = HorizonObjective(weight=M)
-TELEOP_SMOOTHNESS = JointSmoothnessObjective(weight=TELEOP_SMOOTHING)
+@dataclass(frozen=True)
+class _CommonTerms:
+    """The objectives every task shares, for one choice of weights. Immutable, they read only the
+    context, so one instance of each serves every cycle."""
+
+    minimum_motion: JointMotionObjective  # ‖W_j Δq‖, w_j = [L ... L], for either arm
+    torso_axis_clearance: TorsoAxisClearance  # the 8-axis arm's use of its redundancy (silent on the 7-axis arm)
+    horizon: HorizonObjective
+    smoothness: JointSmoothnessObjective
+
+
+@functools.lru_cache(maxsize=_CHOICES_KEPT)
+def _common_terms(weights: Weights) -> _CommonTerms:
+    return _CommonTerms(
+        JointMotionObjective(weights=weights.L),
+        TorsoAxisClearance(weight=np.sqrt(weights.M * weights.H)),
+        HorizonObjective(weight=weights.M),
+        JointSmoothnessObjective(weight=weights.smooth),
+    )
+
+
+_PAPER = _common_terms(PAPER_WEIGHTS)
+MINIMUM_MOTION = _PAPER.minimum_motion
+TORSO_AXIS_CLEARANCE = _PAPER.torso_axis_clearance
+HORIZON = _PAPER.horizon
+TELEOP_SMOOTHNESS = _PAPER.smoothness
 COMMON_CONSTRAINTS: tuple[Constraint | Bound, ...] = (
     FulcrumConstraint(),
     InsertionLimits(),
@@ -98,13 +124,16 @@ COMMON_CONSTRAINTS: tuple[Constraint | Bound, ...] = (
 )
 
 
-def _common(mode: Mode | None, objectives: list[Objective], horizon: bool, smoothing: float) -> ViewTask:
-    objectives.append(TORSO_AXIS_CLEARANCE)
-    objectives.append(MINIMUM_MOTION)
+def _common(
+    mode: Mode | None, objectives: list[Objective], horizon: bool, smoothing: float, weights: Weights
+) -> ViewTask:
+    common = _common_terms(weights)
+    objectives.append(common.torso_axis_clearance)
+    objectives.append(common.minimum_motion)
     if horizon:
-        objectives.append(HORIZON)
+        objectives.append(common.horizon)
     if smoothing > 0:
-        objectives.append(TELEOP_SMOOTHNESS if smoothing == TELEOP_SMOOTHING else JointSmoothnessObjective(smoothing))
+        objectives.append(common.smoothness if smoothing == weights.smooth else JointSmoothnessObjective(smoothing))
     return ViewTask(mode, tuple(objectives), COMMON_CONSTRAINTS)
 
 
@@ -115,27 +144,30 @@ def build_task(
     horizon: bool = False,
     smoothing: float = 0.0,
     gaze_distance: float = GAZE_DISTANCE,
+    weights: Weights = PAPER_WEIGHTS,
 ) -> ViewTask:
     """The task for ``mode`` with this cycle's increment, in the mode's frame (ModeSpec.frame).
 
     One objective per task frame of the mode's spec, each asking for the increment carried into its
     frame; the horizon term only if asked for and the mode allows it (not rotate-view: it would fight).
+    ``smoothing`` is the joint-smoothness weight (0: none, as Appendix I; a teleoperator passes
+    ``weights.smooth``); every other weight is read from ``weights``.
     """
     spec = mode_spec(mode)
     delta_x_d = np.asarray(delta_x_d, dtype=float)
     objectives: list[Objective] = [
-        TaskFrameObjective(frame, task_weights(letters), spec.in_frame(delta_x_d, frame, gaze_distance))
+        TaskFrameObjective(frame, task_weights(letters, weights), spec.in_frame(delta_x_d, frame, gaze_distance))
         for frame, letters in spec.objectives.items()
     ]
-    return _common(spec.mode, objectives, horizon and spec.horizon, smoothing)
+    return _common(spec.mode, objectives, horizon and spec.horizon, smoothing, weights)
 
 
-def joint_goal(delta_q_d: ArrayLike, *, smoothing: float = 0.0) -> ViewTask:
+def joint_goal(delta_q_d: ArrayLike, *, smoothing: float = 0.0, weights: Weights = PAPER_WEIGHTS) -> ViewTask:
     """Move in joint space: the {j} objective with Δq_d toward a goal (Section 2: ʲJ = I, Δʲx_d = Δq_d).
 
     Used to go home or to a saved view; the fulcrum constraint still holds, so the passive wrist's
     entries of Δq_d are only what the port allows.
     """
     delta_q_d = np.asarray(delta_q_d, dtype=float)
-    j = JointMotionObjective(weights=np.full(len(delta_q_d), H), delta_q_d=delta_q_d)
-    return _common(None, [j], False, smoothing)
+    j = JointMotionObjective(weights=np.full(len(delta_q_d), weights.H), delta_q_d=delta_q_d)
+    return _common(None, [j], False, smoothing, weights)

@@ -19,8 +19,9 @@ from hisar.control.constraints import SingularityDamper
 from hisar.modes import Mode, ModeSpec
 from hisar.simulation import CycleReport, Simulation, fulcrum_point_motion
 from hisar.singularity import singularity_distance as torso_axis_distance_of
-from hisar.tasks import TELEOP_SMOOTHING, ViewTask, build_task, joint_goal
+from hisar.tasks import ViewTask, build_task, joint_goal
 from hisar.transforms import Mat, make_pose, pose_displacement, rotation_from_quat_wxyz, rotation_from_vector
+from hisar.weights import PAPER_WEIGHTS, Weights, task_row_errors
 
 DEG = np.pi / 180
 GIZMO_WORLD = 10.0  # m: a gizmo pose further than this from {b} is garbage, not a far target
@@ -98,6 +99,9 @@ class TeleopReport:
     delta_g_x_d: NDArray[np.float64]  # this cycle's commanded gaze displacement (gaze frame, m/rad)
     delta_g_x: NDArray[np.float64]  # what the gaze frame actually did (its own frame)
     tracking_error: NDArray[np.float64]  # Σ(actual − commanded) since the motion began (m, rad)
+    # ‖tracking_error‖ over the H, M and L rows of the mode's task-frame objective (m, rotations as
+    # arcs at the gaze distance): the trade-off the weights make (Section 4), see Teleoperator.row_errors
+    row_errors: tuple[float, float, float]
     fulcrum_motion: NDArray[np.float64]  # the instrument's point at the fulcrum this cycle, in {f} (m)
     singularity_distance: float  # m, Eq. (9) (Eq. 9' on the 8-axis arm): the wrist from the torso axis
     blocked_by: tuple[str, ...]  # limits the commanded motion is pressing against
@@ -116,6 +120,7 @@ class Teleoperator:
         self.mode = Mode.TRANSLATE_GAZE
         self.speed_fraction = 0.5
         self.horizon = False
+        self.weights: Weights = PAPER_WEIGHTS
         self.home_q = sim.plant.q
         self.views: dict[int, NDArray[np.float64]] = {}
         self.cycle_index = 0
@@ -135,6 +140,7 @@ class Teleoperator:
             "mode": self.mode.value,
             "speed_fraction": self.speed_fraction,
             "horizon": self.horizon,
+            "weights": self.weights.to_json(),
             "home_q": self.home_q.tolist(),
             "views": {str(k): v.tolist() for k, v in self.views.items()},
             "stopped": self.stopped,
@@ -144,6 +150,8 @@ class Teleoperator:
         self.mode = Mode(settings["mode"])
         self.speed_fraction = float(settings["speed_fraction"])
         self.horizon = bool(settings["horizon"])
+        # Sessions recorded before the weights were live ran at the paper's.
+        self.weights = Weights.from_json(settings["weights"]) if "weights" in settings else PAPER_WEIGHTS
         self.home_q = np.array(settings["home_q"], dtype=float)
         self.views = {int(k): np.array(v, dtype=float) for k, v in settings["views"].items()}
         self.stopped = settings["stopped"]
@@ -199,6 +207,11 @@ class Teleoperator:
             return None
         if isinstance(command, cmd.SetHorizon):
             self.horizon = bool(command.enabled)
+            return None
+        if isinstance(command, cmd.SetWeights):
+            if not isinstance(command.weights, Weights):
+                return f"weights must be a Weights, got {command.weights!r}"
+            self.weights = command.weights  # valid by construction; the next cycle's task reads them
             return None
         if isinstance(command, cmd.Jog):
             return self._jog_command(command)
@@ -300,8 +313,9 @@ class Teleoperator:
             Mode.TRANSLATE_GAZE,
             increment,
             horizon=self.horizon,
-            smoothing=TELEOP_SMOOTHING,
+            smoothing=self.weights.smooth,
             gaze_distance=self._gaze_distance,
+            weights=self.weights,
         )
         return task, increment, None
 
@@ -446,7 +460,7 @@ class Teleoperator:
             step = np.clip(
                 goal.q_goal - q, -self.limits.joint_goal_speed * self.dt, self.limits.joint_goal_speed * self.dt
             )
-            return joint_goal(step, smoothing=TELEOP_SMOOTHING), zero, None
+            return joint_goal(step, smoothing=self.weights.smooth, weights=self.weights), zero, None
         return None, zero, None
 
     @property
@@ -454,11 +468,27 @@ class Teleoperator:
         return self.sim.geometry.gaze_distance
 
     def _task(
-        self, increment: NDArray[np.float64], horizon: bool | None = None, smoothing: float = TELEOP_SMOOTHING
+        self, increment: NDArray[np.float64], horizon: bool | None = None, smoothing: float | None = None
     ) -> ViewTask:
-        """This cycle's task for an increment in the mode's frame."""
+        """This cycle's task for an increment in the mode's frame, at the weights in force."""
         horizon = self.horizon if horizon is None else horizon
-        return build_task(self.mode, increment, horizon=horizon, smoothing=smoothing, gaze_distance=self._gaze_distance)
+        smoothing = self.weights.smooth if smoothing is None else smoothing
+        return build_task(
+            self.mode,
+            increment,
+            horizon=horizon,
+            smoothing=smoothing,
+            gaze_distance=self._gaze_distance,
+            weights=self.weights,
+        )
+
+    def row_errors(self, tracking_error: NDArray[np.float64]) -> tuple[float, float, float]:
+        """The (H, M, L) rows' share of a gaze-frame tracking error in the mode's objective (m,
+        rotations as arcs; hisar.weights.task_row_errors)."""
+        if not tracking_error.any():
+            return 0.0, 0.0, 0.0  # at rest (every cycle of it): nothing to split
+        rows = task_row_errors(self.spec, tracking_error, self._gaze_distance)
+        return rows["H"], rows["M"], rows["L"]
 
     def _mode_part(self, delta_g: NDArray[np.float64]) -> NDArray[np.float64]:
         """Only the mode's DOF (ModeSpec.dofs, in its frame) of a gaze-frame displacement, still in {g}."""
@@ -508,6 +538,7 @@ class Teleoperator:
             delta_g_x_d=commanded,
             delta_g_x=actual,
             tracking_error=self._tracking_error.copy(),
+            row_errors=self.row_errors(self._tracking_error),
             fulcrum_motion=fulcrum_point_motion(report),
             singularity_distance=singularity_distance,
             blocked_by=blocked,

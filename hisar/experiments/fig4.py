@@ -11,6 +11,12 @@ sets Appendix I's L (H = 1); the paper gives no number. The Section 4 statements
 end (:mod:`hisar.experiments.section4`); the exit status is 1 if one fails.
 
 Outputs ``DIR/<task>.csv``, ``DIR/fig4.png``, and a table of RMS and final errors per DOF.
+
+``--sweep-L L1 L2 ...`` runs the four tasks once per value of L instead (Section 4: "other choices
+of weights could be used to force errors in certain DOF to become smaller at the expense of errors
+in other DOF") and writes ``DIR/sweep-L.csv`` and ``DIR/sweep-L.png``: per task and L, the RMS
+tracking error of the H-weighted and of the L-weighted rows of the task's objective (mm, rotations
+as arcs at the gaze distance). The exit status is 1 if a QP failed or the axis left the port.
 """
 
 from __future__ import annotations
@@ -26,12 +32,12 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hisar.control.objectives import JointMotionObjective, TaskFrameObjective
 from hisar.experiments.columns import COLUMNS, DOF, Columns, errors_from_columns, read_csv
 from hisar.experiments.section4 import check_section4, gaze_equivalent_error, lambda_convergence
 from hisar.simulation import Simulation, fulcrum_point_motion
 from hisar.tasks import GAZE_DISTANCE, L, Mode, ViewTask, build_task
 from hisar.transforms import make_pose, pose_displacement, rotation_from_vector
+from hisar.weights import PAPER_WEIGHTS, WEIGHT_MAX, WEIGHT_MIN, Weights, task_row_errors
 
 MM, RAD = 1e-3, 1.0
 # The caption's Δx_d per step (SI), in each mode's frame (ModeSpec.frame: the camera's for zoom-gaze).
@@ -70,22 +76,10 @@ class TaskRun:
         }
 
 
-def _reweighted(weights: NDArray[np.float64], low_weight: float) -> NDArray[np.float64]:
-    return np.where(weights == L, low_weight, weights)
-
-
 def view_task(mode: Mode, command: ArrayLike, low_weight: float = L, gaze_distance: float = GAZE_DISTANCE) -> ViewTask:
-    """The Appendix I task for one step, with the weight L replaced by ``low_weight`` wherever
-    Appendix I has it (the task-frame rows and w_j = [L ... L]): the one thing Fig. 4's runs vary."""
-    task = build_task(mode, command, gaze_distance=gaze_distance)
-    if low_weight == L:
-        return task
-    terms = []
-    for term in task.objectives:
-        if isinstance(term, (TaskFrameObjective, JointMotionObjective)):
-            term = replace(term, weights=_reweighted(term.weights, low_weight))
-        terms.append(term)
-    return replace(task, objectives=tuple(terms))
+    """The Appendix I task for one step, with the weight L = ``low_weight`` wherever Appendix I has
+    it (the task-frame rows and w_j = [L ... L]): the one thing Fig. 4's runs vary."""
+    return build_task(mode, command, gaze_distance=gaze_distance, weights=replace(PAPER_WEIGHTS, L=low_weight))
 
 
 def _axis_turn(before: NDArray[np.float64], after: NDArray[np.float64]) -> float:
@@ -218,6 +212,126 @@ def error_table(columns: dict[str, Columns]) -> str:
     return "\n".join(lines)
 
 
+SWEEP_COLUMNS = ("low_weight", "task", "H_rows_mm", "L_rows_mm", "L_over_H", "port_distance_max_m", "qp_failures")
+PORT_TOLERANCE = 1e-9  # m: the axis stays on the port (as test_fig4 asks of the default run)
+
+
+@dataclass(frozen=True)
+class SweepRow:
+    """One task at one L: the RMS over the run of its objective's H- and L-row errors (m)."""
+
+    low_weight: float
+    task: str
+    h_rows: float
+    l_rows: float
+    port_distance_max: float
+    qp_failures: int
+
+    @property
+    def l_over_h(self) -> float:
+        return self.l_rows / self.h_rows if self.h_rows > 0 else math.inf
+
+    def values(self) -> tuple[object, ...]:
+        return (
+            repr(self.low_weight),
+            self.task,
+            repr(self.h_rows * 1e3),
+            repr(self.l_rows * 1e3),
+            repr(self.l_over_h),
+            repr(self.port_distance_max),
+            self.qp_failures,
+        )
+
+
+def sweep_row(run: TaskRun, low_weight: float, gaze_distance: float = GAZE_DISTANCE) -> SweepRow:
+    """The H- and L-row errors of one Fig. 4 run (act − des, hisar.weights.task_row_errors)."""
+    errors = np.array(run.act) - np.array(run.des)
+    rows = [task_row_errors(run.mode.spec, e, gaze_distance) for e in errors]
+    rms = {letter: float(np.sqrt(np.mean([r[letter] ** 2 for r in rows]))) for letter in ("H", "L")}
+    return SweepRow(
+        low_weight,
+        run.mode.value,
+        rms["H"],
+        rms["L"],
+        float(np.max(run.port_distance)),
+        sum(status != "ok" for status in run.qp_status),
+    )
+
+
+def sweep_low_weight(
+    low_weights: Sequence[float], steps: int, dt: float, open_loop: bool, solver: str
+) -> list[SweepRow]:
+    """Fig. 4's four tasks at each L (H = 1, w_j = [L ... L] too: view_task)."""
+    return [
+        sweep_row(run_task(mode, steps, dt, 0.0, open_loop, solver, low_weight), low_weight)
+        for low_weight in low_weights
+        for mode in CAPTION_INCREMENTS
+    ]
+
+
+def write_sweep_csv(rows: Sequence[SweepRow], path: Path) -> None:
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(SWEEP_COLUMNS)
+        writer.writerows(row.values() for row in rows)
+
+
+def sweep_table(rows: Sequence[SweepRow]) -> str:
+    """The sweep as a Markdown table (mm, rotations as arcs at the gaze distance)."""
+    lines = [
+        "| task | L | H rows (mm) | L rows (mm) | L rows / H rows |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for row in sorted(rows, key=lambda r: (list(CAPTION_INCREMENTS).index(Mode(r.task)), r.low_weight)):
+        lines.append(
+            f"| {row.task} | {row.low_weight:g} | {row.h_rows * 1e3:.4f} | {row.l_rows * 1e3:.4f}"
+            f" | {row.l_over_h:.3g} |"
+        )
+    return "\n".join(lines)
+
+
+def plot_sweep(rows: Sequence[SweepRow], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = [m.value for m in CAPTION_INCREMENTS]
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.0 * len(tasks), 3.6), squeeze=False)
+    for ax, task in zip(axes[0], tasks, strict=True):
+        mine = sorted((r for r in rows if r.task == task), key=lambda r: r.low_weight)
+        lw = [r.low_weight for r in mine]
+        letters = Mode(task).spec.objectives[Mode(task).spec.frame]
+        ax.plot(lw, [max(r.h_rows * 1e3, 1e-9) for r in mine], "o-", color="tab:blue", label="H rows")
+        ax.plot(lw, [max(r.l_rows * 1e3, 1e-9) for r in mine], "s--", color="tab:orange", label="L rows")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_title(f"{task}  [{letters}]", fontsize=10)
+        ax.set_xlabel("L (H = 1)")
+        ax.grid(alpha=0.3, which="both")
+    axes[0, 0].set_ylabel("RMS tracking error (mm, rotations as arcs)")
+    axes[0, 0].legend(fontsize=9)
+    fig.suptitle("Fig. 4's tasks against the low weight L: the L rows' error falls, the H rows' rises", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    rows = sweep_low_weight(args.sweep_L, args.steps, args.dt, args.open_loop, args.solver)
+    write_sweep_csv(rows, args.out / "sweep-L.csv")
+    plot_sweep(rows, args.out / "sweep-L.png")
+    print(sweep_table(rows))
+    bad = [r for r in rows if r.qp_failures or r.port_distance_max > PORT_TOLERANCE]
+    for r in bad:
+        print(
+            f"[FAIL] {r.task} at L = {r.low_weight:g}: {r.qp_failures} failed QPs,"
+            f" axis {r.port_distance_max:.1e} m off the port"
+        )
+    print(f"wrote sweep-L.csv and sweep-L.png to {args.out}")
+    return 1 if bad else 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="hisar-fig4", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -239,6 +353,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=L,
         help=f"Appendix I's weight L, against H = 1 (default {L:g}, this project's choice; the paper gives no value)",
     )
+    parser.add_argument(
+        "--sweep-L",
+        dest="sweep_L",
+        type=float,
+        nargs="+",
+        metavar="L",
+        help=f"run the tasks at each of these L (H = 1; {WEIGHT_MIN:g}–{WEIGHT_MAX:g}) and write sweep-L.csv/png",
+    )
     parser.add_argument("--solver", default="piqp", help="qpsolvers backend (default piqp)")
     args = parser.parse_args(argv)
     if args.steps < 2:
@@ -247,7 +369,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--dt must be positive")
     if not 0 < args.low_weight < 1:
         parser.error("--low-weight must be between 0 and H = 1")
+    for value in args.sweep_L or ():
+        try:
+            Weights(L=value)
+        except ValueError as error:
+            parser.error(f"--sweep-L {value}: {error}")
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.sweep_L:
+        return _sweep(args)
     runs = [
         run_task(mode, args.steps, args.dt, args.lambda_error, args.open_loop, args.solver, args.low_weight)
         for mode in CAPTION_INCREMENTS
