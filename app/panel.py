@@ -22,6 +22,7 @@ from app.loop import LoopStats, ServedLoop
 from app.ownership import ControlOwnership
 from app.scene import set_pose
 from app.seam import InputSeam
+from app.weights_panel import WeightControls
 from hisar import commands as cmd
 from hisar.geometry import Geometry
 from hisar.modes import DOF_NAMES, Mode, ModeSpec, mode_spec
@@ -29,6 +30,7 @@ from hisar.monitor import InvariantMonitor
 from hisar.session import default_recording_path
 from hisar.teleop import TeleopReport
 from hisar.transforms import quat_wxyz
+from hisar.weights import Weights
 
 # The UI's words per mode. The modes themselves (DOF, frame, jog directions, speeds) are the registry
 # in hisar.modes; a registered mode missing here still gets its controls, labelled with its name.
@@ -230,6 +232,13 @@ class ClientControls:
             store.on_click(lambda ev: self._submit(cmd.StoreView(int(ev.target.value))))
             goto = gui.add_button_group("Go to view", ["1", "2", "3"])
             goto.on_click(lambda ev: self._submit(cmd.GoToView(int(ev.target.value))))
+        with gui.add_folder("Weights", order=1.5, expand_by_default=False):
+            self.weights = WeightControls(
+                gui,
+                Weights.from_json(settings["weights"]),
+                self._submit,
+                lambda title, text: client.add_notification(title, text, auto_close_seconds=4.0, color="orange"),
+            )
         with gui.add_folder("Camera", order=2):
             self.surgeon = gui.add_checkbox("Surgeon's view (through the scope)", initial_value=False)
             self.surgeon.on_update(self._surgeon_toggled)
@@ -316,6 +325,7 @@ class ClientControls:
             self.home.disabled = not robot
             self.speed.disabled = not robot
             self.horizon.disabled = not robot
+            self.weights.enable(robot)
             self.gizmo.visible = robot and not self.surgeon_view
             self._shown_driving = driving
 
@@ -416,6 +426,7 @@ class ClientControls:
             if stopped != self._shown_stopped:
                 self.resume.disabled = not stopped
                 self._shown_stopped = stopped
+            self.weights.in_force(self.loop.settings())  # another driver's, a replay's: every browser sees them
             if not moved and not self._snap_gizmo:
                 return  # at rest: the scene already shows this state
             if not self.dragging:
@@ -458,6 +469,7 @@ def status_markdown(
     nominal_hz: float,
     monitor: InvariantMonitor | None,
     priority: str,
+    weights: Weights | None = None,
 ) -> str:
     cycle = report.cycle_report
     lam_hat, lam_true = cycle.estimator.lambda_hat, cycle.plant.lambda_true
@@ -471,6 +483,7 @@ def status_markdown(
         f"| cycle | {stats.cycle_median * 1e6:.0f} µs median, {stats.cycle_p99 * 1e6:.0f} µs p99 |",
         f"| QP solve | {_qp_times(stats)} |",
         f"| QP status | {cycle.qp.status} |",
+        *([f"| weights | {weights.describe()} |"] if weights is not None else []),
         f"| port ↔ axis | {cycle.plant.port_distance * 1e9:.2f} nm |",
         f"| λ̂ / λ | {lam_hat * 1e3:.1f} / {lam_true * 1e3:.1f} mm (error {abs(lam_hat - lam_true) * 1e3:.2f} mm) |",
         *port_view.status_rows(cycle),
@@ -513,7 +526,7 @@ def _time_plot(gui: viser.GuiApi, title: str, labels: tuple[str, ...]) -> viser.
 
 
 class StatusPanel:
-    """Shared readouts: the status table, tracking-error and fulcrum plots."""
+    """Shared readouts: the status table, tracking-error (per DOF and per weighted task row) and fulcrum plots."""
 
     def __init__(self, server: viser.ViserServer, loop: ServedLoop, geometry: Geometry) -> None:
         self.loop = loop
@@ -528,6 +541,10 @@ class StatusPanel:
             self.rotation_plot = _time_plot(
                 gui, "Gaze tracking error, rotation (mrad)", ("rx mrad", "ry mrad", "rz mrad")
             )
+            # The trade-off the weights make (Section 4): the mode's H rows against its L rows.
+            self.task_rows_plot = _time_plot(
+                gui, "Task rows: tracking error by weight (mm, rotations as arcs)", ("H rows mm", "L rows mm")
+            )
             self.fulcrum_plot = _time_plot(gui, "Fulcrum x, y motion per cycle (µm)", ("x µm", "y µm"))
 
     def show_watchdog(self, text: str) -> None:
@@ -538,14 +555,22 @@ class StatusPanel:
 
     def update_text(self, report: TeleopReport) -> None:
         loop = self.loop
+        weights = loop.settings().get("weights")
         self.text.content = status_markdown(
-            report, loop.stats(), self.geometry, loop.rate_hz, loop.monitor, loop.priority
+            report,
+            loop.stats(),
+            self.geometry,
+            loop.rate_hz,
+            loop.monitor,
+            loop.priority,
+            Weights.from_json(weights) if weights is not None else None,
         )
 
     def update_plots(self, points: int = 150) -> None:
         """The last seconds of the traces, thinned to ``points`` and sent as float32 (bandwidth: bench/)."""
         tracking = self.loop.rings.tracking.latest()
         fulcrum = self.loop.rings.fulcrum.latest()
+        rows = self.loop.rings.task_rows.latest()
         n = len(tracking)
         if n < 2:
             return
@@ -553,8 +578,10 @@ class StatusPanel:
         t = ((np.arange(n)[::step] - n) / self.loop.rate_hz).astype(np.float32)
         tr = (tracking[::step] * 1e3).astype(np.float32)
         fu = (fulcrum[::step] * 1e6).astype(np.float32)
+        tr_rows = (rows[-n:][::step] * 1e3).astype(np.float32)  # (H, M, L); Appendix I's tasks have no M rows
         self.position_plot.data = (t, tr[:, 0], tr[:, 1], tr[:, 2])
         self.rotation_plot.data = (t, tr[:, 3], tr[:, 4], tr[:, 5])
+        self.task_rows_plot.data = (t, tr_rows[:, 0], tr_rows[:, 2])
         self.fulcrum_plot.data = (t, fu[:, 0], fu[:, 1])
 
 

@@ -1,0 +1,94 @@
+"""The weights in the real server, over viser's own protocol: the driver edits them while driving,
+watchers see them, bad values are refused visibly and never reach the loop."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.server import DemoConfig, DemoServer
+from bench.wsclient import RawClient, run
+from hisar.weights import PAPER_WEIGHTS, Weights
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture
+def demo(tmp_path: Path) -> Iterator[DemoServer]:
+    server = DemoServer(DemoConfig(port=0, record_dir=tmp_path / "recordings"))
+    server.start()
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+async def connected(server: DemoServer, name: str) -> tuple[RawClient, asyncio.Task]:
+    client = RawClient(f"ws://127.0.0.1:{server.port}", name)
+    await client.connect()
+    receiver = asyncio.create_task(client.receive())
+    await client.wait_for_element("Reset to the paper's weights", timeout=30.0)
+    return client, receiver
+
+
+async def eventually(condition, timeout: float) -> None:  # type: ignore[no-untyped-def]
+    deadline = asyncio.get_running_loop().time() + timeout
+    while not condition():
+        assert asyncio.get_running_loop().time() < deadline, "not within the time allowed"
+        await asyncio.sleep(0.01)
+
+
+def in_force(server: DemoServer) -> Weights:
+    return Weights.from_json(server.loop.settings()["weights"])
+
+
+def test_the_driver_changes_the_weights_while_driving_and_bad_values_are_refused(demo: DemoServer) -> None:
+    async def scenario() -> None:
+        driver, r1 = await connected(demo, "driver")
+        watcher, r2 = await connected(demo, "watcher")
+        assert in_force(demo) == PAPER_WEIGHTS
+        # While a pan is held, L goes up: the loop takes it between cycles and keeps solving.
+        for _ in range(5):
+            await driver.hold("→ Right")
+            await asyncio.sleep(0.1)
+        await driver.set_value("L (low)", 0.2)
+        for _ in range(5):
+            await driver.hold("→ Right")
+            await asyncio.sleep(0.1)
+        await driver.click("→ Right")
+        await eventually(lambda: in_force(demo).L == 0.2, 5.0)
+        assert demo.loop.latest is not None and demo.loop.latest.cycle_report.qp.ok
+        # Every browser shows the weights in force; a watcher cannot change them.
+        watcher_l = watcher.elements["L (low)"]
+        await eventually(lambda: watcher.values.get(watcher_l) == 0.2, 5.0)
+        await watcher.set_value("L (low)", 0.5)
+        await watcher.click("Reset to the paper's weights")
+        # Negative, zero, NaN, huge: the gate refuses each, with a notice; the loop never sees them.
+        cycles = demo.loop.cycles
+        for bad in (-0.01, 0.0, math.nan, 1e9):
+            await driver.set_value("L (low)", bad)
+        await driver.set_value("Joint smoothness", -1.0)
+        await asyncio.sleep(0.5)
+        assert in_force(demo) == Weights(L=0.2)
+        assert driver.notified("Value refused") and watcher.notified("You are watching")
+        assert demo.gate is not None and demo.gate.counts["value"] == 5
+        assert demo.loop.cycles > cycles and demo.loop.running
+        assert "L 0.2" in demo.status.text.content
+        # The trade-off plot got the pan's H and L rows.
+        demo.status.update_plots()
+        _, h_rows, l_rows = demo.status.task_rows_plot.data
+        assert np.nanmax(h_rows) > 0 and np.nanmax(l_rows) > 0
+        # Back to the paper's, for every browser.
+        await driver.click("Reset to the paper's weights")
+        await eventually(lambda: in_force(demo) == PAPER_WEIGHTS, 5.0)
+        await eventually(lambda: watcher.values.get(watcher_l) == PAPER_WEIGHTS.L, 5.0)
+        for client, receiver in ((driver, r1), (watcher, r2)):
+            receiver.cancel()
+            await client.close()
+
+    run(scenario())
