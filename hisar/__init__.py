@@ -7,9 +7,10 @@ The names a researcher needs without the server::
 the geometry and its pinocchio model (``Geometry``, ``Robot``, ``Kinematics``), the passive-wrist
 ``Plant``, the Section 2 ``Controller``, the view modes (``Mode``, the registry of ``ModeSpec``:
 ``mode_spec``, ``register``) and their Appendix I tasks (``build_task``, the weights ``H``, ``M``,
-``L``), the Fig. 3 ``FulcrumEstimator`` and the ``LeastSquaresEstimator`` (by name: ``ESTIMATORS``),
-the plant's port (``PortOptions``: ideal or compliant), one control cycle end to end (``Simulation``,
-its plain-data ``SimulationOptions``) and the command-driven ``Teleoperator``.
+``L``, or another choice of them: ``Weights``, ``PAPER_WEIGHTS``), the Fig. 3 ``FulcrumEstimator``
+and the ``LeastSquaresEstimator`` (by name: ``ESTIMATORS``), the plant's port (``PortOptions``:
+ideal or compliant), one control cycle end to end (``Simulation``, its plain-data
+``SimulationOptions``) and the command-driven ``Teleoperator``.
 """
 
 from importlib.metadata import PackageNotFoundError, version
@@ -32,11 +33,13 @@ from hisar.simulation import CycleReport, Simulation, SimulationOptions, fulcrum
 from hisar.singularity import torso_axis_distance
 from hisar.tasks import H, L, M, Mode, ViewTask, build_task, joint_goal
 from hisar.teleop import Teleoperator, TeleopLimits, TeleopReport
+from hisar.weights import PAPER_WEIGHTS, Weights
 
 __all__ = [
     "ESTIMATORS",
     "JOINT_NAMES",
     "PAPER_LENGTH_UNIT",
+    "PAPER_WEIGHTS",
     "Controller",
     "CycleReport",
     "FulcrumEstimator",
@@ -59,6 +62,7 @@ __all__ = [
     "TeleopReport",
     "Teleoperator",
     "ViewTask",
+    "Weights",
     "__version__",
     "build_task",
     "eq5_frames",

@@ -167,6 +167,24 @@ def test_a_weights_command_that_is_not_weights_is_refused_and_changes_nothing() 
     assert teleop.weights == PAPER_WEIGHTS
 
 
+def test_a_forged_nan_weight_only_holds_the_arm_still() -> None:
+    """Weights cannot be made bad, but if one were (past its validation), the QP refuses the
+    problem as non-finite and the arm holds: nothing non-finite reaches the plant."""
+    forged = object.__new__(Weights)
+    for name, value in (("H", math.nan), ("M", M), ("L", L), ("smooth", TELEOP_SMOOTHING)):
+        object.__setattr__(forged, name, value)
+    teleop = Teleoperator(Simulation(dt=1 / RATE))
+    q0 = teleop.sim.plant.q
+    teleop.weights = forged
+    teleop.submit(cmd.Jog((1, 0)))
+    report = teleop.cycle()
+    assert report.cycle_report.qp.status == "non_finite" and report.refusal
+    np.testing.assert_array_equal(teleop.sim.plant.q, q0)
+    teleop.submit(cmd.SetWeights(PAPER_WEIGHTS))
+    teleop.submit(cmd.Jog((1, 0)))
+    assert teleop.cycle().cycle_report.qp.ok
+
+
 def test_changing_a_weight_changes_the_motion_and_the_row_errors_follow() -> None:
     """The teleoperator's per-cycle H/L split (the GUI's trade-off plot) moves as the paper says."""
     ends = {}
