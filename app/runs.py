@@ -68,6 +68,9 @@ def summary(loop: ControlLoop, monitor: InvariantMonitor) -> dict[str, Any]:
         "final_lambda_error_m": monitor.final_lambda_error_m(),
         "min_singularity_distance_m": monitor.min_singularity_distance_m,
         "final_gaze_error_m": monitor.final_gaze_error_m(),
+        "instrument_in_view_fraction": monitor.instrument_in_view_fraction(),
+        "instrument_in_central_third_fraction": monitor.instrument_in_central_third_fraction(),
+        "camera_path_m": round(monitor.camera_path_m, 6),
         "invariants_broken": monitor.broken,
     }
 

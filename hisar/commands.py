@@ -50,6 +50,15 @@ class CentreOn:
 
 
 @dataclass(frozen=True)
+class MoveInstrument:
+    """The second instrument (hisar.follow) through its port to its tip, m in {b}: a script's or a
+    dragged tip's position. Not a motion of the arm; the Follow mode keeps the tip in view."""
+
+    port: tuple[float, float, float]
+    tip: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
 class HoldLost:
     """The hold signal of a ``"jog"`` or a ``"drag"`` stopped arriving in time (the dead-man, in time).
 
@@ -102,6 +111,7 @@ Command = (
     | Jog
     | GizmoTarget
     | CentreOn
+    | MoveInstrument
     | HoldLost
     | Stop
     | Resume

@@ -6,7 +6,9 @@ the linear bound the QP enforces), nothing non-finite. The fulcrum point's measu
 reported too: it adds the linearisation's second-order error (up to ~2e-7 m per cycle when pivoting
 at full speed), which Eq. 6 does not bound. Two figures of how well the run went, not invariants:
 the wrist's closest approach to the torso axis (Eq. 9, 9'), and the gaze error the operator's
-Cartesian commands (jogs and drags) were left with.
+Cartesian commands (jogs and drags) were left with. And, for a run with a second instrument (hisar.follow),
+how often its tip was in the scope's view (the 70° cone) and in the image's central third, from the
+plant's true joints, and how far the camera travelled.
 """
 
 from __future__ import annotations
@@ -38,6 +40,10 @@ class InvariantMonitor:
     # Σ (Δᵍx − Δᵍx_d) over the cycles of jogs and drags, each cycle's shortfall in its own gaze frame
     # (as TeleopReport.tracking_error, which restarts with every motion): the commanded motion not delivered.
     gaze_shortfall: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    instrument_cycles: int = 0  # cycles with a second instrument
+    instrument_in_view: int = 0  # ... whose tip was inside the view cone
+    instrument_in_central_third: int = 0
+    camera_path_m: float = 0.0  # Σ ‖Δ o_c‖: the lens's path in {b}, as the joints are read
     last: TeleopReport | None = None
 
     def __call__(self, report: TeleopReport) -> None:
@@ -61,6 +67,14 @@ class InvariantMonitor:
         self.min_singularity_distance_m = min(self.min_singularity_distance_m, report.singularity_distance)
         if report.motion in ("jog", "gizmo"):
             self.gaze_shortfall += report.delta_g_x[:3] - report.delta_g_x_d[:3]
+        if self.last is not None:
+            lens, before = cycle.kinematics_after.poses["c"], self.last.cycle_report.kinematics_after.poses["c"]
+            self.camera_path_m += float(np.linalg.norm(lens[:3, 3] - before[:3, 3]))
+        view = report.instrument_view
+        if view is not None:
+            self.instrument_cycles += 1
+            self.instrument_in_view += view.in_view()
+            self.instrument_in_central_third += view.in_central_third()
         self.last = report
 
     @property
@@ -82,6 +96,13 @@ class InvariantMonitor:
     def final_gaze_error_m(self) -> float:
         """How far (m) the gaze ended from where the run's jogs and drags asked it to go (0 if none)."""
         return float(np.linalg.norm(self.gaze_shortfall))
+
+    def instrument_in_view_fraction(self) -> float | None:
+        """The fraction of the cycles with a second instrument whose tip was in view (None: no instrument)."""
+        return self.instrument_in_view / self.instrument_cycles if self.instrument_cycles else None
+
+    def instrument_in_central_third_fraction(self) -> float | None:
+        return self.instrument_in_central_third / self.instrument_cycles if self.instrument_cycles else None
 
     def final_lambda_error_m(self) -> float:
         if self.last is None:

@@ -12,12 +12,15 @@ One step per line; ``#`` starts a comment; times in seconds, lengths in mm, angl
     resume                        # ... and the explicit resume
     home                          # go home and wait until there (at most 20 s)
     store 1                       # store view 1; "goto 1" goes back to it and waits
+    tool 30 0 -10 1.5             # move the second instrument's tip by (x y z mm, in {b}) over 1.5 s
 
 Two setup lines may come before the first step: they set up the run instead of driving it, and
 the server and the headless runner read them (:class:`ScriptSetup`) when they build the simulation::
 
     port 0 -50 -840               # the trocar, in {b} (mm), instead of the geometry's
     start 0 45 -70                # θ1 θ2 θ3 (deg) of the start pose (θu = 0, θ6, θ7 as at home)
+    instrument 120 485 -842  20 420 -960   # a second instrument: its port and tip in {b} (mm);
+                                  # the run then has the Follow mode (hisar.follow), "mode follow"
 
 The runner turns steps into the same commands the browser sends (hold messages at the browser's
 10 Hz, gizmo updates at 30 Hz), counted in control cycles, so a script runs identically every time.
@@ -33,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hisar import commands as cmd
+from hisar.follow import Instrument, follow_mode
 from hisar.geometry import Geometry
 from hisar.modes import Mode, by_script_name
 from hisar.transforms import make_pose, quat_wxyz, rotation_from_vector
@@ -40,7 +44,7 @@ from hisar.transforms import make_pose, quat_wxyz, rotation_from_vector
 HOLD_PERIOD = 0.1  # s, as the browser's hold-to-move messages
 GIZMO_PERIOD = 1 / 30  # s, as the browser's drag updates
 ARRIVAL_TIMEOUT = 20.0  # s, for home and goto
-SETUP_VERBS = ("port", "start")
+SETUP_VERBS = ("port", "start", "instrument")
 
 
 class ScriptError(ValueError):
@@ -67,6 +71,11 @@ def parse_script(text: str, name: str = "<script>") -> list[Step]:
                 raise ValueError(f"{step.verb} sets up the run: it comes before the first step")
             if step.verb in SETUP_VERBS and any(s.verb == step.verb for s in steps):
                 raise ValueError(f"{step.verb} is given twice")
+            if step.verb == "instrument":
+                _instrument(step)
+                follow_mode()  # a script with a second instrument may follow it
+            if step.verb == "tool" and not any(s.verb == "instrument" for s in steps):
+                raise ValueError("tool moves the second instrument: an instrument line sets it up first")
             mode = _check(step, mode)
         except ValueError as error:
             raise ScriptError(f"{name}:{number}: {error}") from None
@@ -122,6 +131,11 @@ def _check(step: Step, mode: Mode) -> Mode:
     elif verb in ("store", "goto"):
         if len(args) != 1 or args[0] not in ("1", "2", "3"):
             raise ValueError(f"{verb} takes a view slot 1, 2 or 3")
+    elif verb == "tool":
+        if _numbers(step, 4)[3] <= 0:
+            raise ValueError("tool needs a positive duration")
+    elif verb == "instrument":
+        _instrument(step)
     elif verb in SETUP_VERBS:
         _numbers(step, 3)
     elif verb in ("stop", "resume", "home"):
@@ -132,19 +146,27 @@ def _check(step: Step, mode: Mode) -> Mode:
     return mode
 
 
+def _instrument(step: Step) -> Instrument:
+    """A script's ``instrument`` line: its port and tip, mm in {b}."""
+    values = np.array(_numbers(step, 6)) * 1e-3
+    return Instrument(tuple(values[:3]), tuple(values[3:]))  # type: ignore[arg-type]
+
+
 @dataclass(frozen=True)
 class ScriptSetup:
     """A script's setup lines: where the trocar is and the start pose, each None if not given."""
 
     port: NDArray[np.float64] | None = None  # m, in {b}
     start: tuple[float, float, float] | None = None  # rad, θ1 θ2 θ3
+    instrument: Instrument | None = None  # the second instrument at the start (placed at the first cycle)
 
     @classmethod
     def of(cls, steps: list[Step]) -> ScriptSetup:
         values = {s.verb: [float(a) for a in s.args] for s in steps if s.verb in SETUP_VERBS}
         port = np.array(values["port"]) * 1e-3 if "port" in values else None
         start = tuple(np.deg2rad(values["start"]).tolist()) if "start" in values else None
-        return cls(port, start)  # type: ignore[arg-type]
+        instrument = next((_instrument(s) for s in steps if s.verb == "instrument"), None)
+        return cls(port, start, instrument)  # type: ignore[arg-type]
 
     def q0(self, geometry: Geometry) -> NDArray[np.float64] | None:
         """The arm's start pose (None: home): the geometry's home with θ1, θ2, θ3 replaced; the plant
@@ -168,6 +190,19 @@ class ScriptRunner:
         self.finished = False
         self.current_line = 0
 
+    def _tool(self, displacement: list[float], seconds: float) -> Iterator[list[cmd.Command]]:
+        """Move the instrument's tip in a straight line, updated at the rate of a drag (GIZMO_PERIOD)."""
+        instrument = self._teleop.instrument
+        assert instrument is not None  # (parse_script: the instrument line comes first)
+        start, d = np.array(instrument.tip), np.array(displacement) * 1e-3
+        total, every = self._cycles(seconds), self._cycles(GIZMO_PERIOD)
+        for k in range(1, total + 1):
+            if k % every == 0 or k == total:
+                tip = tuple((start + d * k / total).tolist())
+                yield [cmd.MoveInstrument(instrument.port, tip)]  # type: ignore[arg-type]
+            else:
+                yield []
+
     def commands(self, cycle: int, teleop) -> list[cmd.Command]:  # type: ignore[no-untyped-def]
         """The commands to apply at the start of this cycle."""
         self._teleop = teleop
@@ -188,7 +223,10 @@ class ScriptRunner:
         for step in steps:
             self.current_line = step.line
             verb, args = step.verb, step.args
-            if verb in SETUP_VERBS:  # read by whoever built the simulation (ScriptSetup)
+            if verb == "instrument":  # the teleoperator's, not the simulation's: placed at the first cycle
+                instrument = _instrument(step)
+                yield [cmd.MoveInstrument(instrument.port, instrument.tip)]
+            elif verb in SETUP_VERBS:  # read by whoever built the simulation (ScriptSetup)
                 continue
             if verb == "mode":
                 mode = Mode(by_script_name(args[0]))
@@ -213,6 +251,8 @@ class ScriptRunner:
                     yield [cmd.Jog(direction, "hold")] if k % every == 0 else []
                 yield [cmd.Jog(direction, "release")]
                 yield from self._until_idle(2.0)
+            elif verb == "tool":
+                yield from self._tool([float(a) for a in args[:3]], float(args[3]))
             elif verb == "gizmo":
                 yield from self._drag([float(a) for a in args[:6]], float(args[6]))
             elif verb in ("home", "goto"):

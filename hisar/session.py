@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from hisar import __version__
 from hisar import commands as cmd
+from hisar.follow import FOLLOW, follow_mode
 from hisar.geometry import Geometry
 from hisar.tasks import Mode
 
@@ -63,10 +64,12 @@ def command_from_json(data: dict[str, Any]) -> cmd.Command:
     names = {f.name for f in dataclasses.fields(cls)}
     if not set(args) <= names:
         raise ValueError(f"{kind} has no field(s) {sorted(set(args) - names)}")
-    for key in ("direction", "position", "wxyz"):
+    for key in ("direction", "position", "wxyz", "port", "tip"):
         if key in args:
             args[key] = tuple(args[key])
     if cls is cmd.SetMode:
+        if args["mode"] == FOLLOW.name:
+            follow_mode()  # registered on demand (hisar.follow): a session that follows has it
         args["mode"] = Mode(args["mode"])
     return cls(**args)
 

@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from hisar import commands as cmd
 from hisar.control.constraints import SingularityDamper
+from hisar.follow import FOLLOW, FollowLaw, Instrument, TipInImage, follow_mode, follow_task, tip_in_image
 from hisar.modes import Mode, ModeSpec
 from hisar.simulation import CycleReport, Simulation, fulcrum_point_motion
 from hisar.singularity import singularity_distance as torso_axis_distance_of
@@ -104,6 +105,8 @@ class TeleopReport:
     refusal: str | None  # why motion was refused or stopped this cycle, if it was
     cycle_report: CycleReport
     stopped: str | None = None  # why motion is latched off until Resume, if it is
+    instrument: Instrument | None = None  # the second instrument (hisar.follow), if there is one
+    instrument_view: TipInImage | None = None  # its tip in the image, from the plant's true joints
 
 
 class Teleoperator:
@@ -128,6 +131,8 @@ class Teleoperator:
         self.stopped: str | None = None  # why motion is latched off until Resume, if it is
         self._drag_cancelled: str | None = None  # why the current drag was ended before its release
         self._near_singularity = False
+        self.instrument: Instrument | None = None  # the second instrument, as last placed
+        self._follow = FollowLaw()
 
     def settings(self) -> dict[str, Any]:
         """The operator settings a replay must start from (JSON-ready)."""
@@ -138,6 +143,8 @@ class Teleoperator:
             "home_q": self.home_q.tolist(),
             "views": {str(k): v.tolist() for k, v in self.views.items()},
             "stopped": self.stopped,
+            # Only a run with a second instrument has it, so that every other session is as it was.
+            **({"instrument": [self.instrument.port, self.instrument.tip]} if self.instrument else {}),
         }
 
     def apply_settings(self, settings: dict[str, Any]) -> None:
@@ -147,6 +154,9 @@ class Teleoperator:
         self.home_q = np.array(settings["home_q"], dtype=float)
         self.views = {int(k): np.array(v, dtype=float) for k, v in settings["views"].items()}
         self.stopped = settings["stopped"]
+        if "instrument" in settings:
+            port, tip = settings["instrument"]
+            self._apply(cmd.MoveInstrument(tuple(port), tuple(tip)))
 
     def end_motion(self) -> None:
         """End any motion now (no latch) and forget how the last one ended: a recording starts here."""
@@ -165,6 +175,8 @@ class Teleoperator:
             return self._goal.name
         if self._centre:
             return "centre"
+        if self._following and self._follow.moving:
+            return "follow"
         return "stopped" if self.stopped else "idle"
 
     def submit(self, command: cmd.Command) -> str | None:
@@ -208,6 +220,8 @@ class Teleoperator:
             return self._hold_lost(command.motion)
         if isinstance(command, cmd.CentreOn):
             return self._centre_command(command)
+        if isinstance(command, cmd.MoveInstrument):
+            return self._instrument_command(command)
         if self.stopped and isinstance(command, (cmd.Home, cmd.GoToView)):
             return self._stopped_refusal()
         if isinstance(command, cmd.Home):
@@ -270,6 +284,29 @@ class Teleoperator:
         self._end_motion()
         self._centre = _CentreGoal(point)
         return None
+
+    def _instrument_command(self, command: cmd.MoveInstrument) -> str | None:
+        instrument = Instrument(command.port, command.tip)  # (ValueError: refused as malformed)
+        if np.any(np.abs(instrument.port) > GIZMO_WORLD) or np.any(np.abs(instrument.tip) > GIZMO_WORLD):
+            return f"the instrument is not within {GIZMO_WORLD:.0f} m of the robot"
+        if self.instrument is None:
+            follow_mode()  # a run with a second instrument has the Follow mode
+        self.instrument = instrument
+        return None
+
+    @property
+    def _following(self) -> bool:
+        return self.mode.value == FOLLOW.name and self.instrument is not None and not self.stopped
+
+    def _follow_step(self) -> tuple[ViewTask | None, NDArray[np.float64], str | None]:
+        """The Follow mode's cycle: the tip's image error, as the controller reads the joints, through
+        the visual-servo law (hisar.follow) into a {g} displacement; the horizon kept level."""
+        assert self.instrument is not None
+        view = tip_in_image(self.sim.kinematics().poses["c"], self.instrument.tip, self.sim.geometry.angle_of_view)
+        increment = self._follow.step(view, self.dt, self._mode_speed())
+        if not self._follow.moving:
+            return None, np.zeros(6), None
+        return follow_task(increment, self._gaze_distance), increment, None
 
     def _centre_step(self) -> tuple[ViewTask | None, NDArray[np.float64], str | None]:
         """Move the gaze point toward the clicked point: a translate-gaze task in all three directions
@@ -371,6 +408,7 @@ class Teleoperator:
             self._drag_cancelled = why
         self._jog = self._drag = self._goal = self._centre = None
         self._tracking_error = np.zeros(6)
+        self._follow.reset()
 
     def _stopped_refusal(self) -> str:
         return f"motion is stopped ({self.stopped}): press Resume first"
@@ -431,6 +469,8 @@ class Teleoperator:
             return self._task(self.spec.from_gaze(masked, self._gaze_distance)), masked, None
         if self._centre is not None:
             return self._centre_step()
+        if self._goal is None and self._following:
+            return self._follow_step()
         if self._goal is not None:
             goal = self._goal
             q = self.sim.plant.q
@@ -468,6 +508,13 @@ class Teleoperator:
         dofs = list(spec.dofs)
         part[dofs] = command[dofs]
         return spec.to_gaze(part, self._gaze_distance)
+
+    def _true_view(self, report: CycleReport) -> TipInImage | None:
+        """The tip in the image of the camera where the plant truly is (not as the encoders read)."""
+        if self.instrument is None:
+            return None
+        c_pose = self.sim.robot.pose(report.q, "c")
+        return tip_in_image(c_pose, self.instrument.tip, self.sim.geometry.angle_of_view)
 
     def cycle(self) -> TeleopReport:
         task, commanded, refusal = self._increment()
@@ -514,6 +561,8 @@ class Teleoperator:
             refusal=refusal,
             cycle_report=report,
             stopped=self.stopped,
+            instrument=self.instrument,
+            instrument_view=self._true_view(report),
         )
         self.cycle_index += 1
         return out

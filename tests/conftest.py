@@ -24,6 +24,20 @@ def geometry(robot: Robot) -> Geometry:
     return robot.geometry
 
 
+@pytest.fixture(autouse=True)
+def _registry_as_found() -> Iterator[None]:
+    """The Follow mode is registered on demand (a run with a second instrument, hisar.follow): a test
+    that ran one leaves the registry of the paper's four modes as it found it."""
+    from hisar.modes import Mode, unregister
+
+    before = list(Mode)
+    yield
+    from hisar.follow import FOLLOW
+
+    if FOLLOW.name not in before and FOLLOW.name in list(Mode):
+        unregister(FOLLOW.name)
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20261212)

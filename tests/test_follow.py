@@ -1,0 +1,259 @@
+"""Follow the instrument (hisar.follow): the tip's image geometry, the visual-servo law, and whole runs
+whose every cycle keeps the fulcrum constraint, the joint limits and the instrument in view."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hisar import commands as cmd
+from hisar.assets import assets_dir
+from hisar.control.constraints import FULCRUM_EPSILON
+from hisar.follow import (
+    CENTRAL_THIRD,
+    FOLLOW,
+    FollowLaw,
+    FollowParams,
+    Instrument,
+    follow_mode,
+    horizon_angle,
+    tip_in_image,
+)
+from hisar.geometry import Geometry
+from hisar.modes import BUILT_IN, Mode, by_script_name
+from hisar.monitor import InvariantMonitor
+from hisar.replay import run_offline, scripted_simulation
+from hisar.script import ScriptError, ScriptRunner, ScriptSetup, load_script, parse_script
+from hisar.simulation import Simulation
+from hisar.teleop import Teleoperator, TeleopReport
+from hisar.transforms import make_pose, rot
+
+RATE = 500.0
+SCRIPT = assets_dir() / "scripts" / "follow-instrument.script"
+AOV = Geometry().angle_of_view
+# The shipped script's set-up: the scope's trocar and the second instrument.
+SETUP_LINES = [
+    line for line in SCRIPT.read_text(encoding="utf-8").splitlines() if line.startswith(("port", "instrument"))
+]
+
+
+def shipped_instrument() -> Instrument:
+    """The shipped script's instrument (parsing registers Follow: within a test, which conftest undoes)."""
+    instrument = ScriptSetup.of(parse_script("\n".join(SETUP_LINES))).instrument
+    assert instrument is not None
+    return instrument
+
+
+def point_at(c_pose: np.ndarray, angle: float, azimuth: float, distance: float) -> np.ndarray:
+    """A point in {b} seen ``angle`` off the optical axis of c_pose, at ``distance`` from the lens."""
+    d_c = np.array([math.sin(angle) * math.cos(azimuth), math.sin(angle) * math.sin(azimuth), math.cos(angle)])
+    return c_pose[:3, 3] + c_pose[:3, :3] @ (distance * d_c)
+
+
+def test_the_image_radius_is_one_at_the_edge_of_the_view_cone_and_a_third_at_the_central_third(robot, geometry):
+    c = robot.kinematics(geometry.q_home).poses["c"]
+    edge = tip_in_image(c, point_at(c, AOV / 2, 0.7, 0.05), AOV)
+    assert edge.angle == pytest.approx(math.radians(35)) and edge.radius == pytest.approx(1.0)
+    third = math.atan(math.tan(AOV / 2) / 3)  # a third of the image's radius on the image plane
+    inner = tip_in_image(c, point_at(c, third, -2.0, 0.08), AOV)
+    assert inner.radius == pytest.approx(CENTRAL_THIRD) and inner.depth == pytest.approx(0.08 * math.cos(third))
+    assert tip_in_image(c, point_at(c, third * 1.01, 1.0, 0.08), AOV).in_central_third() is False
+    assert tip_in_image(c, point_at(c, AOV / 2 * 1.01, 1.0, 0.08), AOV).in_view() is False
+    behind = tip_in_image(c, point_at(c, math.radians(120), 0.0, 0.05), AOV)
+    assert behind.radius == math.inf and not behind.in_view()
+
+
+def test_the_law_rests_in_its_dead_zone_and_steers_towards_the_tip_beyond_it(robot, geometry):
+    c = robot.kinematics(geometry.q_home).poses["c"]
+    dt, speed = 1 / RATE, FOLLOW.max_speed
+    law = FollowLaw()
+    rest = tip_in_image(c, point_at(c, math.atan(0.2 * math.tan(AOV / 2)), 1.0, 0.07), AOV)  # ρ = 0.2
+    assert not np.any(law.step(rest, dt, speed)) and not law.moving
+    # Beyond the dead zone: to the image's right and down ({c} +x, +y), i.e. {g} +x, −y.
+    far = tip_in_image(c, point_at(c, math.atan(0.3 * math.tan(AOV / 2)), math.radians(30), 0.07), AOV)
+    steps = np.array([law.step(far, dt, speed) for _ in range(round(1.0 * RATE))])
+    assert law.moving and np.all(steps[:, 3:] == 0) and np.all(steps[:, 2] == 0)  # in depth: no zoom
+    first = steps[0, :3]
+    assert np.linalg.norm(first) <= speed / FollowParams().ramp_time * dt * dt * (1 + 1e-12)  # the ramp
+    assert np.max(np.linalg.norm(steps[:, :3], axis=1)) <= speed * dt * (1 + 1e-12)  # the speed limit
+    direction = steps[-1, :2] / np.linalg.norm(steps[-1, :2])
+    np.testing.assert_allclose(direction, [math.cos(math.radians(30)), -math.sin(math.radians(30))], atol=1e-12)
+    # Back inside the stop radius, it ramps down to rest.
+    centred = tip_in_image(c, point_at(c, 0.01, 0.0, 0.07), AOV)
+    for _ in range(round(0.5 * RATE)):
+        law.step(centred, dt, speed)
+    assert not law.moving
+
+
+@pytest.mark.parametrize(("depth", "sign"), [(0.12, -1.0), (0.03, 1.0)])
+def test_a_tip_out_of_the_depth_bounds_is_zoomed_to(robot, geometry, depth, sign):
+    """Too far: the camera moves forward, the gaze frame along its −z (Appendix I); too near: back."""
+    c = robot.kinematics(geometry.q_home).poses["c"]
+    law = FollowLaw()
+    view = tip_in_image(c, point_at(c, 0.0, 0.0, depth), AOV)
+    step = [law.step(view, 1 / RATE, FOLLOW.max_speed) for _ in range(50)][-1]
+    assert np.all(step[:2] == 0) and np.sign(step[2]) == sign
+
+
+def test_the_commanded_displacement_brings_the_tip_towards_the_image_centre(robot, geometry, rng):
+    """Finite differences on the real kinematics: displace {g} (and {c} rigidly with it) by the law's
+    step, as the task asks; the tip's image radius falls at the rate the first order predicts."""
+    c = robot.kinematics(geometry.q_home).poses["c"]
+    c_T_g = geometry.c_T_g
+    for _ in range(10):
+        angle = math.atan(rng.uniform(0.3, 0.9) * math.tan(AOV / 2))  # beyond the dead zone
+        tip = point_at(c, angle, rng.uniform(-np.pi, np.pi), rng.uniform(0.05, 0.09))
+        view = tip_in_image(c, tip, AOV)
+        law = FollowLaw(velocity=np.zeros(3))
+        step = np.zeros(6)
+        for _ in range(100):  # past the ramp
+            step = law.step(view, 1 / RATE, FOLLOW.max_speed)
+        g_after = c @ c_T_g @ make_pose(np.eye(3), step[:3])
+        after = tip_in_image(g_after @ np.linalg.inv(c_T_g), tip, AOV)
+        assert after.radius < view.radius
+        # Laterally the camera moves across the line to the tip: the angle falls by ‖step‖·cos/distance.
+        distance = float(np.linalg.norm(view.p_c))
+        lateral = np.linalg.norm(step[:2])
+        assert view.angle - after.angle == pytest.approx(lateral * math.cos(view.angle) / distance, rel=0.02)
+
+
+def test_follow_is_registered_on_demand_and_the_four_modes_are_untouched():
+    assert by_script_name("follow") is None and list(Mode) == list(BUILT_IN)
+    with pytest.raises(ScriptError, match="mode takes one of pan, zoom, rotate, pivot"):
+        parse_script("mode follow\n")
+    with pytest.raises(ScriptError, match="an instrument line sets it up first"):
+        parse_script("tool 10 0 0 1\n")
+    steps = parse_script("instrument 120 485 -842 15 415 -962\nmode follow\ntool 10 0 0 1\n")
+    mode = follow_mode()
+    assert follow_mode() is mode and mode.spec is FOLLOW and [s.verb for s in steps] == ["instrument", "mode", "tool"]
+    assert list(Mode) == [*BUILT_IN, mode]
+
+
+def test_an_instrument_is_plain_data_and_refuses_nonsense():
+    instrument = shipped_instrument()
+    teleop = Teleoperator(Simulation(dt=1 / RATE))
+    assert teleop.submit(cmd.MoveInstrument((0, 0, 0), (0, 0, 0.001))) is not None  # no axis
+    assert teleop.submit(cmd.MoveInstrument((0, 0, math.nan), (0, 0, 1))) is not None
+    assert teleop.submit(cmd.MoveInstrument((0, 0, 0), (0, 0, 50))) is not None  # far away
+    assert teleop.instrument is None
+    assert teleop.submit(cmd.MoveInstrument(instrument.port, instrument.tip)) is None
+    assert teleop.instrument == instrument
+    np.testing.assert_allclose(np.linalg.norm(instrument.direction), 1.0)
+    settings = json.loads(json.dumps(teleop.settings()))
+    other = Teleoperator(Simulation(dt=1 / RATE))
+    other.apply_settings(settings)
+    assert other.instrument == instrument
+
+
+class CycleChecks:
+    """Every cycle: Eq. 6 on the QP's step, the true port on the axis, joints within limits, the
+    horizon level while following; collects the tip's image radius and depth."""
+
+    def __init__(self) -> None:
+        self.monitor = InvariantMonitor()
+        self.radius: list[float] = []
+        self.depth: list[float] = []
+        self.horizon: list[float] = []
+        self.following = 0
+
+    def __call__(self, report: TeleopReport) -> None:
+        self.monitor(report)
+        cycle = report.cycle_report
+        assert cycle.qp.ok, cycle.qp.detail
+        J_f = cycle.kinematics.fulcrum_jacobian(cycle.context.lambda_hat)
+        assert np.linalg.norm(J_f[:2] @ cycle.qp.dq) <= FULCRUM_EPSILON * (1 + 1e-9)  # Eq. (6)
+        assert cycle.plant.port_distance <= 1e-9
+        g = cycle.context.geometry
+        assert np.all(cycle.q >= g.q_min) and np.all(cycle.q <= g.q_max)
+        assert np.all(np.abs(cycle.q - cycle.kinematics.q) <= g.v_max / RATE * (1 + 1e-9))
+        if report.instrument_view is not None:
+            self.radius.append(report.instrument_view.radius)
+            self.depth.append(report.instrument_view.depth)
+        if report.motion == "follow":
+            self.following += 1
+            self.horizon.append(horizon_angle(cycle.kinematics_after.poses["c"]))
+
+
+def run_script(text_or_path: str | Path, checks: CycleChecks) -> Teleoperator:
+    steps = load_script(text_or_path) if isinstance(text_or_path, Path) else parse_script(text_or_path)
+    teleop = Teleoperator(scripted_simulation(steps, Geometry(), 1 / RATE, "daqp"))
+    runner = ScriptRunner(steps, RATE)
+    run_offline(teleop, runner, round(120 * RATE), checks)
+    assert runner.finished
+    return teleop
+
+
+@pytest.mark.slow
+def test_the_shipped_follow_script_keeps_the_tip_in_view_every_cycle():
+    checks = CycleChecks()
+    teleop = run_script(SCRIPT, checks)
+    monitor = checks.monitor
+    assert monitor.broken == [] and monitor.qp_failures == 0
+    assert checks.following > 0.5 * monitor.steps  # it is the law that moved the camera
+    assert monitor.instrument_in_view_fraction() >= 0.99  # the issue's target (AutoCam: 99.84 %)
+    assert monitor.instrument_in_view_fraction() == np.mean(np.array(checks.radius) <= 1.0)
+    assert monitor.instrument_in_central_third_fraction() >= 0.95
+    assert 0.05 < monitor.camera_path_m < 1.0
+    assert np.max(np.abs(checks.horizon)) < math.radians(0.1)  # the horizon kept level
+    # At the end, at rest: the tip in the dead zone and its distance within the bounds.
+    params = FollowParams()
+    assert checks.radius[-1] <= params.start_radius and teleop.motion == "idle"
+    assert params.depth_min <= checks.depth[-1] <= params.depth_max
+
+
+@pytest.mark.slow
+def test_a_randomized_instrument_path_keeps_every_invariant(rng):
+    """Waypoints drawn over the organs below the scope, at up to 35 mm/s; the same checks every cycle."""
+    lines = [*SETUP_LINES, "mode follow", "speed 100"]
+    tip = np.array(shipped_instrument().tip)
+    centre = tip.copy()
+    for _ in range(8):
+        target = centre + rng.uniform([-0.05, -0.05, -0.01], [0.05, 0.05, 0.03])
+        move = target - tip
+        seconds = max(0.3, float(np.linalg.norm(move)) / rng.uniform(0.015, 0.035))
+        lines.append(f"tool {move[0] * 1e3:.3f} {move[1] * 1e3:.3f} {move[2] * 1e3:.3f} {seconds:.2f}")
+        lines.append(f"wait {rng.uniform(0, 0.6):.2f}")
+        tip = tip + np.round(move * 1e3, 3) * 1e-3
+    checks = CycleChecks()
+    run_script("\n".join(lines) + "\nwait 1.5\n", checks)
+    assert checks.monitor.broken == []
+    assert checks.monitor.instrument_in_view_fraction() >= 0.99
+    assert checks.following > 0
+
+
+def test_the_headless_summary_prints_the_two_new_keys(tmp_path: Path, capsys):
+    from app import cli
+
+    out = tmp_path / "summary.json"
+    script = tmp_path / "short-follow.script"
+    script.write_text("\n".join([*SETUP_LINES, "mode follow", "speed 100", "tool 40 0 0 1.0", "wait 1.0\n"]))
+    assert cli.main(["--headless", "--script", str(script), "--summary", str(out)]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    summary = json.loads(out.read_text())
+    assert printed == summary
+    assert 0.99 <= summary["instrument_in_view_fraction"] <= 1.0
+    assert 0.0 < summary["instrument_in_central_third_fraction"] <= 1.0
+    assert summary["camera_path_m"] > 0.005 and summary["invariants_broken"] == []
+
+
+def test_a_run_without_an_instrument_has_no_fraction_and_a_still_camera(tmp_path: Path, capsys):
+    from app import cli
+
+    out = tmp_path / "summary.json"
+    assert cli.main(["--headless", "--duration", "0.3", "--summary", str(out)]) == 0
+    summary = json.loads(out.read_text())
+    assert summary["instrument_in_view_fraction"] is None and summary["camera_path_m"] == 0.0
+
+
+def test_an_instrument_axis_through_its_port_and_the_horizon_angle():
+    inst = Instrument((0.0, 0.0, 0.0), (0.0, 0.0, -0.2))
+    np.testing.assert_array_equal(inst.direction, [0.0, 0.0, -1.0])
+    # A camera looking 30° off the vertical, upright; rolled about its optical axis by ψ, φ = ±ψ.
+    level = rot("x", np.pi + math.radians(30))
+    assert horizon_angle(level) == pytest.approx(0.0, abs=1e-15)
+    for psi in (0.3, -1.0, 2.5):
+        assert abs(horizon_angle(level @ rot("z", psi))) == pytest.approx(abs(psi))
