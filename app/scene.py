@@ -15,7 +15,9 @@ import viser
 from numpy.typing import NDArray
 
 from app import meshes
+from app.instrument_view import InstrumentView
 from app.port_view import PortView
+from hisar.follow import Instrument
 from hisar.geometry import Geometry
 from hisar.robot import Robot
 from hisar.teleop import TeleopReport
@@ -49,7 +51,7 @@ class SceneView:
         self.geometry = geometry
         self.port = np.asarray(port, dtype=float)
         self._link_frames: dict[str, tuple[int, viser.FrameHandle]] = {}
-        self._last_state: tuple[bytes, float] | None = None
+        self._last_state: tuple[bytes, float, Instrument | None] | None = None
         with server.atomic():
             self._add_room()
             self._add_patient()
@@ -155,6 +157,7 @@ class SceneView:
             "/markers/port_label", "", position=self.port + np.array([0.03, 0.0, 0.05]), font_screen_scale=0.8
         )
         self.port_view = PortView(self.server)  # the moving pivot, the wall's push, the estimators
+        self.instrument_view = InstrumentView(self.server)  # the second instrument (Follow mode)
         self.axis_line = scene.add_line_segments(
             "/markers/instrument_axis", np.zeros((1, 2, 3)), colors=(250, 200, 60), thickness=0.0015
         )
@@ -176,7 +179,7 @@ class SceneView:
     def update(self, report: TeleopReport) -> None:
         cycle = report.cycle_report
         q = cycle.q
-        state = (q.tobytes(), cycle.estimator.lambda_hat)
+        state = (q.tobytes(), cycle.estimator.lambda_hat, report.instrument)  # (the instrument moves alone)
         if state == self._last_state:
             return  # at rest: nothing to send (and no GIL time taken from the control loop)
         self._last_state = state
@@ -198,4 +201,5 @@ class SceneView:
             self.axis_line.points = np.array([[r[:3, 3] + 0.12 * axis, tip]])
             set_pose(self.trocar, meshes.pose_along(axis, pivot))
             self.port_view.update(cycle)
+            self.instrument_view.update(report.instrument)
             set_pose(self.camera, poses["c"])

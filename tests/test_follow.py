@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +31,7 @@ from hisar.replay import run_offline, scripted_simulation
 from hisar.script import ScriptError, ScriptRunner, ScriptSetup, load_script, parse_script
 from hisar.simulation import Simulation
 from hisar.teleop import Teleoperator, TeleopReport
-from hisar.transforms import make_pose, rot
+from hisar.transforms import make_pose, rot, rotation_from_quat_wxyz
 
 RATE = 500.0
 SCRIPT = assets_dir() / "scripts" / "follow-instrument.script"
@@ -257,3 +258,38 @@ def test_an_instrument_axis_through_its_port_and_the_horizon_angle():
     assert horizon_angle(level) == pytest.approx(0.0, abs=1e-15)
     for psi in (0.3, -1.0, 2.5):
         assert abs(horizon_angle(level @ rot("z", psi))) == pytest.approx(abs(psi))
+
+
+def test_the_demo_draws_the_instrument_and_offers_the_follow_mode() -> None:
+    """The server with the follow script (its control loop on a thread): the mode list comes from the
+    registry, and the scene's shaft ends at the tip the loop reports, pointing back through its port."""
+    from app.control_process import LoopRecipe
+    from app.panel import MODE_LABELS
+    from app.server import DemoConfig, DemoServer, serve_loop
+
+    config = DemoConfig(port=0, control_process=False, record_dir=None)
+    demo = DemoServer(config, loop=serve_loop(LoopRecipe(rate_hz=RATE, script=str(SCRIPT)), config))
+    assert MODE_LABELS[by_script_name("follow")] == FOLLOW.name and len(MODE_LABELS) == 5
+    demo.start()
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            report = demo.loop.latest
+            if report is not None and report.motion == "follow" and demo.scene.instrument_view.frame.visible:
+                break
+            time.sleep(0.05)
+        else:
+            raise AssertionError("the instrument was never drawn while following")
+        view = demo.scene.instrument_view
+        for _ in range(100):  # the publisher thread moves it: read one update's values, unchanged around them
+            instrument = view._sent
+            position, wxyz = np.array(view.frame.position), np.array(view.frame.wxyz)
+            if view._sent is instrument:
+                break
+            time.sleep(0.01)
+        assert instrument is not None and instrument.port == shipped_instrument().port
+        np.testing.assert_allclose(position, instrument.tip)
+        R = rotation_from_quat_wxyz(wxyz)
+        np.testing.assert_allclose(R[:, 2], -instrument.direction, atol=1e-9)  # back along the shaft
+    finally:
+        demo.stop()

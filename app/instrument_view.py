@@ -1,0 +1,56 @@
+"""The second instrument in the scene (issue 13, item 4): its shaft through its own port to its tip.
+
+A thin cylinder of fixed length that ends at the tip, along the line from the instrument's port
+(hisar.follow.Instrument), a trocar ring at the port and a marker on the tip; hidden while the run has
+no second instrument. The publisher thread updates it from the loop's report.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import viser
+
+from app import meshes
+from hisar.follow import Instrument
+from hisar.transforms import Mat, quat_wxyz
+
+SHAFT_LENGTH = 0.36  # m, drawn back from the tip (the tip stays well within this of its port)
+SHAFT_RADIUS = 0.0025  # m, a 5 mm instrument
+SHAFT_COLOR = (200, 205, 215)
+TIP_COLOR = (235, 60, 60)
+
+
+def _place(handle: viser.SceneNodeHandle, T: Mat) -> None:
+    handle.position = T[:3, 3]
+    handle.wxyz = quat_wxyz(T[:3, :3])
+
+
+class InstrumentView:
+    """The scene nodes of the second instrument."""
+
+    def __init__(self, server: viser.ViserServer) -> None:
+        scene = server.scene
+        # The frame sits at the tip, its z axis back along the shaft towards (and past) the port.
+        self.frame = scene.add_frame("/instrument2", show_axes=False, visible=False)
+        scene.add_cylinder(
+            "/instrument2/shaft",
+            radius=SHAFT_RADIUS,
+            height=SHAFT_LENGTH,
+            color=SHAFT_COLOR,
+            position=(0.0, 0.0, SHAFT_LENGTH / 2),
+        )
+        scene.add_icosphere("/instrument2/tip", radius=0.004, color=TIP_COLOR)
+        self.port = scene.add_cylinder(
+            "/instrument2_port", radius=0.007, height=0.03, color=(60, 65, 75), opacity=0.85, visible=False
+        )
+        self._sent: Instrument | None = None
+
+    def update(self, instrument: Instrument | None) -> None:
+        if instrument == self._sent:
+            return
+        self.frame.visible = self.port.visible = instrument is not None
+        if instrument is not None:
+            back = -instrument.direction
+            _place(self.frame, meshes.pose_along(back, np.array(instrument.tip)))
+            _place(self.port, meshes.pose_along(back, np.array(instrument.port)))
+        self._sent = instrument  # last: what was sent is on the nodes
