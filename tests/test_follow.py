@@ -293,3 +293,22 @@ def test_the_demo_draws_the_instrument_and_offers_the_follow_mode() -> None:
         np.testing.assert_allclose(R[:, 2], -instrument.direction, atol=1e-9)  # back along the shaft
     finally:
         demo.stop()
+
+
+@pytest.mark.slow
+def test_the_follow_experiment_prints_both_runs_and_plots(tmp_path: Path, capsys):
+    from hisar.experiments import follow as experiment
+
+    png = tmp_path / "follow.png"
+    assert experiment.main(["--out", str(tmp_path), "--plot", str(png)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    follow, still = (json.loads(line) for line in lines[:2])
+    assert follow["run"] == "follow" and still["run"] == "still camera"
+    # The same instrument path: followed, it stays in view; with a still camera it leaves the image.
+    assert follow["instrument_in_view_fraction"] >= 0.99 > still["instrument_in_view_fraction"]
+    assert still["camera_path_m"] == 0.0 < follow["camera_path_m"]
+    assert follow["invariants_broken"] == [] and "AutoCam reports 99.84 %" in lines[2]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rows = np.loadtxt(tmp_path / "follow-follow.csv", delimiter=",", skiprows=1)
+    assert rows.shape[1] == 6
+    np.testing.assert_allclose(rows[:, 3], np.hypot(rows[:, 1], rows[:, 2]), rtol=1e-6)  # ρ from (x, y)
