@@ -148,15 +148,15 @@ class Teleoperator:
         }
 
     def apply_settings(self, settings: dict[str, Any]) -> None:
+        if "instrument" in settings:  # first: placing it registers the Follow mode the settings may name
+            port, tip = settings["instrument"]
+            self._apply(cmd.MoveInstrument(tuple(port), tuple(tip)))
         self.mode = Mode(settings["mode"])
         self.speed_fraction = float(settings["speed_fraction"])
         self.horizon = bool(settings["horizon"])
         self.home_q = np.array(settings["home_q"], dtype=float)
         self.views = {int(k): np.array(v, dtype=float) for k, v in settings["views"].items()}
         self.stopped = settings["stopped"]
-        if "instrument" in settings:
-            port, tip = settings["instrument"]
-            self._apply(cmd.MoveInstrument(tuple(port), tuple(tip)))
 
     def end_motion(self) -> None:
         """End any motion now (no latch) and forget how the last one ended: a recording starts here."""

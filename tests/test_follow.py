@@ -312,3 +312,27 @@ def test_the_follow_experiment_prints_both_runs_and_plots(tmp_path: Path, capsys
     rows = np.loadtxt(tmp_path / "follow-follow.csv", delimiter=",", skiprows=1)
     assert rows.shape[1] == 6
     np.testing.assert_allclose(rows[:, 3], np.hypot(rows[:, 1], rows[:, 2]), rtol=1e-6)  # ρ from (x, y)
+
+
+def test_a_follow_session_replays_bit_for_bit_in_a_registry_without_follow(tmp_path: Path):
+    """Recorded mid-run (Follow on, the instrument placed before the header), replayed after the mode
+    was unregistered, as in a fresh process: the header and the commands bring it back."""
+    from app.loop import ControlLoop
+    from hisar.modes import unregister
+    from hisar.replay import replay_headless
+    from hisar.session import read_session
+
+    steps = parse_script("\n".join([*SETUP_LINES, "mode follow", "speed 100", "tool 40 -20 0 1.0", "wait 0.5"]))
+    loop = ControlLoop(Teleoperator(scripted_simulation(steps, Geometry(), 1 / RATE, "daqp")), RATE)
+    loop.source = ScriptRunner(steps, RATE)
+    loop.run_cycles(200)  # following already when the recording starts
+    assert loop.teleop.motion == "follow"
+    path = tmp_path / "follow.jsonl"
+    loop.record(path)
+    loop.run_cycles(1000)
+    loop.stop()
+    unregister(FOLLOW.name)
+    session = read_session(path)
+    result = replay_headless(session)
+    assert result.identical and result.checkpoints_compared >= 2, result.mismatches
+    assert any(isinstance(c, cmd.MoveInstrument) for _, c in session.commands)
