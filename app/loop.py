@@ -225,7 +225,7 @@ def _droppable(command: cmd.Command) -> bool:
         return command.phase == "hold"
     if isinstance(command, cmd.GizmoTarget):
         return command.phase == "update"
-    return isinstance(command, cmd.SetSpeed)
+    return isinstance(command, (cmd.SetSpeed, cmd.MoveInstrument))  # (a dragged tip sends a stream of them)
 
 
 class ControlLoop:

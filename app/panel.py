@@ -17,6 +17,7 @@ import viser
 from app import port_view
 from app.camera_pin import CameraPin
 from app.gate import MessageGate
+from app.instrument_gizmo import InstrumentGizmo
 from app.keyboard import KeyboardControls, key_table
 from app.loop import LoopStats, ServedLoop
 from app.ownership import ControlOwnership
@@ -252,6 +253,7 @@ class ClientControls:
             visible=False,
         )
         self.gizmo.on_update(self._gizmo_moved)
+        self.instrument_gizmo = InstrumentGizmo(client, self._submit)  # the second instrument's tip
 
     @property
     def driving(self) -> bool:
@@ -317,6 +319,7 @@ class ClientControls:
             self.speed.disabled = not robot
             self.horizon.disabled = not robot
             self.gizmo.visible = robot and not self.surgeon_view
+            self.instrument_gizmo.show(robot and not self.surgeon_view)
             self._shown_driving = driving
 
     # A button's holds and its click (the release), and the gizmo's start, updates and end, must reach
@@ -385,6 +388,7 @@ class ClientControls:
                 self.surgeon_view = True
                 self.decorations.visible = False
                 self.gizmo.visible = False
+                self.instrument_gizmo.show(False)
                 camera.near = 0.002  # the default near plane would clip tissue close to the lens
                 camera.fov = self.loop.geometry.angle_of_view
                 report = self.loop.latest
@@ -396,6 +400,7 @@ class ClientControls:
                 self.camera_pin.release()
                 self.decorations.visible = True
                 self.gizmo.visible = self.driving and not self.seam.replay
+                self.instrument_gizmo.show(self.driving and not self.seam.replay)
                 saved = self._saved_camera
                 if saved is not None:
                     with self.client.atomic():
@@ -409,6 +414,7 @@ class ClientControls:
     def update(self, report: TeleopReport, geometry: Geometry) -> None:
         poses = report.cycle_report.kinematics_after.poses
         q = report.cycle_report.q.tobytes()
+        self.instrument_gizmo.update(report.instrument)  # (it moves while the arm rests)
         with self._lock:
             moved = q != self._last_q or self.dragging
             self._last_q = q

@@ -275,7 +275,8 @@ def test_the_demo_draws_the_instrument_and_offers_the_follow_mode() -> None:
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline:
             report = demo.loop.latest
-            if report is not None and report.motion == "follow" and demo.scene.instrument_view.frame.visible:
+            drawn = demo.scene.instrument_view._sent is not None and demo.scene.instrument_view.frame.visible
+            if report is not None and report.motion == "follow" and drawn:
                 break
             time.sleep(0.05)
         else:
@@ -336,3 +337,57 @@ def test_a_follow_session_replays_bit_for_bit_in_a_registry_without_follow(tmp_p
     result = replay_headless(session)
     assert result.identical and result.checkpoints_compared >= 2, result.mismatches
     assert any(isinstance(c, cmd.MoveInstrument) for _, c in session.commands)
+
+
+def test_the_driver_drags_the_instrument_tip_over_the_websocket_and_the_camera_follows(tmp_path: Path) -> None:
+    """viser's transform-controls messages on the tip's gizmo, from a raw client (bench.wsclient)."""
+    import asyncio
+    import concurrent.futures
+
+    from app.control_process import LoopRecipe
+    from app.instrument_gizmo import GIZMO_NAME
+    from app.server import DemoConfig, DemoServer, serve_loop
+    from bench.wsclient import RawClient
+
+    script = tmp_path / "still.script"
+    script.write_text("\n".join([*SETUP_LINES, "mode follow", "speed 100", "wait 60\n"]), encoding="utf-8")
+    config = DemoConfig(port=0, control_process=False, record_dir=None)
+    demo = DemoServer(config, loop=serve_loop(LoopRecipe(rate_hz=RATE, script=str(script)), config))
+    demo.start()
+    start_tip = np.array(shipped_instrument().tip)
+    offset = np.array([0.03, -0.02, 0.0])
+    try:
+
+        async def drag() -> None:
+            client = RawClient(f"ws://127.0.0.1:{demo.port}", "driver")
+            await client.connect()
+            receiver = asyncio.create_task(client.receive())
+            deadline = time.monotonic() + 20
+            while GIZMO_NAME not in client.owners or demo.loop.latest is None or demo.loop.latest.instrument is None:
+                assert time.monotonic() < deadline, "no instrument gizmo"
+                await asyncio.sleep(0.05)
+            await asyncio.sleep(0.5)  # the publisher has shown it to the driver
+            owner = client.owners[GIZMO_NAME]
+            await client.send({"type": "TransformControlsDragStartMessage", "name": GIZMO_NAME, "owner": owner})
+            for k in range(1, 31):  # 1 s of mouse moves at 30 Hz
+                tip = start_tip + offset * k / 30
+                message = {"type": "TransformControlsUpdateMessage", "name": GIZMO_NAME, "owner": owner}
+                await client.send({**message, "wxyz": (1.0, 0.0, 0.0, 0.0), "position": tuple(tip.tolist())})
+                await asyncio.sleep(1 / 30)
+            await client.send({"type": "TransformControlsDragEndMessage", "name": GIZMO_NAME, "owner": owner})
+            await asyncio.sleep(2.0)  # the camera catches up
+            receiver.cancel()
+            await client.close()
+
+        camera_before = demo.loop.latest.cycle_report.kinematics_after.poses["c"][:3, 3].copy()
+        with concurrent.futures.ThreadPoolExecutor(1) as pool:
+            pool.submit(asyncio.run, drag()).result()
+        report = demo.loop.latest
+        np.testing.assert_allclose(report.instrument.tip, start_tip + offset, atol=1e-9)
+        assert report.instrument.port == shipped_instrument().port  # the shaft turned about its port
+        camera_after = report.cycle_report.kinematics_after.poses["c"][:3, 3]
+        assert np.linalg.norm(camera_after - camera_before) > 0.005  # Follow moved the scope after the tip
+        assert report.instrument_view.radius <= FollowParams().start_radius  # and the tip is back in the dead zone
+        assert demo.loop.monitor.broken == []
+    finally:
+        demo.stop()
