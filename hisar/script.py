@@ -14,12 +14,13 @@ One step per line; ``#`` starts a comment; times in seconds, lengths in mm, angl
     store 1                       # store view 1; "goto 1" goes back to it and waits
     tool 30 0 -10 1.5             # move the second instrument's tip by (x y z mm, in {b}) over 1.5 s
 
-Two setup lines may come before the first step: they set up the run instead of driving it, and
-the server and the headless runner read them (:class:`ScriptSetup`) when they build the simulation::
+Three setup lines may come before the first step: they set up the run instead of driving it, and
+the server and the headless runner read them (:class:`ScriptSetup`) when they build the simulation
+(the instrument is placed at the first cycle)::
 
     port 0 -50 -840               # the trocar, in {b} (mm), instead of the geometry's
     start 0 45 -70                # θ1 θ2 θ3 (deg) of the start pose (θu = 0, θ6, θ7 as at home)
-    instrument 120 485 -842  20 420 -960   # a second instrument: its port and tip in {b} (mm);
+    instrument 120 600 -854 15 560 -962   # a second instrument: its port and tip in {b} (mm);
                                   # the run then has the Follow mode (hisar.follow), "mode follow"
 
 The runner turns steps into the same commands the browser sends (hold messages at the browser's

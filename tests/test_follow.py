@@ -391,3 +391,24 @@ def test_the_driver_drags_the_instrument_tip_over_the_websocket_and_the_camera_f
         assert demo.loop.monitor.broken == []
     finally:
         demo.stop()
+
+
+def test_stop_halts_following_within_a_cycle_and_resume_goes_on():
+    steps = parse_script("\n".join(SETUP_LINES))
+    teleop = Teleoperator(scripted_simulation(steps, Geometry(), 1 / RATE, "daqp"))
+    for command in ScriptRunner(steps, RATE).commands(0, teleop):
+        teleop.submit(command)
+    teleop.submit(cmd.SetMode(follow_mode()))
+    assert teleop.instrument is not None
+    moved = cmd.MoveInstrument(teleop.instrument.port, tuple(np.add(teleop.instrument.tip, (0.04, 0, 0)).tolist()))
+    assert teleop.submit(moved) is None  # out of the dead zone: it follows
+    for _ in range(100):
+        report = teleop.cycle()
+    assert report.motion == "follow" and np.any(report.cycle_report.qp.dq)
+    teleop.submit(cmd.Stop("test"))
+    report = teleop.cycle()
+    assert report.motion == "stopped" and not np.any(report.cycle_report.qp.dq)  # Δq = 0 exactly
+    teleop.submit(cmd.Resume())
+    for _ in range(50):
+        report = teleop.cycle()
+    assert report.motion == "follow" and np.any(report.cycle_report.qp.dq)
