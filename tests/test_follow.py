@@ -375,7 +375,10 @@ def test_the_driver_drags_the_instrument_tip_over_the_websocket_and_the_camera_f
                 await client.send({**message, "wxyz": (1.0, 0.0, 0.0, 0.0), "position": tuple(tip.tolist())})
                 await asyncio.sleep(1 / 30)
             await client.send({"type": "TransformControlsDragEndMessage", "name": GIZMO_NAME, "owner": owner})
-            await asyncio.sleep(2.0)  # the camera catches up
+            deadline = time.monotonic() + 20  # the camera catches up (at the loop's rate, on a busy machine)
+            while demo.loop.latest.motion != "idle" or time.monotonic() < deadline - 19:
+                assert time.monotonic() < deadline, "Follow never came to rest after the drag"
+                await asyncio.sleep(0.05)
             receiver.cancel()
             await client.close()
 
