@@ -204,6 +204,8 @@ class ClientControls:
                 "Take control" if not seam.replay else "Take control of the replay", icon=viser.Icon.STEERING_WHEEL
             )
             self.take_control.on_click(self._take_control)
+        # Each element is known to the gate as soon as the page can see it: a message may follow at once.
+        self._open_to_all(gate, self.take_control, self.token)  # nothing shared changes
         with gui.add_folder("View mode", order=0):
             self.mode_buttons = gui.add_button_group("Mode", [MODE_LABELS[m] for m in Mode])
             self.mode_help = gui.add_markdown(MODE_HELP[self.mode])
@@ -225,6 +227,8 @@ class ClientControls:
         with gui.add_folder("Motion", order=1):
             stop = gui.add_button("Stop", color="red", icon=viser.Icon.PLAYER_STOP)
             stop.on_click(lambda _: seam.stop(self.client.client_id))  # where no gate acts on it first
+            if gate is not None:
+                gate.stop_button(stop)
             self.resume = gui.add_button("Resume", color="green", icon=viser.Icon.PLAYER_PLAY, disabled=True)
             self.resume.on_click(lambda _: self._submit(cmd.Resume()))
             self.home = gui.add_button("Home", icon=viser.Icon.HOME)
@@ -256,13 +260,9 @@ class ClientControls:
             )
             self.shadows.on_update(self._shadows_toggled)
             self.monitor_on.on_update(self._monitor_toggled)
+        self._open_to_all(gate, self.surgeon, self.monitor_on, self.shadows)  # this browser's own view
         with gui.add_folder("Keyboard", order=2.5, expand_by_default=False):
             gui.add_markdown(key_table(MODE_LABELS.__getitem__))
-        if gate is not None:
-            gate.stop_button(stop)
-            gate.open_to_all(
-                self.take_control, self.token, self.surgeon, self.monitor_on, self.shadows
-            )  # nothing shared changes
         self.keyboard = KeyboardControls(client, seam, gate, lambda: self.mode, on_mode, self._key_held)
         self.decorations = ViewDecorations(client, loop.geometry)
         self.monitor = ScopeMonitor(client, loop.geometry, self._swap, MODE_LABELS.__getitem__)
@@ -279,6 +279,11 @@ class ClientControls:
         )
         self.gizmo.on_update(self._gizmo_moved)
         self.instrument_gizmo = InstrumentGizmo(client, self._submit)  # the second instrument's tip
+
+    @staticmethod
+    def _open_to_all(gate: MessageGate | None, *handles: Any) -> None:
+        if gate is not None:
+            gate.open_to_all(*handles)
 
     @property
     def driving(self) -> bool:

@@ -49,6 +49,7 @@ class InputSeam:
         self.notify = notify  # (client id, title, text): tells one source why it was refused
         self.replay = replay
         self._last_notice: dict[int, float] = {}
+        self.held_at = -1e9  # monotonic s of the driver's last hold or release (a jog, a drag): the page is there
 
     def stop(self, source: int, reason: str | None = None) -> None:
         """Halt now, from any source: past the command queue, on the loop's shared signals."""
@@ -59,6 +60,8 @@ class InputSeam:
         if isinstance(command, cmd.Stop):
             self.stop(source, command.reason)
             return True
+        if isinstance(command, (cmd.Jog, cmd.GizmoTarget)) and self.ownership.may_drive(source):
+            self.held_at = time.monotonic()
         if ends_motion_only(command):
             self.loop.submit(command)
             return True

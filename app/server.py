@@ -54,6 +54,8 @@ DEVICE_HZ = 8.0  # the gamepad / 3D mouse readout: its axes live, at rest too
 PLOT_TAIL_S = 3.0  # after the arm comes to rest, the plots go on this long (the traces come to zero)
 REFUSAL_SHOWN_S = 6.0  # how long the last refusal stays in the status panel
 NOTICE_REPEAT_S = 3.0  # the same notification is not shown again within this time
+LOST_GRACE_S = 1.0  # a lost hold is told only if the page sends no hold or release for this long after
+HOLD_ECHO_S = 0.1  # the dead-man's word reaches the publisher at most this late (a frame, the pipe)
 
 
 @dataclass(frozen=True)
@@ -109,6 +111,7 @@ class DemoServer:
         self.published_frames = 0
         self._refusal_shown_at = 0.0
         self._recent_notices: dict[str, float] = {}
+        self._lost_holds: list[tuple[float, str]] = []  # (when read, text): lost holds not told yet
         self.replay = replay  # a replay's driver controls its timeline; the seam lets no command in
         if replay:  # the first browser sees the session from its beginning: it starts paused
             self.loop.prepare_replay()  # (before the loop starts: still one writer)
@@ -303,26 +306,48 @@ class DemoServer:
             controls.show_devices(readout_markdown(readouts, controls.client.client_id, driver))
 
     def _show_refusals(self) -> None:
-        """Notify every browser of each new refusal; keep the last one in the status for a while."""
+        """Notify every browser of each new refusal; keep the last one in the status for a while.
+
+        A lost hold (the dead-man stopped a jog or a drag) is told only if the page stays silent for
+        LOST_GRACE_S more: a page that renders in software can stall a second between two hold
+        messages, and its next hold or its release says it is there. The arm stopped at the dead-man
+        either way; only the warning waits for the signal to be really lost.
+        """
+        now = time.monotonic()
         while True:
             try:
                 _, text = self.loop.refusals.get_nowait()
             except queue.Empty:
                 break
-            assert self.server is not None
-            now = time.perf_counter()
-            if now - self._recent_notices.get(text, -1e9) < NOTICE_REPEAT_S:
-                continue  # the same message again: the status panel already shows it
-            self._recent_notices = {t: at for t, at in self._recent_notices.items() if now - at < NOTICE_REPEAT_S}
-            self._recent_notices[text] = now
-            title = "Motion stopped" if text in (HOLD_LOST, DRAG_LOST) else "Motion refused"  # a lost hold
-            for client in list(self.server.get_clients().values()):
-                client.add_notification(title, text, auto_close_seconds=4.0, color="orange")
-            self.status.show_refusal(text)
-            self._refusal_shown_at = time.perf_counter()
+            if text in (HOLD_LOST, DRAG_LOST):
+                self._lost_holds.append((now, text))
+            else:
+                self._show_refusal(text)
+        still_lost = []
+        for at, text in self._lost_holds:
+            if self.seam.held_at > at - HOLD_ECHO_S:
+                continue  # the page's hold or release came after all: it was late, not gone
+            if now - at < LOST_GRACE_S:
+                still_lost.append((at, text))
+            else:
+                self._show_refusal(text)
+        self._lost_holds = still_lost
         if self._refusal_shown_at and time.perf_counter() - self._refusal_shown_at > REFUSAL_SHOWN_S:
             self.status.show_refusal("")
             self._refusal_shown_at = 0.0
+
+    def _show_refusal(self, text: str) -> None:
+        assert self.server is not None
+        now = time.perf_counter()
+        if now - self._recent_notices.get(text, -1e9) < NOTICE_REPEAT_S:
+            return  # the same message again: the status panel already shows it
+        self._recent_notices = {t: at for t, at in self._recent_notices.items() if now - at < NOTICE_REPEAT_S}
+        self._recent_notices[text] = now
+        title = "Motion stopped" if text in (HOLD_LOST, DRAG_LOST) else "Motion refused"  # a lost hold
+        for client in list(self.server.get_clients().values()):
+            client.add_notification(title, text, auto_close_seconds=4.0, color="orange")
+        self.status.show_refusal(text)
+        self._refusal_shown_at = time.perf_counter()
 
     @property
     def replaying(self) -> bool:

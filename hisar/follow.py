@@ -32,6 +32,7 @@ from hisar.control.objectives import HorizonObjective
 from hisar.modes import Mode, ModeSpec, by_script_name, register
 from hisar.tasks import TELEOP_SMOOTHING, H, ViewTask, build_task
 from hisar.transforms import Mat
+from hisar.weights import PAPER_WEIGHTS, Weights
 
 CENTRAL_THIRD = 1 / 3  # image radius of the central third of the image
 MIN_INSTRUMENT_LENGTH = 0.01  # m: a tip closer than this to its port gives the instrument no axis
@@ -53,14 +54,22 @@ FOLLOW = ModeSpec(
 # The horizon term, weighted H rather than the M of the other modes: at a kilohertz, behind the
 # teleoperation's joint smoothing (weight 3), an M-weighted horizon corrects with a time constant of
 # seconds, while the camera following the tip rolls the image by tens of degrees in less.
-FOLLOW_HORIZON = HorizonObjective(weight=H)
+FOLLOW_HORIZON = HorizonObjective(weight=H)  # at the paper's weights (the live ones: follow_task)
 
 
-def follow_task(increment: ArrayLike, gaze_distance: float, smoothing: float = TELEOP_SMOOTHING) -> ViewTask:
+def follow_task(
+    increment: ArrayLike,
+    gaze_distance: float,
+    smoothing: float = TELEOP_SMOOTHING,
+    weights: Weights = PAPER_WEIGHTS,
+) -> ViewTask:
     """This cycle's task: the Follow mode's {g} objective for the law's increment, the H-weighted
-    horizon, and every task's constraints (the fulcrum, Eq. 6; the joint limits)."""
-    task = build_task(follow_mode(), increment, horizon=False, smoothing=smoothing, gaze_distance=gaze_distance)
-    return ViewTask(task.mode, (*task.objectives, FOLLOW_HORIZON), task.constraints)
+    horizon, and every task's constraints (the fulcrum, Eq. 6; the joint limits), at ``weights``."""
+    task = build_task(
+        follow_mode(), increment, horizon=False, smoothing=smoothing, gaze_distance=gaze_distance, weights=weights
+    )
+    horizon = FOLLOW_HORIZON if weights == PAPER_WEIGHTS else HorizonObjective(weight=weights.H)
+    return ViewTask(task.mode, (*task.objectives, horizon), task.constraints)
 
 
 def follow_mode() -> Mode:

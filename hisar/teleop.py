@@ -325,7 +325,11 @@ class Teleoperator:
         increment = self._follow.step(view, self.dt, self._mode_speed())
         if not self._follow.moving:
             return None, np.zeros(6), None
-        return follow_task(increment, self._gaze_distance), increment, None
+        return (
+            follow_task(increment, self._gaze_distance, smoothing=self.weights.smooth, weights=self.weights),
+            increment,
+            None,
+        )
 
     def _centre_step(self) -> tuple[ViewTask | None, NDArray[np.float64], str | None]:
         """Move the gaze point toward the clicked point: a translate-gaze task in all three directions
