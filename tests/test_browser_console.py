@@ -188,7 +188,6 @@ MODES = [
 # moved 0.110 rad (> 3 click steps): a page drawing at about 0.4 frames/s sends its hold messages
 # and its release late, past the 0.4 s dead-man. Over the raw protocol, with the messages on time,
 # a click is one step and warns nothing (test_hardening). Not strict: a quick page passes.
-@pytest.mark.xfail(reason="a software-rendering page sends its holds late (issue 12, item 7)", strict=False)
 @pytest.mark.parametrize(("label", "mode"), MODES, ids=[m[0] for m in MODES])
 def test_every_jog_click_steps_and_every_hold_moves_without_a_warning(page, demo: DemoServer, label, mode) -> None:  # type: ignore[no-untyped-def]
     from app.panel import JOG_BUTTONS
