@@ -67,6 +67,11 @@ class SceneView:
         # a frame, which in software WebGL (hospital PCs, VMs, remote desktops) is most of a core. Each
         # browser may turn them on (app.panel: "Shadows").
         scene.configure_default_lights(enabled=True, cast_shadow=False)
+        # No environment map (image-based lighting): in software WebGL it was the dearest part of a
+        # frame, 0.12 of 0.46 core-s at 1280x720 (bench/page_cost.py, ablated one by one). A sky-and-floor
+        # light gives the same soft fill for a fraction of it.
+        scene.configure_environment_map(None)
+        scene.add_light_hemisphere("/room/sky", sky_color=(255, 255, 255), ground_color=(110, 100, 90), intensity=1.0)
         scene.add_grid("/room/floor", width=6, height=6, cell_size=0.25, position=(0, 0.4, FLOOR), shadow_opacity=0.2)
         frame_color = (150, 155, 165)
         scene.add_box("/room/gantry/beam", frame_color, (1.9, 0.12, 0.08), position=(0, 0, 0.09))

@@ -1,4 +1,5 @@
-"""Take the README's screenshots: the overview and the surgeon's view, from the real server in chromium.
+"""Take the README's screenshots: the overview with the scope monitor, and the swapped layout (the
+scope in the main view, the overview in the monitor), from the real server in chromium.
 
 python tools/screenshots.py docs
 """
@@ -16,7 +17,16 @@ from hisar import commands as cmd
 from hisar.tasks import Mode
 
 CHROMIUM = "/usr/bin/chromium"
-SURGEON = "Surgeon's view (through the scope)"
+SWAP = "Swap: scope in the main view"
+MONITOR_S = 60.0  # a software-rendering page may take this long for its monitor's first image
+
+
+def wait_monitor(demo: DemoServer, after: int) -> None:
+    """Until the monitor has shown an image since ``after`` images."""
+    monitor = next(iter(demo.clients.values())).monitor
+    deadline = time.monotonic() + MONITOR_S
+    while monitor.frames <= after and time.monotonic() < deadline:
+        time.sleep(0.1)
 
 
 def drive(demo: DemoServer) -> None:
@@ -47,9 +57,13 @@ def main(out: Path) -> None:
             if toast.count():
                 toast.first.dispatch_event("click")
             drive(demo)
+            monitor = next(iter(demo.clients.values())).monitor
+            wait_monitor(demo, 0)
             time.sleep(3.0)
             page.screenshot(path=str(out / "overview.png"))
-            page.get_by_role("checkbox", name=SURGEON).check()
+            shown = monitor.frames
+            page.get_by_role("button", name=SWAP).click()
+            wait_monitor(demo, shown)
             time.sleep(3.0)
             page.screenshot(path=str(out / "surgeons-view.png"))
             browser.close()

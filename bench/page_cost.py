@@ -1,0 +1,207 @@
+"""What a page of ours costs where the browser renders WebGL in software, and what it costs the loop.
+
+``python -m bench.page_cost``: the real server (control loop in its own process) and Debian's
+headless Chromium (SwiftShader, no GPU), one or three pages. For each case, over a window:
+
+* the page's CPU, in cores: every Chromium process of this run (browser, renderers, the GPU
+  process where SwiftShader rasterises), from /proc;
+* the frames the page draws per second (clears of its default framebuffer, counted in the page);
+* the scope monitor's images per second (shown in the page: the server's count);
+* the control loop's overruns in the window, and its rate.
+
+Cases: idle and moving (the driver's pan jog, back and forth), scope monitor on and off, shadows
+off (the default) and on. Issue 12.7's targets: an idle page <= 0.3 core, a moving one <= 1 core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+from bench.common import CpuMonitor
+
+CHROMIUM = os.environ.get("HISAR_CHROMIUM", "/usr/bin/chromium")
+FRAME_COUNTER = """
+window.__frames = 0;
+for (const C of [WebGL2RenderingContext, WebGLRenderingContext]) {
+  const bind = C.prototype.bindFramebuffer, clear = C.prototype.clear;
+  C.prototype.bindFramebuffer = function (t, fb) { this.__fb = fb; return bind.call(this, t, fb); };
+  C.prototype.clear = function (m) { if (!this.__fb) window.__frames++; return clear.call(this, m); };
+}
+"""
+IDLE_CORES, MOVING_CORES = 0.3, 1.0
+
+
+@dataclass
+class Case:
+    pages: int
+    moving: bool
+    monitor: bool
+    shadows: bool = False
+
+
+@dataclass
+class Figures:
+    cores: float
+    fps: float
+    monitor_hz: float
+    overruns: int
+    cycles: int
+    rate_hz: float
+
+
+def chromium_pids() -> list[int]:
+    """Every Chromium process below this one."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            children.setdefault(ppid, []).append(int(entry))
+    found, stack = [], [os.getpid()]
+    while stack:
+        for child in children.get(stack.pop(), []):
+            stack.append(child)
+            try:
+                with open(f"/proc/{child}/comm") as f:
+                    if "chrom" in f.read():
+                        found.append(child)
+            except OSError:
+                pass
+    return found
+
+
+@contextmanager
+def jogging(demo, driver: int) -> Iterator[None]:  # type: ignore[no-untyped-def]
+    """The driver's pan jog, right then left, renewed like a held button (10 Hz)."""
+    from hisar import commands as cmd
+
+    stop = threading.Event()
+
+    def run() -> None:
+        sign, flipped = 1.0, time.monotonic()
+        while not stop.is_set():
+            if time.monotonic() - flipped > 1.5:
+                sign, flipped = -sign, time.monotonic()
+            demo.seam.submit(driver, cmd.Jog((0.6 * sign, 0.0)))
+            time.sleep(0.1)
+        demo.seam.submit(driver, cmd.Jog((0.0, 0.0), "release"))
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+
+
+def measure(demo, pages, case: Case, seconds: float) -> Figures:  # type: ignore[no-untyped-def]
+    controls = list(demo.clients.values())
+    for c in controls:
+        c.monitor.turn(case.monitor)
+        c.client.scene.configure_default_lights(enabled=True, cast_shadow=case.shadows)
+    time.sleep(2.0)
+    driver = demo.ownership.driver
+    with jogging(demo, driver) if case.moving else _nothing():
+        time.sleep(1.0)
+        frames0 = [p.evaluate("window.__frames") for p in pages]
+        shown0 = [c.monitor.frames for c in controls]
+        stats0 = demo.loop.stats()
+        cpu = CpuMonitor(chromium_pids())
+        start = time.monotonic()
+        time.sleep(seconds)
+        cores, _ = cpu.cores()
+        elapsed = time.monotonic() - start
+        stats1 = demo.loop.stats()
+        frames = sum(p.evaluate("window.__frames") for p in pages) - sum(frames0)
+        shown = sum(c.monitor.frames for c in controls) - sum(shown0)
+    time.sleep(1.0)
+    n = len(pages)
+    return Figures(
+        cores / n,
+        frames / elapsed / n,
+        shown / elapsed / n,
+        stats1.overruns - stats0.overruns,
+        stats1.cycles - stats0.cycles,
+        stats1.rate_hz,
+    )
+
+
+@contextmanager
+def _nothing() -> Iterator[None]:
+    yield
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=8.0, help="the window of each case")
+    parser.add_argument("--width", type=int, default=1280)
+    parser.add_argument("--height", type=int, default=720)
+    args = parser.parse_args(argv)
+
+    from playwright.sync_api import sync_playwright
+
+    from app.server import DemoConfig, DemoServer
+
+    demo = DemoServer(DemoConfig(port=0, watchdog_stop_s=1.0))
+    demo.start()
+    rows = []
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(
+                executable_path=CHROMIUM, args=["--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+            )
+            pages = []
+
+            def open_page():  # type: ignore[no-untyped-def]
+                page = browser.new_page(viewport={"width": args.width, "height": args.height})
+                page.add_init_script(FRAME_COUNTER)
+                page.goto(f"http://127.0.0.1:{demo.port}/")
+                page.wait_for_selector("svg.tabler-icon-cloud-check", timeout=120_000)
+                page.get_by_text("· motion").first.wait_for(timeout=120_000)
+                pages.append(page)
+
+            open_page()
+            time.sleep(3.0)
+            cases = [Case(1, moving, monitor) for monitor in (False, True) for moving in (False, True)]
+            cases += [Case(1, moving, True, shadows=True) for moving in (False, True)]
+            for case in cases:
+                rows.append((case, measure(demo, pages, case, args.seconds)))
+                print_row(*rows[-1], args)
+            open_page()
+            open_page()
+            time.sleep(3.0)
+            for monitor in (False, True):
+                for moving in (False, True):
+                    case = Case(3, moving, monitor)
+                    rows.append((case, measure(demo, pages, case, args.seconds)))
+                    print_row(*rows[-1], args)
+            browser.close()
+    finally:
+        demo.stop()
+    return 0
+
+
+def print_row(case: Case, f: Figures, args: argparse.Namespace) -> None:
+    target = MOVING_CORES if case.moving else IDLE_CORES
+    verdict = "meets" if f.cores <= target else "MISSES"
+    print(
+        f"{args.width}x{args.height} {case.pages} page(s) {'moving' if case.moving else 'idle  '} "
+        f"monitor {'on ' if case.monitor else 'off'} shadows {'on ' if case.shadows else 'off'}: "
+        f"{f.cores:.2f} core/page ({verdict} {target}), {f.fps:.1f} frames/s, monitor {f.monitor_hz:.1f} Hz, "
+        f"loop {f.overruns} overruns in {f.cycles} cycles ({f.rate_hz:.0f} Hz)",
+        flush=True,
+    )
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
