@@ -89,10 +89,16 @@ def test_the_monitor_shows_the_scope_image_and_follows_the_arm(page, demo: DemoS
     after = wait_picture_changed(page, before)
     Image.fromarray(after.astype(np.uint8)).save(ARTIFACTS / "monitor-after-pan.png")
     assert tissue(after) > 0.3
-    # Panning right brings what was right of centre to the centre: the picture moved left.
-    shifts = range(2, before.shape[1] // 3)
-    errors = [np.abs(after[:, :-s] - before[:, s:]).mean() for s in shifts]
-    assert int(np.argmin(errors)) + 2 > 4, "the picture did not move left with the pan"
+    # Panning right brings what was right of centre to the centre: the gallbladder moves left.
+    assert gallbladder_x(after) < gallbladder_x(before) - 10, "the picture did not move left with the pan"
+
+
+def gallbladder_x(picture: np.ndarray) -> float:
+    """The mean column of the gallbladder's pale green (not the gaze frame's pure green axis)."""
+    r, g, b = picture[..., 0], picture[..., 1], picture[..., 2]
+    columns = np.nonzero((g > r + 15) & (g > b + 30) & (r > 100))[1]
+    assert columns.size > 100, "no gallbladder in the monitor's picture"
+    return float(columns.mean())
 
 
 def test_swap_puts_the_scope_in_the_main_view_and_the_overview_in_the_monitor(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
