@@ -144,16 +144,15 @@ class FulcrumEstimator:
 # SAMPLE_DISTANCE orthogonally to the axis since the last one (so that rest and pure zooming, which
 # add no angle, add no weight); each new sample multiplies the old ones' weights by FORGETTING.
 SAMPLE_DISTANCE = 1e-3  # m
-FORGETTING = 0.95  # per sample: the estimate remembers about 1 / (1 − 0.95) = 20 samples, ~20 mm of wrist motion
+FORGETTING = 0.98  # per sample: the estimate remembers about 1 / (1 − 0.98) = 50 samples, ~50 mm of wrist motion
 # The quality gate: with weights w_i summing to W, λ_min(Σ w_i (I − d_i d_iᵀ)) / W is the weighted
 # mean of sin² of the axes' angles from their mean direction, in the direction where they spread
 # least. Below sin²(0.5°) the point is ill-posed: 0.1 mm of noise on an axis moves it ~11 mm along it.
-# Measured (hisar-estimators, 0.005° noise, RMS of λ̂ − λ, ideal / compliant port): a gate of 1° and
-# a forgetting factor of 0.98 gave 0.13 / 4.8 mm, 0.5° and 0.95 give 0.24 / 3.25 mm. Under the
-# compliant wall the pivot moves with every push, and an estimate that waits for 1° of spread
-# has none for most of figure4's short gizmo strokes (71 % of its cycles); a shorter memory
-# re-converges sooner after the wall has moved. A gate of 0.3° lets the noise through: the
-# controller's wrong fulcrum then drags the wall further (20-60 mm RMS).
+# Measured (hisar-estimators, 0.005° noise, RMS of λ̂ − λ, ideal / compliant port, all shipped scripts):
+# gate 1° / forgetting 0.98: 0.12 / 4.9 mm; 0.5° / 0.95: 0.23 / 1.9 mm; 0.5° / 0.98: 0.15 / 1.9 mm;
+# 0.5° / 0.99: 0.13 / 2.7 mm. Under the compliant wall the pivot moves with every push, and an estimate
+# that waits for 1° of spread has none for most of figure4's short gizmo strokes. A gate of 0.3° lets
+# the noise through: the controller's wrong fulcrum then drags the wall further (20-60 mm RMS).
 GATE_SINE2 = float(np.sin(np.radians(0.5)) ** 2)
 # Axes that miss their least-squares point by more than this (RMS) do not share a fulcrum: it moved.
 # Encoder noise puts an axis about 0.1 mm off at the port (0.005° at a 0.5 m lever), so this is 3σ.

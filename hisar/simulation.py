@@ -150,7 +150,11 @@ class Simulation:
         else:
             qp = self.controller.solve(ctx, task.objectives, task.constraints)
         plant_step = self.plant.step(qp.dq)
-        self._previous_dq = plant_step.applied_dq
+        # The joint-smoothness term smooths the controller's own steps. At the ideal port the plant moves
+        # the joints exactly as commanded, passive ones included, and the applied step is that step; a
+        # compliant wall adds its own give to the passive wrist, and smoothing toward that fed the wall's
+        # chatter back into the next command (the true λ jumped 2.8 mm RMS a cycle).
+        self._previous_dq = plant_step.applied_dq if self.plant.port_model.options.model == "ideal" else qp.dq
         self._kinematics = self._read()
         estimate = self.estimator.update(self._kinematics)
         watched = tuple((name, other.update(self._kinematics)) for name, other in self.watched.items())

@@ -211,15 +211,15 @@ def test_under_encoder_noise_least_squares_beats_the_two_line_method():
     assert rms["two-line"] >= 3 * rms["least-squares"]
 
 
-def test_under_the_compliant_wall_with_noise_the_true_lambda_chatters_below_any_estimate():
-    """Issue 13's target, 0.5 mm RMS under the compliant port with 0.005° of noise, on pan-square.
+def test_under_the_compliant_wall_the_loop_does_not_chatter_and_least_squares_beats_two_lines():
+    """Issue 13's target is 0.5 mm RMS under the compliant port with 0.005° of noise; pan-square here.
 
-    Not reachable, by any estimator: the controller's joint-smoothness term asks each cycle for the
-    last cycle's applied Δq, the passive wrist's included, and the wall makes that step ~4× what a
-    fixed pivot would (its pivot sinks 10 mm over its 1 mm of play): the arm and the wall chatter,
-    two-cycle, and the true λ jumps millimetres from one cycle to the next. Even the mean of the true
-    λ over the last 5 cycles (10 ms) misses it by more than the target. The least-squares estimate
-    stays within a few millimetres, several times better than Fig. 3's pair of axes on the same readings.
+    The joint-smoothness term smooths the controller's own steps (hisar.simulation): smoothing toward
+    the applied step, which includes the wall's give at the passive wrist, made the arm and the wall
+    chatter two-cycle (the true λ jumped 3.2 mm RMS a cycle; the mean of the last 5 cycles missed it by
+    1.3 mm). Now the true λ moves smoothly: what is left of the error is the estimator's. The
+    least-squares estimate is several times better than Fig. 3's pair of axes on the same readings,
+    but not yet at the target (README: "a non-ideal port").
     """
     import math
 
@@ -253,8 +253,8 @@ def test_under_the_compliant_wall_with_noise_the_true_lambda_chatters_below_any_
 
     recent = np.array([lam[max(0, k - 4) : k + 1].mean() for k in range(len(lam))])  # causal, 5 cycles
     floor = rms(lam - recent)
-    assert floor > 0.5e-3  # the target is below what the plant's own λ does in 10 ms
-    assert rms(np.diff(lam)) > 1e-3  # millimetres from one cycle to the next
+    assert floor < 0.25e-3  # measured 0.12 mm: the true λ no longer jumps about within 10 ms
+    assert rms(np.diff(lam)) < 0.2e-3  # measured 0.066 mm a cycle (3.2 mm while it chattered)
     error = rms(np.array(least_squares) - lam)
-    assert error <= 5e-3  # measured 3.4 mm (the floor above: 1.3 mm; Δλ per cycle: 3.2 mm RMS)
-    assert rms(np.array(two_line) - lam) >= 3 * error  # measured 16.7 mm
+    assert error <= 3.5e-3  # measured 2.7 mm
+    assert rms(np.array(two_line) - lam) >= 3 * error  # measured 10.8 mm
