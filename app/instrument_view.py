@@ -11,18 +11,13 @@ import numpy as np
 import viser
 
 from app import meshes
+from app.meshes import set_pose
 from hisar.follow import Instrument
-from hisar.transforms import Mat, quat_wxyz
 
 SHAFT_LENGTH = 0.36  # m, drawn back from the tip (the tip stays well within this of its port)
 SHAFT_RADIUS = 0.0025  # m, a 5 mm instrument
 SHAFT_COLOR = (200, 205, 215)
 TIP_COLOR = (235, 60, 60)
-
-
-def _place(handle: viser.SceneNodeHandle, T: Mat) -> None:
-    handle.position = T[:3, 3]
-    handle.wxyz = quat_wxyz(T[:3, :3])
 
 
 class InstrumentView:
@@ -51,6 +46,6 @@ class InstrumentView:
         self.frame.visible = self.port.visible = instrument is not None
         if instrument is not None:
             back = -instrument.direction
-            _place(self.frame, meshes.pose_along(back, np.array(instrument.tip)))
-            _place(self.port, meshes.pose_along(back, np.array(instrument.port)))
+            set_pose(self.frame, meshes.pose_along(back, np.array(instrument.tip)))
+            set_pose(self.port, meshes.pose_along(back, np.array(instrument.port)))
         self._sent = instrument  # last: what was sent is on the nodes

@@ -10,10 +10,11 @@ import coal
 import numpy as np
 import pinocchio as pin
 import trimesh
+import viser
 from numpy.typing import ArrayLike, NDArray
 from PIL import Image
 
-from hisar.transforms import Mat, make_pose
+from hisar.transforms import Mat, make_pose, quat_wxyz
 
 Color = tuple[int, int, int]
 
@@ -134,6 +135,12 @@ def organs(center: NDArray[np.float64]) -> list[tuple[str, trimesh.Trimesh, Colo
         ("bowel", bowel, (196, 112, 100)),
         ("vessel", vessel, (170, 20, 30)),
     ]
+
+
+def set_pose(handle: viser.SceneNodeHandle, T: Mat) -> None:
+    """Place a scene node at the 4x4 pose T."""
+    handle.position = T[:3, 3]
+    handle.wxyz = quat_wxyz(T[:3, :3])
 
 
 def pose_along(axis: NDArray[np.float64], origin: NDArray[np.float64]) -> Mat:

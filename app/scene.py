@@ -16,12 +16,12 @@ from numpy.typing import NDArray
 
 from app import meshes
 from app.instrument_view import InstrumentView
+from app.meshes import set_pose
 from app.port_view import PortView
 from hisar.follow import Instrument
 from hisar.geometry import Geometry
 from hisar.robot import Robot
 from hisar.teleop import TeleopReport
-from hisar.transforms import Mat, quat_wxyz
 
 # Where the patient lies (see hisar.geometry: the port is the apex of the abdomen).
 ABDOMEN_RADII = (0.30, 0.18, 0.22)  # m, x (head-foot), y (left-right), z (up)
@@ -33,12 +33,6 @@ PORT_COLOR = (40, 190, 90)
 FULCRUM_COLOR = (250, 140, 20)
 GAZE_COLOR = (60, 140, 255)
 SINGULARITY_COLOR = (220, 50, 50)
-
-
-def set_pose(handle: viser.SceneNodeHandle, T: Mat) -> None:
-    """Place a scene node at the 4x4 pose T."""
-    handle.position = T[:3, 3]
-    handle.wxyz = quat_wxyz(T[:3, :3])
 
 
 class SceneView:

@@ -12,8 +12,8 @@ import time
 import numpy as np
 import pytest
 from PIL import Image
-from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, demo, open_page, press
-from test_browser_console import WATCHDOG_STOPS, wait_camera_on, wait_idle
+from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, demo, press
+from test_browser_console import WATCHDOG_STOPS, page, wait_camera_on, wait_idle
 
 from app import meshes
 from app.scope_monitor import WIDTH
@@ -21,18 +21,10 @@ from app.server import DemoServer
 from hisar.transforms import quat_wxyz
 
 pytestmark = pytest.mark.browser
-__all__ = ["demo"]  # the module's server, as in test_browser.py
+__all__ = ["demo", "page"]  # the module's server and page, as in test_browser_console.py
 
 MONITOR_S = 60.0  # a software-rendering page renders its first frames slowly (see test_browser.py)
 CENTRED_MM = 3.0  # "within a few mm of the image centre"
-
-
-@pytest.fixture(scope="module")
-def page(browser, demo: DemoServer):  # type: ignore[no-untyped-def]
-    page = open_page(browser, demo, status="· motion")
-    wait_idle(demo, page)
-    yield page
-    page.close()
 
 
 def controls(demo: DemoServer):  # type: ignore[no-untyped-def]
@@ -83,14 +75,23 @@ def test_the_monitor_shows_the_scope_image_and_follows_the_arm(page, demo: DemoS
     before = wait_picture_changed(page, np.zeros_like(first)) if not first.any() else first
     assert tissue(before) > 0.3, "the scope looks into the abdomen: the picture is mostly tissue"
     frames = monitor.frames
+    c0 = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
     press(page, "→ Right", 0.8)  # a person's hold of the pan button
     wait_idle(demo, page)
     wait_frames(monitor, frames)
     after = wait_picture_changed(page, before)
     Image.fromarray(after.astype(np.uint8)).save(ARTIFACTS / "monitor-after-pan.png")
     assert tissue(after) > 0.3
-    # Panning right brings what was right of centre to the centre: the gallbladder moves left.
-    assert gallbladder_x(after) < gallbladder_x(before) - 10, "the picture did not move left with the pan"
+    # Panning right brings what was right of centre to the centre: the gallbladder moves left, by
+    # what the camera's sideways motion makes of it at its depth (pinhole, the monitor's 70°).
+    c1 = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
+    moved = c0[:3, :3].T @ (c1[:3, 3] - c0[:3, 3])  # in the camera's axes, before the pan
+    assert moved[0] > 2e-3, f"the hold moved the camera {moved[0] * 1e3:.1f} mm to the right"
+    f = (after.shape[0] / 2) / np.tan(demo.loop.geometry.angle_of_view / 2)
+    depth = demo.loop.geometry.gaze_distance  # the gallbladder lies about the gaze distance away
+    expected = f * moved[0] / depth
+    shift = gallbladder_x(before) - gallbladder_x(after)
+    assert 0.5 * expected < shift < 2.0 * expected, f"moved {shift:.0f} px left, {expected:.0f} px expected"
 
 
 def gallbladder_x(picture: np.ndarray) -> float:

@@ -18,7 +18,7 @@ import pytest
 
 from app.control_process import ControlProcess
 from app.loop import ServedLoop
-from app.server import DemoConfig, DemoServer
+from app.server import LOST_GRACE_S, DemoConfig, DemoServer
 from hisar import commands as cmd
 from hisar.tasks import Mode
 from hisar.teleop import HOLD_LOST, TeleopReport
@@ -156,11 +156,27 @@ def test_a_jog_without_holds_stops_by_itself(demo: DemoServer) -> None:
     started = loop.latest.cycle
     stopped_after = (wait_idle(loop, timeout=2.0).cycle - started) * loop.period
     assert stopped_after < 1.0
-    # Why it stopped is in the status panel (and was a notification), at its next update (8 Hz).
-    deadline = time.monotonic() + 1.0
+    # Why it stopped is in the status panel (and was a notification) once the page has stayed silent
+    # for the lost-hold grace: nothing came, so the signal is really lost.
+    deadline = time.monotonic() + LOST_GRACE_S + 1.0
     while HOLD_LOST not in demo.status.refusal.content:
         assert time.monotonic() < deadline, f"no reason shown: {demo.status.refusal.content!r}"
         time.sleep(0.02)
+
+
+def test_a_late_hold_stops_the_arm_but_warns_nothing(demo: DemoServer) -> None:
+    """A page that stalls past the dead-man: the arm stops at it, and the page's next hold (it was late,
+    not gone) takes the warning back before it is shown."""
+    loop = demo.loop
+    demo.status.show_refusal("")
+    wait_idle(loop)
+    loop.submit(cmd.Jog((1, 0), "hold"))
+    time.sleep(0.1)
+    assert loop.latest.motion == "jog"
+    wait_idle(loop, timeout=2.0)  # the dead-man stopped it
+    demo.seam.held_at = time.monotonic()  # what the seam notes when the driver's late hold comes in
+    time.sleep(LOST_GRACE_S + 0.5)
+    assert HOLD_LOST not in demo.status.refusal.content
 
 
 def test_invariants_held_in_every_cycle(demo: DemoServer) -> None:

@@ -5,27 +5,18 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import Iterator
-from pathlib import Path
 
 import numpy as np
 import pytest
+from test_hardening import demo
 
-from app.server import DemoConfig, DemoServer
+from app.server import DemoServer
 from bench.wsclient import RawClient, run
 from hisar.weights import PAPER_WEIGHTS, Weights
 
+__all__ = ["demo"]  # test_hardening's server (its recordings in tmp_path)
+
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture
-def demo(tmp_path: Path) -> Iterator[DemoServer]:
-    server = DemoServer(DemoConfig(port=0, record_dir=tmp_path / "recordings"))
-    server.start()
-    try:
-        yield server
-    finally:
-        server.stop()
 
 
 async def connected(server: DemoServer, name: str) -> tuple[RawClient, asyncio.Task]:
