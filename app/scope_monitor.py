@@ -117,6 +117,11 @@ class ScopeMonitor:
         if self._key(view, mode, scene) != self._shown and self.panel.visible:
             self._wake.set()
 
+    def showing(self, scene: bytes) -> bool:
+        """Whether the last image shown was of the scene in state ``scene`` (the joint angles)."""
+        shown = self._shown
+        return shown is not None and shown[3] == scene
+
     @staticmethod
     def _key(view: View, mode: Mode, scene: bytes) -> tuple[bytes, bool, Mode, bytes]:
         return (view.pose.tobytes(), view.scope, mode, scene)

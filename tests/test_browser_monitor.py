@@ -62,6 +62,19 @@ def wait_picture_changed(page, before: np.ndarray, timeout: float = CHANGE_S) ->
         time.sleep(0.2)
 
 
+def wait_picture_settled(page, before: np.ndarray, timeout: float = CHANGE_S) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """The monitor's picture once it differs from ``before`` and is the same twice in a row."""
+    deadline = time.monotonic() + timeout
+    last = wait_picture_changed(page, before, timeout)
+    while True:
+        time.sleep(0.5)
+        now = monitor_picture(page)
+        if now.shape == last.shape and np.abs(now - last).mean() < 0.5:
+            return now
+        assert time.monotonic() < deadline, "the monitor's picture did not settle"
+        last = now
+
+
 def tissue(picture: np.ndarray) -> float:
     """The share of reddish (tissue) pixels."""
     r, g, b = picture[..., 0], picture[..., 1], picture[..., 2]
@@ -79,7 +92,12 @@ def test_the_monitor_shows_the_scope_image_and_follows_the_arm(page, demo: DemoS
     press(page, "→ Right", 0.8)  # a person's hold of the pan button
     wait_idle(demo, page)
     wait_frames(monitor, frames)
-    after = wait_picture_changed(page, before)
+    rest = demo.loop.latest.cycle_report.q.tobytes()
+    deadline = time.monotonic() + MONITOR_S
+    while not monitor.showing(rest):  # the arm where it came to rest, not a picture from on the way
+        assert time.monotonic() < deadline, "the monitor never showed the arm at rest"
+        time.sleep(0.05)
+    after = wait_picture_settled(page, before)
     Image.fromarray(after.astype(np.uint8)).save(ARTIFACTS / "monitor-after-pan.png")
     assert tissue(after) > 0.3
     # Panning right brings what was right of centre to the centre: the gallbladder moves left, by
