@@ -92,14 +92,9 @@ class ScopeMonitor:
         self._wake = threading.Event()
         self._closed = threading.Event()
         self.frames = 0  # images shown
-        self.frame_times: list[float] = []  # when each was shown (monotonic s): the monitor's rate
         self.failures = 0
         self._thread = threading.Thread(target=self._run, name=f"hisar-monitor-{client.client_id}", daemon=True)
         self._thread.start()
-
-    @property
-    def on(self) -> bool:
-        return self.panel.visible
 
     def turn(self, on: bool) -> None:
         """Show or hide the panel; hidden, it asks the page for nothing."""
@@ -186,5 +181,3 @@ class ScopeMonitor:
         self.image.image = image
         self._shown = self._key(view, mode, scene)
         self.frames += 1
-        self.frame_times.append(time.monotonic())
-        del self.frame_times[:-200]
