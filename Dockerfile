@@ -10,6 +10,11 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
 
+# Mesa's EGL and llvmpipe: the scope monitor's image is rendered here with OpenGL, no GPU needed.
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends libegl1 libgl1-mesa-dri \
+    && rm -rf /var/lib/apt/lists/*
+
 RUN useradd --create-home --uid 1000 hisar
 WORKDIR /opt/hisar
 

@@ -19,6 +19,7 @@ from app.server import (
     DEFAULT_PORT,
     DEFAULT_RATE_HZ,
     DEFAULT_SCENE_HZ,
+    MONITOR_RENDERS,
     DemoConfig,
     DemoServer,
     print_ready,
@@ -135,6 +136,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "other name, and websockets from any other page, are refused",
     )
     parser.add_argument(
+        "--monitor-render",
+        choices=MONITOR_RENDERS,
+        default=MONITOR_RENDERS[0],
+        help="who renders the scope monitor's image: this server, once for every browser, with OpenGL (a GPU "
+        "or Mesa's llvmpipe; falls back to the browsers where there is none), or each browser (default server)",
+    )
+    parser.add_argument(
         "--input-device",
         action="append",
         default=[],
@@ -223,6 +231,7 @@ def run(args: argparse.Namespace) -> int:
         simulation=runs.simulation_options(args),
         arm=args.arm,
         input_devices=input_devices(args.input_device),
+        monitor_render=args.monitor_render,
     )
     stop_requested = []
 

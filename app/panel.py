@@ -22,7 +22,7 @@ from app.keyboard import KeyboardControls, key_table
 from app.loop import LoopStats, ServedLoop
 from app.ownership import ControlOwnership
 from app.scene import set_pose
-from app.scope_monitor import ScopeMonitor, View, look_at_pose
+from app.scope_monitor import ScopeFeed, ScopeMonitor, View, look_at_pose
 from app.seam import InputSeam
 from app.weights_panel import WeightControls
 from hisar import commands as cmd
@@ -177,6 +177,7 @@ class ClientControls:
         seam: InputSeam,
         gate: MessageGate | None,
         on_mode: Callable[[Mode], None],
+        scope_feed: ScopeFeed | None = None,
     ) -> None:
         self.client = client
         self.loop = loop
@@ -265,7 +266,7 @@ class ClientControls:
             gui.add_markdown(key_table(MODE_LABELS.__getitem__))
         self.keyboard = KeyboardControls(client, seam, gate, lambda: self.mode, on_mode, self._key_held)
         self.decorations = ViewDecorations(client, loop.geometry)
-        self.monitor = ScopeMonitor(client, loop.geometry, self._swap, MODE_LABELS.__getitem__)
+        self.monitor = ScopeMonitor(client, loop.geometry, self._swap, MODE_LABELS.__getitem__, scope_feed)
         axes, rotations = GIZMO_AXES[self.mode]
         self.gizmo = client.scene.add_transform_controls(
             "/gizmo",

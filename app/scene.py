@@ -35,6 +35,14 @@ GAZE_COLOR = (60, 140, 255)
 SINGULARITY_COLOR = (220, 50, 50)
 
 
+def cavity(port: NDArray[np.float64]) -> list[tuple[str, trimesh.Trimesh, meshes.Color | None]]:
+    """What the scope sees inside the abdomen below ``port``, in {b}: the textured floor (no colour)
+    and the organs on it. The scene and the server's scope renderer (app.scope_render) both draw this."""
+    floor_center = np.array([port[0], port[1], CAVITY_FLOOR])
+    disc = meshes.textured_disc((ABDOMEN_RADII[0] * 0.85, ABDOMEN_RADII[1] * 0.85), meshes.tissue_texture())
+    return [("cavity_floor", disc.apply_translation(floor_center), None), *meshes.organs(floor_center)]
+
+
 class SceneView:
     """Owns the scene nodes; only the publisher thread calls :meth:`update`."""
 
@@ -123,14 +131,14 @@ class SceneView:
         scene.add_box(
             "/patient/drape_chest", (60, 130, 140), (0.22, 0.5, 0.2), position=center + np.array([-0.3, 0, 0.05])
         )
-        floor_center = np.array([center[0], center[1], CAVITY_FLOOR])
-        disc = meshes.textured_disc((ABDOMEN_RADII[0] * 0.85, ABDOMEN_RADII[1] * 0.85), meshes.tissue_texture())
-        floor = scene.add_mesh_trimesh("/patient/cavity_floor", disc, position=floor_center, receive_shadow=True)
-        self._tissue = [(floor, disc.copy().apply_translation(floor_center))]
-        for name, mesh, color in meshes.organs(floor_center):
-            handle = scene.add_mesh_simple(
-                f"/patient/{name}", mesh.vertices, mesh.faces, color=color, flat_shading=False
-            )
+        self._tissue = []
+        for name, mesh, color in cavity(self.port):
+            if color is None:  # the textured floor
+                handle = scene.add_mesh_trimesh(f"/patient/{name}", mesh, receive_shadow=True)
+            else:
+                handle = scene.add_mesh_simple(
+                    f"/patient/{name}", mesh.vertices, mesh.faces, color=color, flat_shading=False
+                )
             self._tissue.append((handle, mesh))
 
     def on_tissue_click(self, callback: Callable[[int, tuple[float, float, float]], None]) -> None:

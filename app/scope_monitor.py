@@ -1,14 +1,18 @@
-"""One browser's scope monitor: a movable panel that always shows the image through the laparoscope.
+"""The scope monitor: a movable panel in every browser that always shows the image through the laparoscope.
 
-The browser renders it: ``client.get_render`` draws the scene once more from the scope camera's
-pose, with its angle of view, at the monitor's size, and sends the picture back; the server draws the
-crosshair, horizon and the mode's directions over it (app.scope_overlay) and shows it in the panel.
-So each browser pays for its own monitor, and the control loop (its own process) none of it.
+The image through the scope is rendered on the server (app.scope_render), once for every browser,
+by :class:`ScopeFeed`: a page that renders WebGL in software could not draw it 10 times a second
+(client.get_render renders inside one of the page's own frames; 0.5 images/s there). The feed draws
+the crosshair, horizon and the mode's directions over it (app.scope_overlay) and hands it to each
+:class:`ScopeMonitor`, which shows it in its panel; so a monitor costs its page one small JPEG per
+image, and the control loop (its own process) nothing.
 
-Swapped (the surgeon's view: the main view on the scope), the monitor shows the overview camera
-the browser had before. A render is asked for only when what it shows changed (the arm moved, the
-mode or the swap changed), at most ``MAX_HZ``; at rest nothing is sent. A page that does not answer
-(a hidden tab renders no frames) is asked again later: the monitor never blocks anything else.
+Swapped (the surgeon's view: the main view on the scope), a browser's monitor shows the overview
+camera it had before: that one its own page renders (``client.get_render``), as it does the scope's
+image where the server has no OpenGL (no EGL). Images are made only when what they show changed (the
+arm moved, the second instrument, the mode or the swap), at most ``MAX_HZ``; at rest nothing is sent.
+A page that does not answer (a hidden tab renders no frames) is asked again later: the monitor never
+blocks anything else.
 """
 
 from __future__ import annotations
@@ -20,10 +24,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import trimesh
 import viser
 from numpy.typing import NDArray
 
+from app.meshes import Color
 from app.scope_overlay import draw_overlay, mode_glyphs
+from hisar.follow import Instrument
 from hisar.geometry import Geometry
 from hisar.modes import Mode
 from hisar.transforms import Mat, quat_wxyz
@@ -62,8 +69,119 @@ def look_at_pose(position: NDArray[np.float64], look_at: NDArray[np.float64], up
     return T
 
 
+def overlaid(image: NDArray[np.uint8], view: View, mode: Mode, geometry: Geometry, label: str) -> NDArray[np.uint8]:
+    """The monitor's picture: the scope's image with its crosshair, horizon and the mode's directions."""
+    if view.scope:
+        return draw_overlay(image, view.pose[:3, :3], mode_glyphs(mode.spec, geometry.gaze_distance), caption=label)
+    return draw_overlay(image, None, [], caption="overview")
+
+
+FeedKey = tuple[bytes, Mode, bytes, "Instrument | None"]  # the scope's pose, the mode, the joints, the instrument
+
+
+class ScopeFeed:
+    """The image through the scope, rendered on the server once for every browser's monitor.
+
+    The publisher calls :meth:`show` with each state; the feed's thread renders it when it changed
+    and some monitor shows the scope, at most ``max_hz``, and offers it to those monitors. The GL
+    context is made in that thread at start; if it cannot be (no EGL, no OpenGL 3.3), ``failed`` is
+    set and the monitors ask their own pages instead.
+    """
+
+    def __init__(
+        self,
+        cavity: list[tuple[str, trimesh.Trimesh, Color | None]],
+        geometry: Geometry,
+        mode_label: Callable[[Mode], str],
+        max_hz: float = MAX_HZ,
+    ) -> None:
+        self.geometry = geometry
+        self.mode_label = mode_label
+        self.max_hz = max_hz
+        self.renderer_name = ""  # the GL renderer's (a GPU, or Mesa's llvmpipe)
+        self.failed = False
+        self.renders = 0
+        self.render_seconds = 0.0  # spent rendering and drawing the overlay (the benchmark's figure)
+        self._cavity = cavity
+        self._monitors: list[ScopeMonitor] = []
+        self._lock = threading.Lock()
+        self._wanted: tuple[FeedKey, Mat, Instrument | None] | None = None
+        self._latest: tuple[FeedKey, NDArray[np.uint8]] | None = None
+        self._wake = threading.Event()
+        self._closed = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="hisar-scope-feed", daemon=True)
+        self._thread.start()
+
+    def attach(self, monitor: ScopeMonitor) -> None:
+        with self._lock:
+            self._monitors.append(monitor)
+        self._wake.set()
+
+    def detach(self, monitor: ScopeMonitor) -> None:
+        with self._lock:
+            if monitor in self._monitors:
+                self._monitors.remove(monitor)
+
+    def show(self, c: Mat, mode: Mode, scene: bytes, instrument: Instrument | None) -> None:
+        """The state to show (publisher thread): the scope camera's pose c, the mode, the joint angles."""
+        key: FeedKey = (c.tobytes(), mode, scene, instrument)
+        wanted = self._wanted
+        if wanted is None or wanted[0] != key:
+            self._wanted = (key, c.copy(), instrument)
+            self._wake.set()
+
+    def wake(self) -> None:
+        """A monitor wants the current image (it was turned on, or swapped back to the scope)."""
+        self._wake.set()
+
+    def close(self) -> None:
+        self._closed.set()
+        self._wake.set()
+
+    def _run(self) -> None:
+        from app.scope_render import CavityRenderer
+
+        try:
+            renderer = CavityRenderer(self._cavity, WIDTH, HEIGHT)
+        except Exception as error:
+            log.warning("scope monitor: no OpenGL on the server (%s); each browser renders its own", error)
+            self.failed = True
+            with self._lock:
+                monitors = list(self._monitors)
+            for monitor in monitors:
+                monitor.wake()
+            return
+        self.renderer_name = renderer.renderer
+        log.info("scope monitor: rendered on the server (%s)", self.renderer_name)
+        period = 1.0 / self.max_hz
+        try:
+            while not self._closed.is_set():
+                self._wake.wait()
+                self._wake.clear()
+                wanted = self._wanted
+                with self._lock:
+                    wanting = [m for m in self._monitors if m.wants_scope()]
+                if self._closed.is_set() or wanted is None or not wanting:
+                    continue
+                key, c, instrument = wanted
+                latest = self._latest
+                started = time.monotonic()
+                if latest is None or latest[0] != key:
+                    view = View(c, self.geometry.angle_of_view, scope=True)
+                    image = renderer.render(c, view.fov, instrument)
+                    image = overlaid(image, view, key[1], self.geometry, f"{self.mode_label(key[1])} mode")
+                    latest = self._latest = (key, image)
+                    self.renders += 1
+                    self.render_seconds += time.monotonic() - started
+                for monitor in wanting:
+                    monitor.offer(*latest)
+                self._closed.wait(max(0.0, period - (time.monotonic() - started)))
+        finally:
+            renderer.release()
+
+
 class ScopeMonitor:
-    """The monitor panel of one browser and the thread that keeps it up to date."""
+    """The monitor panel of one browser; the overview (swapped) it asks its page for, in a thread."""
 
     def __init__(
         self,
@@ -71,11 +189,13 @@ class ScopeMonitor:
         geometry: Geometry,
         on_swap: Callable[[], None],
         mode_label: Callable[[Mode], str],
+        feed: ScopeFeed | None = None,
         max_hz: float = MAX_HZ,
     ) -> None:
         self.client = client
         self.geometry = geometry
         self.mode_label = mode_label
+        self.feed = feed
         self.max_hz = max_hz
         gui = client.gui
         self.panel = gui.add_panel()
@@ -89,33 +209,67 @@ class ScopeMonitor:
         self.panel.float(x=15, y=-15, width=WIDTH + 24)  # bottom left: clear of the control panel
         self._wanted: tuple[View, Mode, bytes] | None = None
         self._shown: tuple[bytes, bool, Mode, bytes] | None = None
+        self._fed: FeedKey | None = None  # the feed's image shown last
         self._wake = threading.Event()
         self._closed = threading.Event()
         self.frames = 0  # images shown
         self.failures = 0
         self._thread = threading.Thread(target=self._run, name=f"hisar-monitor-{client.client_id}", daemon=True)
         self._thread.start()
+        if feed is not None:
+            feed.attach(self)
 
     def turn(self, on: bool) -> None:
-        """Show or hide the panel; hidden, it asks the page for nothing."""
+        """Show or hide the panel; hidden, it asks for nothing."""
         self.panel.visible = on
         if on:
-            self._shown = None  # the image may be stale: render the current view
-            self._wake.set()
+            self._shown = self._fed = None  # the image may be stale: show the current view
+            self.wake()
+
+    def wake(self) -> None:
+        self._wake.set()
+        if self.feed is not None:
+            self.feed.wake()
 
     def show(self, view: View, mode: Mode, scene: bytes) -> None:
-        """Ask for this view of the scene in state ``scene`` (the joint angles; publisher thread).
+        """Show this view of the scene in state ``scene`` (the joint angles; publisher thread).
 
-        A render follows if that differs from what is shown, and the panel is on.
+        The scope's view comes from the feed; another one (the overview), or the scope's where the
+        feed has no OpenGL, this monitor asks its page for, if that differs from what is shown and
+        the panel is on.
         """
+        previous = self._wanted
         self._wanted = (view, mode, scene)
-        if self._key(view, mode, scene) != self._shown and self.panel.visible:
+        if self._key(view, mode, scene) == self._shown or not self.panel.visible:
+            return
+        if self._fed_by_feed(view):
+            if previous is None or not previous[0].scope:  # back on the scope: the feed's latest will do
+                self.feed.wake()  # type: ignore[union-attr]
+        else:
             self._wake.set()
+
+    def wants_scope(self) -> bool:
+        """Whether the panel is on and shows the scope's image (the feed's)."""
+        wanted = self._wanted
+        return self.panel.visible and wanted is not None and wanted[0].scope and not self._closed.is_set()
+
+    def offer(self, key: FeedKey, image: NDArray[np.uint8]) -> None:
+        """The feed's image of the state ``key`` (the feed's thread); shown unless it already is."""
+        if key == self._fed or not self.wants_scope():
+            return
+        self.image.image = image
+        self._fed = key
+        pose, mode, scene, _ = key
+        self._shown = (pose, True, mode, scene)
+        self.frames += 1
 
     def showing(self, scene: bytes) -> bool:
         """Whether the last image shown was of the scene in state ``scene`` (the joint angles)."""
         shown = self._shown
         return shown is not None and shown[3] == scene
+
+    def _fed_by_feed(self, view: View) -> bool:
+        return view.scope and self.feed is not None and not self.feed.failed
 
     @staticmethod
     def _key(view: View, mode: Mode, scene: bytes) -> tuple[bytes, bool, Mode, bytes]:
@@ -131,10 +285,13 @@ class ScopeMonitor:
                 "Through the scope (70°): crosshair at the gaze point, horizon in yellow, arrows: the mode's directions"
             )
         )
+        self._fed = None  # back on the scope, the feed's image is shown again
 
     def close(self) -> None:
         self._closed.set()
         self._wake.set()
+        if self.feed is not None:
+            self.feed.detach(self)
 
     def _run(self) -> None:
         period = 1.0 / self.max_hz
@@ -145,7 +302,7 @@ class ScopeMonitor:
             wanted = self._wanted
             if self._closed.is_set() or wanted is None or not self.panel.visible:
                 continue
-            if self._key(*wanted) == self._shown:
+            if self._key(*wanted) == self._shown or self._fed_by_feed(wanted[0]):
                 continue
             started = time.monotonic()
             try:
@@ -161,6 +318,7 @@ class ScopeMonitor:
             self._closed.wait(max(0.0, period - (time.monotonic() - started)))
 
     def _render(self, view: View, mode: Mode, scene: bytes) -> None:
+        """The page's own render of ``view`` (the overview; the scope's where the server has no OpenGL)."""
         T = view.pose
         image = self.client.get_render(
             HEIGHT,
@@ -173,11 +331,7 @@ class ScopeMonitor:
         )
         if image.size == 0:
             raise RuntimeError("the page sent an empty render")
-        if view.scope:
-            glyphs = mode_glyphs(mode.spec, self.geometry.gaze_distance)
-            image = draw_overlay(image, T[:3, :3], glyphs, caption=f"{self.mode_label(mode)} mode")
-        else:
-            image = draw_overlay(image, None, [], caption="overview")
-        self.image.image = image
+        self.image.image = overlaid(image, view, mode, self.geometry, f"{self.mode_label(mode)} mode")
         self._shown = self._key(view, mode, scene)
+        self._fed = None
         self.frames += 1

@@ -26,8 +26,9 @@ from app.gamepad import DeviceSource, readout_markdown
 from app.gate import MessageGate, allowed_hosts, install_hooks
 from app.loop import ServedLoop
 from app.ownership import ControlOwnership
-from app.panel import ClientControls, RecordingPanel, StatusPanel
-from app.scene import SceneView
+from app.panel import MODE_LABELS, ClientControls, RecordingPanel, StatusPanel
+from app.scene import SceneView, cavity
+from app.scope_monitor import ScopeFeed
 from app.seam import InputSeam
 from app.watchdog import STOP_AFTER_S, LoopWatchdog
 from hisar import commands as cmd
@@ -58,6 +59,9 @@ LOST_GRACE_S = 1.0  # a lost hold is told only if the page sends no hold or rele
 HOLD_ECHO_S = 0.1  # the dead-man's word reaches the publisher at most this late (a frame, the pipe)
 
 
+MONITOR_RENDERS = ("server", "browser")
+
+
 @dataclass(frozen=True)
 class DemoConfig:
     host: str = DEFAULT_HOST
@@ -74,6 +78,7 @@ class DemoConfig:
     simulation: SimulationOptions = field(default_factory=SimulationOptions)  # port, noise, estimators (issue 13)
     arm: str = DEFAULT_ARM  # hisar.arm.ARMS: the paper's 7-axis arm or Section 5's 8-axis one
     input_devices: tuple[str, ...] = ()  # evdev paths of gamepads and 3D mice (app.gamepad); none: no readout
+    monitor_render: str = "server"  # MONITOR_RENDERS: the scope monitor's image, by the server or each browser
 
 
 def serve_loop(recipe: LoopRecipe, config: DemoConfig) -> ServedLoop:
@@ -95,6 +100,9 @@ class DemoServer:
     """Starts everything in :meth:`start`; :meth:`stop` shuts it down cleanly."""
 
     def __init__(self, config: DemoConfig, loop: ServedLoop | None = None, replay: bool = False) -> None:
+        if config.monitor_render not in MONITOR_RENDERS:
+            choices = ", ".join(MONITOR_RENDERS)
+            raise ValueError(f"monitor render must be one of {choices}, got {config.monitor_render!r}")
         if not 1 <= config.scene_hz <= 120:
             raise ValueError(f"scene rate must be between 1 and 120 Hz, got {config.scene_hz}")
         self.config = config
@@ -118,6 +126,7 @@ class DemoServer:
         self.ownership = ControlOwnership(config.control_token, on_change=self._control_changed)
         self.seam = InputSeam(self.loop, self.ownership, self.notify, replay=replay)
         self.gate: MessageGate | None = None
+        self.scope_feed: ScopeFeed | None = None  # the scope monitor's image, rendered here (made in start)
         self.mode = Mode.TRANSLATE_GAZE  # what every panel shows (a device jogs in it); the loop's at start
         devices = config.input_devices
         self.devices = DeviceSource(devices, self.seam, lambda: self.mode) if devices else None
@@ -158,6 +167,8 @@ class DemoServer:
         self.server.initial_camera.look_at = (-0.22, 0.3, -0.66)
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         self.scene = SceneView(self.server, self.loop.geometry, self.loop.port)
+        if self.config.monitor_render == "server":  # one image through the scope for every browser's monitor
+            self.scope_feed = ScopeFeed(cavity(self.loop.port), self.loop.geometry, MODE_LABELS.__getitem__)
         # A click on tissue centres it in the image (a driver's click; the seam refuses a watcher's).
         self.scene.on_tissue_click(lambda client_id, point: self.seam.submit(client_id, cmd.CentreOn(point)))
         self.status = StatusPanel(self.server, self.loop, self.loop.geometry)
@@ -180,6 +191,8 @@ class DemoServer:
         self.loop.stop()
         if self._publisher.is_alive():
             self._publisher.join(2.0)
+        if self.scope_feed is not None:
+            self.scope_feed.close()
         if self.server is not None:
             self.server.stop()
 
@@ -192,7 +205,7 @@ class DemoServer:
                 self._left_early.discard(client_id)
                 return
             self.ownership.connected(client_id)  # first: by the time its controls show, who drives is decided
-            controls = ClientControls(client, self.loop, self.seam, self.gate, self._mode_changed)
+            controls = ClientControls(client, self.loop, self.seam, self.gate, self._mode_changed, self.scope_feed)
             if self.devices is not None:
                 controls.add_device_readout()
             self.clients[client_id] = controls
@@ -263,6 +276,9 @@ class DemoServer:
                 if q != last_q or report.motion != "idle":
                     last_motion, last_q = time.perf_counter(), q
                 self.scene.update(report)
+                if self.scope_feed is not None:
+                    c = report.cycle_report.kinematics_after.poses["c"]
+                    self.scope_feed.show(c, self.mode, q, report.instrument)
                 with self._clients_lock:
                     clients = list(self.clients.values())
                 for controls in clients:

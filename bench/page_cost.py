@@ -6,8 +6,15 @@ headless Chromium (SwiftShader, no GPU), one or three pages. For each case, over
 * the page's CPU, in cores: every Chromium process of this run (browser, renderers, the GPU
   process where SwiftShader rasterises), from /proc;
 * the frames the page draws per second (clears of its default framebuffer, counted in the page);
-* the scope monitor's images per second (shown in the page: the server's count);
+* the scope monitor's images per second: made and sent by the server, and shown by the page (new
+  pictures in its <img>, counted in the page: a page busy drawing its own frames shows fewer);
+* the server process's CPU (the web server, the publisher, the scope monitor's render), in cores,
+  and the scope render's own time per image;
 * the control loop's overruns in the window, and its rate.
+
+A page's first half-minute costs more (shader compiles, texture uploads, the JIT): each page settles
+for ``--settle`` seconds before its first case. ``--monitor-render browser`` measures the monitor
+the pages render themselves (client.get_render), as before the server rendered it.
 
 Cases: idle and moving (the driver's pan jog, back and forth), scope monitor on and off, shadows
 off (the default) and on. Issue 12.7's targets: an idle page <= 0.3 core, a moving one <= 1 core.
@@ -28,6 +35,10 @@ from bench.common import CpuMonitor
 CHROMIUM = os.environ.get("HISAR_CHROMIUM", "/usr/bin/chromium")
 FRAME_COUNTER = """
 window.__frames = 0;
+window.__pictures = 0;  // new pictures in an <img>: the scope monitor's, as the page shows them
+document.addEventListener("DOMContentLoaded", () => new MutationObserver(records => {
+  window.__pictures += records.length;
+}).observe(document.body, { subtree: true, attributes: true, attributeFilter: ["src"] }));
 for (const C of [WebGL2RenderingContext, WebGLRenderingContext]) {
   const bind = C.prototype.bindFramebuffer, clear = C.prototype.clear;
   C.prototype.bindFramebuffer = function (t, fb) { this.__fb = fb; return bind.call(this, t, fb); };
@@ -35,6 +46,14 @@ for (const C of [WebGL2RenderingContext, WebGLRenderingContext]) {
 }
 """
 IDLE_CORES, MOVING_CORES = 0.3, 1.0
+REST_S = 10.0  # idle: the arm at rest this long before the window (the plots' tail, the page's last frames)
+# Headless Chromium with no GPU, two ways: its own fallback (software compositing and raster, WebGL
+# in SwiftShader: what a PC or VM without a usable GPU gets), and SwiftShader made the GPU for
+# everything, compositing included (the browser tests' flags; dearer for every change of the page).
+BROWSER_FLAGS = {
+    "fallback": [],
+    "swiftshader-gpu": ["--use-angle=swiftshader", "--enable-unsafe-swiftshader"],
+}
 
 
 @dataclass
@@ -50,9 +69,12 @@ class Figures:
     cores: float
     fps: float
     monitor_hz: float
+    shown_hz: float  # the monitor's new pictures in the page, per second
     overruns: int
     cycles: int
     rate_hz: float
+    server_cores: float
+    render_ms: float  # the server's scope render per image (nan: none in the window)
 
 
 def chromium_pids() -> list[int]:
@@ -109,30 +131,39 @@ def measure(demo, pages, case: Case, seconds: float) -> Figures:  # type: ignore
     for c in controls:
         c.monitor.turn(case.monitor)
         c.client.scene.configure_default_lights(enabled=True, cast_shadow=case.shadows)
-    time.sleep(2.0)
+    time.sleep(2.0 if case.moving else REST_S)
     driver = demo.ownership.driver
     with jogging(demo, driver) if case.moving else _nothing():
         time.sleep(1.0)
         frames0 = [p.evaluate("window.__frames") for p in pages]
+        pictures0 = [p.evaluate("window.__pictures") for p in pages]
         shown0 = [c.monitor.frames for c in controls]
+        feed = demo.scope_feed
+        renders0 = (feed.renders, feed.render_seconds) if feed is not None else (0, 0.0)
         stats0 = demo.loop.stats()
-        cpu = CpuMonitor(chromium_pids())
+        cpu, server_cpu = CpuMonitor(chromium_pids()), CpuMonitor()
         start = time.monotonic()
         time.sleep(seconds)
         cores, _ = cpu.cores()
+        server_cores, _ = server_cpu.cores()
         elapsed = time.monotonic() - start
         stats1 = demo.loop.stats()
         frames = sum(p.evaluate("window.__frames") for p in pages) - sum(frames0)
+        pictures = sum(p.evaluate("window.__pictures") for p in pages) - sum(pictures0)
         shown = sum(c.monitor.frames for c in controls) - sum(shown0)
+        renders = (feed.renders - renders0[0], feed.render_seconds - renders0[1]) if feed is not None else (0, 0.0)
     time.sleep(1.0)
     n = len(pages)
     return Figures(
         cores / n,
         frames / elapsed / n,
-        shown / elapsed / n,
+        shown / elapsed / len(controls),  # per monitor (a page that left may linger as a client)
+        pictures / elapsed / n,
         stats1.overruns - stats0.overruns,
         stats1.cycles - stats0.cycles,
         stats1.rate_hz,
+        server_cores,
+        1e3 * renders[1] / renders[0] if renders[0] else float("nan"),
     )
 
 
@@ -146,20 +177,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=8.0, help="the window of each case")
     parser.add_argument("--width", type=int, default=1280)
     parser.add_argument("--height", type=int, default=720)
+    parser.add_argument("--settle", type=float, default=30.0, help="seconds a new page settles before measuring")
+    parser.add_argument("--monitor-render", choices=("server", "browser"), default="server")
+    parser.add_argument("--browser", choices=tuple(BROWSER_FLAGS), default="fallback", help="how Chromium renders")
     args = parser.parse_args(argv)
 
     from playwright.sync_api import sync_playwright
 
     from app.server import DemoConfig, DemoServer
 
-    demo = DemoServer(DemoConfig(port=0, watchdog_stop_s=1.0))
+    demo = DemoServer(DemoConfig(port=0, watchdog_stop_s=1.0, monitor_render=args.monitor_render))
     demo.start()
     rows = []
     try:
         with sync_playwright() as p:
-            browser = p.chromium.launch(
-                executable_path=CHROMIUM, args=["--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
-            )
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=BROWSER_FLAGS[args.browser])
             pages = []
 
             def open_page():  # type: ignore[no-untyped-def]
@@ -171,7 +203,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 pages.append(page)
 
             open_page()
-            time.sleep(3.0)
+            time.sleep(args.settle)
             cases = [Case(1, moving, monitor) for monitor in (False, True) for moving in (False, True)]
             cases += [Case(1, moving, True, shadows=True) for moving in (False, True)]
             for case in cases:
@@ -179,7 +211,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print_row(*rows[-1], args)
             open_page()
             open_page()
-            time.sleep(3.0)
+            time.sleep(args.settle)
             for monitor in (False, True):
                 for moving in (False, True):
                     case = Case(3, moving, monitor)
@@ -195,10 +227,12 @@ def print_row(case: Case, f: Figures, args: argparse.Namespace) -> None:
     target = MOVING_CORES if case.moving else IDLE_CORES
     verdict = "meets" if f.cores <= target else "MISSES"
     print(
-        f"{args.width}x{args.height} {case.pages} page(s) {'moving' if case.moving else 'idle  '} "
+        f"{args.browser} {args.width}x{args.height} {case.pages} page(s) {'moving' if case.moving else 'idle  '} "
         f"monitor {'on ' if case.monitor else 'off'} shadows {'on ' if case.shadows else 'off'}: "
-        f"{f.cores:.2f} core/page ({verdict} {target}), {f.fps:.1f} frames/s, monitor {f.monitor_hz:.1f} Hz, "
-        f"loop {f.overruns} overruns in {f.cycles} cycles ({f.rate_hz:.0f} Hz)",
+        f"{f.cores:.2f} core/page ({verdict} {target}), {f.fps:.1f} frames/s, monitor {f.monitor_hz:.1f} Hz sent "
+        f"({args.monitor_render}{f', {f.render_ms:.1f} ms/image' if f.render_ms == f.render_ms else ''}), "
+        f"{f.shown_hz:.1f} Hz shown, "
+        f"server {f.server_cores:.2f} core, loop {f.overruns} overruns in {f.cycles} cycles ({f.rate_hz:.0f} Hz)",
         flush=True,
     )
 

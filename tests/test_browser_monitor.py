@@ -112,6 +112,30 @@ def test_the_monitor_shows_the_scope_image_and_follows_the_arm(page, demo: DemoS
     assert 0.5 * expected < shift < 2.0 * expected, f"moved {shift:.0f} px left, {expected:.0f} px expected"
 
 
+COUNT_PICTURES = """() => {
+  window.__pictures = [];  // [when, src] of every new picture in an <img>: the monitor's is the one that changes
+  new MutationObserver(records => {
+    for (const r of records) window.__pictures.push([performance.now(), r.target.src]);
+  }).observe(document.body, { subtree: true, attributes: true, attributeFilter: ["src"] });
+}"""
+
+
+def test_the_monitors_picture_changes_while_the_arm_moves_not_only_when_it_stops(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
+    monitor = controls(demo).monitor
+    wait_frames(monitor, 0)
+    wait_idle(demo, page)
+    page.evaluate(COUNT_PICTURES)
+    start = page.evaluate("performance.now()")
+    press(page, "← Left", 2.0)  # a person's hold: the arm moves the whole time
+    end = page.evaluate("performance.now()")
+    wait_idle(demo, page)
+    during = {src for t, src in page.evaluate("window.__pictures") if start + 300 < t < end}
+    # The server renders the scope's image at up to 15 Hz for every page; a page rendering WebGL in
+    # software shows about one a frame of its own, 2-5 a second here (bench/page_cost.py). A monitor
+    # that waited for the arm to stop, or that the page rendered itself (0.5 a second), shows one.
+    assert len(during) >= 3, f"the page showed {len(during)} pictures through the scope in 1.7 s of motion"
+
+
 def gallbladder_x(picture: np.ndarray) -> float:
     """The mean column of the gallbladder's pale green (not the gaze frame's pure green axis)."""
     r, g, b = picture[..., 0], picture[..., 1], picture[..., 2]
