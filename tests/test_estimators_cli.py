@@ -45,3 +45,27 @@ def test_the_entry_point_is_registered():
     (target,) = re.findall(r'^hisar-estimators = "(.+)"$', pyproject, flags=re.M)  # (tomllib is 3.11+)
     module, _, function = target.partition(":")
     assert getattr(importlib.import_module(module), function) is main
+
+
+def test_the_phases_split_the_error_by_what_the_plant_did(tmp_path: Path):
+    """The ideal port's pivot never moves, so it never sinks; a pan drags the compliant wall, whose
+    pivot sinks as it is pushed; a wait is rest. The phases partition the rows and their squared errors."""
+    import numpy as np
+
+    from hisar.experiments.estimators import PHASES, REST, SINKING, phase_table, run
+
+    script = tmp_path / "pan-wait.script"
+    script.write_text("mode pan\nspeed 100\njog right 0.4\nwait 0.3\n")
+    runs = {model: run(model, "least-squares", [script], math.radians(0.005), 250.0) for model in PORT_MODELS}
+    for r in runs.values():
+        assert len(r.phase) == len(r.error) and set(r.phase) <= set(PHASES)
+        assert r.phase.count(REST) >= 0.8 * ROW_HZ * 0.3  # the wait
+    assert SINKING not in runs["ideal"].phase
+    sinking = [e for e, p in zip(runs["compliant"].error, runs["compliant"].phase, strict=True) if p == SINKING]
+    assert sinking  # the wall was dragged: its pivot sank
+    table = phase_table(list(runs.values()))
+    total = sum(float(np.sum(np.square(r.error))) for r in runs.values())
+    assert total > 0 and all(name in table for name in PHASES)
+    for line in table.splitlines()[2:]:  # each row's shares of the squared error add up to 100 %
+        shares = [float(cell.split(", ")[1].split("%")[0]) for cell in line.split("(")[1:]]
+        assert abs(sum(shares) - 100) <= 2  # rounded to whole percents

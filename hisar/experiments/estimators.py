@@ -9,8 +9,9 @@ compared with the true λ, the distance from {r} to the true pivot along the axi
 Outputs ``DIR/estimators.csv`` (``t,port_model,estimator,lambda_error_m``, λ̂ − λ at 50 Hz),
 ``DIR/estimators.png``, and prints the RMS of λ̂ − λ per port model and estimator, per script and
 over all, and the run's floor: the RMS of λ minus its own mean over the last FLOOR_CYCLES cycles,
-what even an estimate that knew the true λ but smoothed it over 10 ms would miss it by. Under the
-compliant wall it is millimetres: the arm and the wall chatter from cycle to cycle (see the README).
+what even an estimate that knew the true λ but smoothed it over 10 ms would miss it by. A second
+table splits each run's error by what the plant was doing (:data:`PHASES`): at rest, while the true
+pivot sinks or rises through the wall, in the first STROKE_START_S of a stroke, or in a steady stroke.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ import numpy as np
 
 from hisar.assets import assets_dir
 from hisar.estimator import ESTIMATORS
-from hisar.port import PORT_MODELS, PortOptions
+from hisar.port import PORT_MODELS, WALL_NORMAL, PortOptions
 from hisar.script import ScriptRunner, load_script
 from hisar.simulation import Simulation
 from hisar.teleop import Teleoperator
@@ -40,6 +41,13 @@ MAX_SCRIPT_SECONDS = 120.0
 COLUMNS = ("t", "port_model", "estimator", "lambda_error_m")
 FLOOR_CYCLES = 5  # the floor's window: 10 ms at 500 Hz
 PLOT_RANGE_MM = 20.0  # the plot's λ̂ − λ axis is clipped here (the two-line method's outliers reach metres)
+# What the plant was doing, from its true state (the estimators never see it), first match wins:
+REST, SINKING, START, STEADY = "rest", "pivot sinking", "stroke start", "steady stroke"
+PHASES = (REST, SINKING, START, STEADY)
+SINK_WINDOW_S = 0.1  # the pivot is "sinking" if it moved along the wall normal ...
+SINK_DISTANCE = 0.5e-3  # m ... by more than this within the window
+STROKE_START_S = 0.25  # the first part of a stroke after rest
+REST_STEP = 1e-6  # rad: a cycle whose joints moved less than this (in norm) is at rest (a hold's QP creeps)
 
 
 @dataclass
@@ -52,6 +60,7 @@ class Run:
     error: list[float] = field(default_factory=list)
     script: list[str] = field(default_factory=list)
     floor: list[float] = field(default_factory=list)  # per row: λ − mean of the last FLOOR_CYCLES λ (m)
+    phase: list[str] = field(default_factory=list)  # per row: one of PHASES
 
 
 def shipped_scripts() -> list[Path]:
@@ -69,6 +78,8 @@ def run(
     out = Run(port_model, estimator)
     every = max(1, round(rate_hz / ROW_HZ))
     recent: deque[float] = deque(maxlen=FLOOR_CYCLES)
+    depth: deque[float] = deque(maxlen=max(1, round(SINK_WINDOW_S * rate_hz)) + 1)  # the pivot along the normal
+    moving_for = 0  # cycles since the plant last stood still
     for path in scripts:
         runner = ScriptRunner(load_script(path), rate_hz)
         for _ in range(int(MAX_SCRIPT_SECONDS * rate_hz)):
@@ -77,14 +88,28 @@ def run(
             report = teleop.cycle()
             lam = report.cycle_report.plant.lambda_true
             recent.append(lam)
+            step = report.cycle_report.plant
+            depth.append(float(step.pivot @ WALL_NORMAL) if step.pivot is not None else 0.0)
+            moving_for = moving_for + 1 if float(np.linalg.norm(step.applied_dq)) >= REST_STEP else 0
             if report.cycle % every == 0:
                 out.t.append(report.cycle / rate_hz)
                 out.error.append(report.cycle_report.estimator.lambda_hat - lam)
                 out.script.append(path.stem)
                 out.floor.append(lam - sum(recent) / len(recent))
+                out.phase.append(phase(moving_for, max(depth) - min(depth), rate_hz))
             if runner.finished:
                 break
     return out
+
+
+def phase(moving_for: int, sink: float, rate_hz: float) -> str:
+    """The cycle's phase (:data:`PHASES`), from the cycles since the plant stood still and the pivot's
+    motion along the wall normal over the last SINK_WINDOW_S (m)."""
+    if moving_for == 0:
+        return REST
+    if sink > SINK_DISTANCE:
+        return SINKING
+    return START if moving_for <= STROKE_START_S * rate_hz else STEADY
 
 
 def rms(values: Sequence[float]) -> float:
@@ -112,6 +137,25 @@ def rms_table(runs: Sequence[Run]) -> str:
     widths = [max(len(str(row[i])) for row in [head, *rows]) for i in range(len(head))]
     lines = ["RMS of λ̂ − λ (mm)", "  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True))]
     lines += ["  ".join(str(c).ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
+    return "\n".join(lines)
+
+
+def phase_table(runs: Sequence[Run]) -> str:
+    """Per port model and estimator, per phase: the RMS of λ̂ − λ (mm), the share of time and of Σ(λ̂ − λ)²."""
+    head = ["port model", "estimator", *PHASES]
+    rows = []
+    for r in runs:
+        error, total = np.asarray(r.error), float(np.sum(np.square(r.error)))
+        cells = []
+        for name in PHASES:
+            mine = error[[p == name for p in r.phase]] if r.phase else error[:0]
+            share = float(np.sum(np.square(mine))) / total if total > 0 else 0.0
+            value = f"{1e3 * rms(mine):.2f}" if len(mine) else "–"
+            cells.append(f"{value} ({100 * len(mine) / len(error):.0f}% t, {100 * share:.0f}% e²)")
+        rows.append([r.port_model, r.estimator, *cells])
+    widths = [max(len(str(row[i])) for row in [head, *rows]) for i in range(len(head))]
+    lines = ["RMS of λ̂ − λ (mm) by phase (share of the time, share of the squared error)"]
+    lines += ["  ".join(str(c).ljust(w) for c, w in zip(row, widths, strict=True)) for row in [head, *rows]]
     return "\n".join(lines)
 
 
@@ -174,6 +218,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"encoder noise σ = {args.encoder_noise:g}° per joint; {len(scripts)} script(s) back to back")
     print(rms_table(runs))
     print(f"floor: RMS of λ − its mean over the last {FLOOR_CYCLES} cycles, in the same run")
+    print(phase_table(runs))
+    print(
+        f"phases: {REST}: the joints moved less than {REST_STEP:g} rad; {SINKING}: the true pivot moved more than "
+        f"{1e3 * SINK_DISTANCE:g} mm along the wall normal in {SINK_WINDOW_S:g} s; {START}: the first "
+        f"{STROKE_START_S:g} s of motion after rest; {STEADY}: the rest of the motion"
+    )
     return 0
 
 
