@@ -21,7 +21,7 @@ PIVOT_COLOR = (40, 190, 90)  # the true port's green
 FORCE_COLOR = (230, 40, 160)
 ARROW_M_PER_N = 0.02  # the force arrow: 20 mm per newton
 # Per estimator (hisar.estimator.ESTIMATORS): its point's and its axes' colours.
-ESTIMATOR_COLORS = {"two-line": (250, 140, 20), "least-squares": (150, 60, 230)}
+ESTIMATOR_COLORS = {"two-line": (250, 140, 20), "least-squares": (150, 60, 230), "wall-model": (20, 170, 220)}
 AXIS_HALF_LENGTH = 0.06  # m of each recent axis drawn either side of the estimate
 
 

@@ -7,9 +7,9 @@ The names a researcher needs without the server::
 the geometry and its pinocchio model (``Geometry``, ``Robot``, ``Kinematics``), the passive-wrist
 ``Plant``, the Section 2 ``Controller``, the view modes (``Mode``, the registry of ``ModeSpec``:
 ``mode_spec``, ``register``) and their Appendix I tasks (``build_task``, the weights ``H``, ``M``,
-``L``, or another choice of them: ``Weights``, ``PAPER_WEIGHTS``), the Fig. 3 ``FulcrumEstimator``
-and the ``LeastSquaresEstimator`` (by name: ``ESTIMATORS``), the plant's port (``PortOptions``:
-ideal or compliant), one control cycle end to end (``Simulation``, its plain-data
+``L``, or another choice of them: ``Weights``, ``PAPER_WEIGHTS``), the Fig. 3 ``FulcrumEstimator``,
+the ``LeastSquaresEstimator`` and the ``WallModelEstimator`` (by name: ``ESTIMATORS``), the plant's
+port (``PortOptions``: ideal or compliant), one control cycle end to end (``Simulation``, its plain-data
 ``SimulationOptions``) and the command-driven ``Teleoperator``.
 """
 
@@ -23,7 +23,7 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 # After __version__, so that a submodule that reads it (hisar.session) finds it set.
 from hisar.control import PAPER_LENGTH_UNIT, Controller, QPResult
 from hisar.eq5 import eq5_frames
-from hisar.estimator import ESTIMATORS, FulcrumEstimator, LeastSquaresEstimator
+from hisar.estimator import ESTIMATORS, FulcrumEstimator, LeastSquaresEstimator, WallModelEstimator
 from hisar.geometry import JOINT_NAMES, Geometry
 from hisar.modes import ModeSpec, mode_spec, register
 from hisar.plant import PassiveWristError, Plant
@@ -62,6 +62,7 @@ __all__ = [
     "TeleopReport",
     "Teleoperator",
     "ViewTask",
+    "WallModelEstimator",
     "Weights",
     "__version__",
     "build_task",

@@ -179,14 +179,14 @@ def test_estimators_by_name_run_alongside_on_the_same_readings():
 
     sim = Simulation(dt=0.002, lambda_error=0.010, estimator="least-squares", watch=tuple(ESTIMATORS))
     assert isinstance(sim.estimator, LeastSquaresEstimator)
-    assert list(sim.watched) == ["two-line"]  # the driving one is not run twice
+    assert list(sim.watched) == ["two-line", "wall-model"]  # the driving one is not run twice
     pan = build_task(Mode.TRANSLATE_GAZE, [0.02 * sim.dt, 0.01 * sim.dt, 0, 0, 0, 0])
     for _ in range(1500):
         report = sim.step(pan)
-    ((name, other),) = report.watched
-    assert name == "two-line" and other.reestimated is not None
-    for update in (report.estimator, other):
-        assert abs(update.lambda_hat - report.plant.lambda_true) <= 0.5e-3  # both found the ideal port
+    assert [name for name, _ in report.watched] == ["two-line", "wall-model"]
+    for update in (report.estimator, *(other for _, other in report.watched)):
+        assert update.name in ESTIMATORS
+        assert abs(update.lambda_hat - report.plant.lambda_true) <= 0.5e-3  # all found the ideal port
         assert np.linalg.norm(update.point - sim.plant.port) <= 0.5e-3
     assert len(report.estimator.axes) > 1
     with pytest.raises(ValueError):
@@ -198,7 +198,7 @@ def test_under_encoder_noise_least_squares_beats_the_two_line_method():
     the noise and its sliding sum drifts; the least-squares point does neither."""
     noise = np.radians(0.005)
     rms = {}
-    for name in ("two-line", "least-squares"):
+    for name in ("two-line", "least-squares", "wall-model"):
         sim = Simulation(dt=0.002, estimator=name, encoder_noise=noise, noise_seed=1)
         errors = []
         for k in range(3000):  # a 6 s circle, 20 mm/s
@@ -209,6 +209,7 @@ def test_under_encoder_noise_least_squares_beats_the_two_line_method():
         rms[name] = float(np.sqrt(np.mean(np.square(errors))))
     assert rms["least-squares"] <= 0.6e-3
     assert rms["two-line"] >= 3 * rms["least-squares"]
+    assert rms["wall-model"] <= 0.6e-3  # a fixed point is one of its walls (play 0)
 
 
 def test_under_the_compliant_wall_the_loop_does_not_chatter_and_least_squares_beats_two_lines():
@@ -258,3 +259,53 @@ def test_under_the_compliant_wall_the_loop_does_not_chatter_and_least_squares_be
     error = rms(np.array(least_squares) - lam)
     assert error <= 3.5e-3  # measured 2.7 mm
     assert rms(np.array(two_line) - lam) >= 3 * error  # measured 10.8 mm
+
+
+def test_under_the_compliant_wall_the_wall_model_meets_the_target_least_squares_misses():
+    """Issue 13's target, 0.5 mm RMS under the compliant port with 0.005° of noise, on pan-square.
+
+    The pivot sinks up to 10 mm along the wall's normal as the wall is pushed, and slides 1 mm in it:
+    the axes alone cannot tell where along them (the least-squares point lags it by millimetres). The
+    wall-model estimator runs the wall's motion from the readings under each hypothesis of its play
+    and depth, and keeps the one whose axes meet best: its play and depth come out near the plant's
+    (which it never reads), and its λ̂ meets the target while it drives the controller.
+    """
+    import math
+
+    from hisar.assets import assets_dir
+    from hisar.estimator import WallModelEstimator
+    from hisar.port import PortOptions
+    from hisar.script import ScriptRunner, load_script
+    from hisar.teleop import Teleoperator
+
+    rate = 500.0
+    options = PortOptions("compliant")
+    sim = Simulation(
+        dt=1 / rate,
+        estimator="wall-model",
+        watch=("least-squares",),
+        port_options=options,
+        encoder_noise=math.radians(0.005),
+    )
+    teleop = Teleoperator(sim)
+    runner = ScriptRunner(load_script(assets_dir() / "scripts" / "pan-square.script"), rate)
+    lam, wall_model, least_squares = [], [], []
+    while not runner.finished:
+        for command in runner.commands(teleop.cycle_index, teleop):
+            teleop.submit(command)
+        cycle = teleop.cycle().cycle_report
+        lam.append(cycle.plant.lambda_true)
+        wall_model.append(cycle.estimator.lambda_hat)
+        least_squares.append(cycle.watched[0][1].lambda_hat)
+    lam = np.array(lam)
+
+    def rms(x: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(np.square(x))))
+
+    error = rms(np.array(wall_model) - lam)
+    assert error <= 0.5e-3  # measured 0.32 mm
+    assert rms(np.array(least_squares) - lam) >= 3 * error  # measured 2.64 mm, on the same readings
+    est = sim.estimator
+    assert isinstance(est, WallModelEstimator)
+    assert abs(est.play - options.lateral_play) <= 0.3 * options.lateral_play  # the grid's 0.95 mm for 1 mm
+    assert abs(est.depth - options.thickness) <= 2e-3
