@@ -26,7 +26,7 @@ EXPORT_TAIL_S = 1.0  # a script's export runs this long after its last step, to 
 
 
 def simulation_options(args: argparse.Namespace) -> SimulationOptions:
-    """The port model, encoder noise and estimator of ``hisar-demo``'s options; both estimators run."""
+    """The port model, encoder noise and estimator of ``hisar-demo``'s options; every estimator runs."""
     return SimulationOptions(
         PortOptions(args.port_model), math.radians(args.encoder_noise), args.estimator, tuple(ESTIMATORS)
     )

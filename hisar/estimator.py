@@ -159,6 +159,10 @@ FORGETTING = 0.98  # per sample: the estimate remembers about 1 / (1 − 0.98) =
 # 0.5° / 0.99: 0.13 / 2.7 mm. Under the compliant wall the pivot moves with every push, and an estimate
 # that waits for 1° of spread has none for most of figure4's short gizmo strokes. A gate of 0.3° lets
 # the noise through: the controller's wrong fulcrum then drags the wall further (20-60 mm RMS).
+# Compliant port, 0.98 / 0.5°, RESIDUAL 0.15 / 0.3 / 0.6 / 1 mm and SAMPLE_DISTANCE 0.5 / 1 / 2 mm:
+# 1.5-13 mm, chaotically; the best, 0.3 mm / 0.5 mm (1.53 mm), is no better with other noise seeds
+# (2.30, 1.91 mm; these settings 1.90, 3.08 mm). The axes alone cannot follow the compliant wall:
+# its pivot sinks and slides, and both move the axis sideways alike (WallModelEstimator models it).
 GATE_SINE2 = float(np.sin(np.radians(0.5)) ** 2)
 # Axes that miss their least-squares point by more than this (RMS) do not share a fulcrum: it moved.
 # Encoder noise puts an axis about 0.1 mm off at the port (0.005° at a 0.5 m lever), so this is 3σ.
@@ -268,7 +272,7 @@ WALL_DEPTHS = tuple(1e-3 * k for k in range(16))  # m, 0 ... 15 mm
 # Per cycle, each axis's weight in the fits (and the residuals that choose between them) decays by
 # this: a memory of ~10,000 cycles, 20 s at 500 Hz, so that every kind of push has been seen.
 # Measured (hisar-estimators, 0.005° noise, RMS of λ̂ − λ, compliant port, all shipped scripts): 0.999:
-# 0.90 mm, 0.9995: 0.50 mm, 0.9999: 0.40 mm (0.43, 0.42 mm with other noise seeds); ideal port 0.06 mm.
+# 0.90 mm, 0.9995: 0.50 mm, 0.9999: 0.40 mm (0.43, 0.42 mm with other noise seeds); ideal port 0.05 mm.
 WALL_FORGETTING = 0.9999
 # The readings' wrist pose is smoothed (exponentially, this much of the new reading per cycle) before
 # it carries the modelled wall: the play clips the noise's outward steps and keeps its inward ones, so
@@ -282,7 +286,7 @@ class WallModelEstimator:
     """The pivot of a modelled compliant wall: dragged sideways within a play, sinking as it is pushed.
 
     The passive wrist's friction carries the instrument with the wrist, so the instrument's point at
-    the pivot is carried by the wrist's frame (measured: it depends on the active joints alone); the
+    the pivot is carried by the wrist's frame (read: it depends on the active joints alone); the
     wall follows that point's motion across the axis, in the wall's plane, within its play ρ, beyond
     which the wrist slips (a stop operator, δ ← clip_ρ(δ + across)); and the pushed wall's pivot sinks
     along the wall's normal by T·|δ|/ρ. The normal is a setup fact: the patient lies supine, so it is
@@ -343,7 +347,7 @@ class WallModelEstimator:
         return kinematics.axis_point - self.lambda_hat * kinematics.axis_direction
 
     def _carry(self, wrist: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Each hypothesis's pivot, carried from the last smoothed wrist pose to the new one (m, n × 3)."""
+        """Each hypothesis's pivot (a row each), carried from the last smoothed wrist pose to the new one."""
         before = self._wrist
         self._wrist = before + self.smoothing * (wrist - before)
         # x ↦ R₁ R₀⁻¹ (x − t₀) + t₁ (R₀ is a smoothed rotation: inverted, not transposed)
@@ -378,13 +382,11 @@ class WallModelEstimator:
         self.lambda_hat = max(0.0, float((a - self._pivot[self.best]) @ d))
 
         wrist = kinematics.poses["wrist"][:3, 3]
-        sampled = off_axis_distance((wrist - self._last_wrist).tolist(), d.tolist()) >= SAMPLE_DISTANCE
-        if sampled:  # the recent axes, for drawing
-            self._last_wrist = wrist.copy()
+        if off_axis_distance((wrist - self._last_wrist).tolist(), d.tolist()) >= SAMPLE_DISTANCE:
+            self._last_wrist = wrist.copy()  # the recent axes, for drawing
             self._axes.append(Axis(a.copy(), d.copy()))
-        return EstimatorUpdate(
-            self.lambda_hat, sampled, False, self.fulcrum_point(kinematics), tuple(self._axes), self.name
-        )
+        point, axes = self.fulcrum_point(kinematics), tuple(self._axes)
+        return EstimatorUpdate(self.lambda_hat, True, False, point, axes, self.name)  # refitted every cycle
 
 
 ESTIMATORS: dict[str, type[FulcrumEstimator] | type[LeastSquaresEstimator] | type[WallModelEstimator]] = {

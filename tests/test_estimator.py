@@ -220,7 +220,7 @@ def test_under_the_compliant_wall_the_loop_does_not_chatter_and_least_squares_be
     chatter two-cycle (the true λ jumped 3.2 mm RMS a cycle; the mean of the last 5 cycles missed it by
     1.3 mm). Now the true λ moves smoothly: what is left of the error is the estimator's. The
     least-squares estimate is several times better than Fig. 3's pair of axes on the same readings,
-    but not yet at the target (README: "a non-ideal port").
+    but not at the target: the wall-model estimator is (the next test).
     """
     import math
 
