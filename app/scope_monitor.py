@@ -83,9 +83,10 @@ class ScopeFeed:
     """The image through the scope, rendered on the server once for every browser's monitor.
 
     The publisher calls :meth:`show` with each state; the feed's thread renders it when it changed
-    and some monitor shows the scope, at most ``max_hz``, and offers it to those monitors. The GL
-    context is made in that thread at start; if it cannot be (no EGL, no OpenGL 3.3), ``failed`` is
-    set and the monitors ask their own pages instead.
+    and some monitor shows the scope, at most ``max_hz``, and offers it to those monitors. The
+    rendering is done in a process of its own (app.scope_render.RenderProcess), started by that
+    thread; if it cannot render (no EGL, no OpenGL 3.3) or stops, ``failed`` is set and the monitors
+    ask their own pages instead.
     """
 
     def __init__(
@@ -139,17 +140,12 @@ class ScopeFeed:
         self._wake.set()
 
     def _run(self) -> None:
-        from app.scope_render import CavityRenderer
+        from app.scope_render import RenderProcess
 
         try:
-            renderer = CavityRenderer(self._cavity, WIDTH, HEIGHT)
-        except Exception as error:
-            log.warning("scope monitor: no OpenGL on the server (%s); each browser renders its own", error)
-            self.failed = True
-            with self._lock:
-                monitors = list(self._monitors)
-            for monitor in monitors:
-                monitor.wake()
+            renderer = RenderProcess(self._cavity, WIDTH, HEIGHT)
+        except Exception as error:  # any failure of the driver: the pages render instead
+            self._fail(f"no OpenGL on the server ({error})")
             return
         self.renderer_name = renderer.renderer
         log.info("scope monitor: rendered on the server (%s)", self.renderer_name)
@@ -168,7 +164,11 @@ class ScopeFeed:
                 started = time.monotonic()
                 if latest is None or latest[0] != key:
                     view = View(c, self.geometry.angle_of_view, scope=True)
-                    image = renderer.render(c, view.fov, instrument)
+                    try:
+                        image = renderer.render(c, view.fov, instrument)
+                    except (EOFError, OSError) as error:
+                        self._fail(f"the render process stopped ({error!r})")
+                        return
                     image = overlaid(image, view, key[1], self.geometry, f"{self.mode_label(key[1])} mode")
                     latest = self._latest = (key, image)
                     self.renders += 1
@@ -177,7 +177,16 @@ class ScopeFeed:
                     monitor.offer(*latest)
                 self._closed.wait(max(0.0, period - (time.monotonic() - started)))
         finally:
-            renderer.release()
+            renderer.close()
+
+    def _fail(self, reason: str) -> None:
+        """From now on each browser renders its own monitor."""
+        log.warning("scope monitor: %s; each browser renders its own", reason)
+        self.failed = True
+        with self._lock:
+            monitors = list(self._monitors)
+        for monitor in monitors:
+            monitor.wake()
 
 
 class ScopeMonitor:

@@ -14,8 +14,11 @@ falling off with distance, a little wet sheen, a little ambient. Colours are sRG
 
 from __future__ import annotations
 
+import contextlib
 import math
+import multiprocessing
 import os
+from multiprocessing.connection import Connection
 
 import numpy as np
 import trimesh
@@ -26,6 +29,7 @@ from app.meshes import Color, pose_along
 from hisar.follow import Instrument
 from hisar.transforms import Mat
 
+STARTUP_S = 30.0  # for the render process to import, open EGL and load the cavity (~1 s here)
 NEAR, FAR = 0.002, 1.0  # m: the lens is millimetres from tissue; the cavity is ~0.5 m across
 BACKGROUND = (0.10, 0.03, 0.03)  # what no tissue covers: the dark of an unlit abdomen
 LIGHT_REACH = 0.09  # m: the scope's light falls to half at this distance (1 / (1 + (d / reach)²))
@@ -194,3 +198,66 @@ class CavityRenderer:
 
     def release(self) -> None:
         self.ctx.release()
+
+
+Cavity = list[tuple[str, trimesh.Trimesh, Color | None]]
+
+
+class RenderProcess:
+    """A :class:`CavityRenderer` in a process of its own, asked for one image at a time.
+
+    OpenGL calls hold Python's GIL for the whole frame: in the server's process another thread
+    waited up to 7 ms (p99; 86 ms for the first frame) per image, so the publisher and the websocket
+    would wait for every image, and a control loop run as a thread would miss its cycles. Here the
+    server's thread only waits on a pipe (which releases the GIL); the pixels come back as bytes.
+    """
+
+    def __init__(self, cavity: Cavity, width: int, height: int) -> None:
+        context = multiprocessing.get_context("spawn")  # a fresh interpreter: no copy of the server's threads
+        self._conn, child = context.Pipe()
+        self._process = context.Process(
+            target=_serve, args=(child, cavity, width, height), name="hisar-scope-render", daemon=True
+        )
+        self._process.start()
+        child.close()
+        self.width, self.height = width, height
+        if not self._conn.poll(STARTUP_S):
+            self.close()
+            raise RuntimeError(f"the scope renderer did not start in {STARTUP_S:.0f} s")
+        status, detail = self._conn.recv()
+        if status != "ready":
+            self.close()
+            raise RuntimeError(detail)
+        self.renderer: str = detail  # the GL renderer's name
+
+    def render(self, pose: Mat, fov: float, instrument: Instrument | None = None) -> NDArray[np.uint8]:
+        """As :meth:`CavityRenderer.render`; EOFError or OSError if the process is gone."""
+        self._conn.send((pose, fov, instrument))
+        pixels = self._conn.recv_bytes()
+        return np.frombuffer(pixels, dtype=np.uint8).reshape(self.height, self.width, 3)
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError, ValueError):  # already gone
+            self._conn.send(None)
+        self._process.join(2.0)
+        if self._process.is_alive():
+            self._process.terminate()
+            self._process.join(2.0)
+        self._conn.close()
+
+
+def _serve(conn: Connection, cavity: Cavity, width: int, height: int) -> None:
+    """The render process: open the renderer, say so (or why not), then answer each request with pixels."""
+    try:
+        renderer = CavityRenderer(cavity, width, height)
+    except Exception as error:  # no EGL, no OpenGL 3.3: the server's browsers render instead
+        conn.send(("failed", f"{type(error).__name__}: {error}"))
+        return
+    conn.send(("ready", renderer.renderer))
+    try:
+        while (request := conn.recv()) is not None:
+            conn.send_bytes(renderer.render(*request).tobytes())
+    except (EOFError, OSError):  # the server is gone
+        pass
+    finally:
+        renderer.release()

@@ -45,6 +45,7 @@ for (const C of [WebGL2RenderingContext, WebGLRenderingContext]) {
   C.prototype.clear = function (m) { if (!this.__fb) window.__frames++; return clear.call(this, m); };
 }
 """
+PAGE_COUNTERS = "[window.__frames, window.__pictures, performance.now()]"
 IDLE_CORES, MOVING_CORES = 0.3, 1.0
 REST_S = 10.0  # idle: the arm at rest this long before the window (the plots' tail, the page's last frames)
 # Headless Chromium with no GPU, two ways: its own fallback (software compositing and raster, WebGL
@@ -135,8 +136,9 @@ def measure(demo, pages, case: Case, seconds: float) -> Figures:  # type: ignore
     driver = demo.ownership.driver
     with jogging(demo, driver) if case.moving else _nothing():
         time.sleep(1.0)
-        frames0 = [p.evaluate("window.__frames") for p in pages]
-        pictures0 = [p.evaluate("window.__pictures") for p in pages]
+        # A busy page answers late: its counters and its own clock are read together, and the
+        # server's counters on either side of the window alone.
+        counters0 = [p.evaluate(PAGE_COUNTERS) for p in pages]
         shown0 = [c.monitor.frames for c in controls]
         feed = demo.scope_feed
         renders0 = (feed.renders, feed.render_seconds) if feed is not None else (0, 0.0)
@@ -146,19 +148,22 @@ def measure(demo, pages, case: Case, seconds: float) -> Figures:  # type: ignore
         time.sleep(seconds)
         cores, _ = cpu.cores()
         server_cores, _ = server_cpu.cores()
-        elapsed = time.monotonic() - start
-        stats1 = demo.loop.stats()
-        frames = sum(p.evaluate("window.__frames") for p in pages) - sum(frames0)
-        pictures = sum(p.evaluate("window.__pictures") for p in pages) - sum(pictures0)
         shown = sum(c.monitor.frames for c in controls) - sum(shown0)
         renders = (feed.renders - renders0[0], feed.render_seconds - renders0[1]) if feed is not None else (0, 0.0)
+        elapsed = time.monotonic() - start
+        stats1 = demo.loop.stats()
+        counters1 = [p.evaluate(PAGE_COUNTERS) for p in pages]
     time.sleep(1.0)
     n = len(pages)
+    per_page = [
+        [(b - a) / ((t1 - t0) / 1e3) for a, b in zip(c0[:2], c1[:2], strict=True)]
+        for (*c0, t0), (*c1, t1) in zip(counters0, counters1, strict=True)
+    ]
     return Figures(
         cores / n,
-        frames / elapsed / n,
-        shown / elapsed / len(controls),  # per monitor (a page that left may linger as a client)
-        pictures / elapsed / n,
+        sum(fps for fps, _ in per_page) / n,
+        renders[0] / elapsed if feed is not None else shown / elapsed / n,  # each monitor is sent every render
+        sum(pictures for _, pictures in per_page) / n,
         stats1.overruns - stats0.overruns,
         stats1.cycles - stats0.cycles,
         stats1.rate_hz,

@@ -16,7 +16,7 @@ one, Fig. 5). Here the second instrument is plain data (:class:`Instrument`: its
   the horizon term, the fulcrum constraint (Eq. 6) and the joint limits as every other mode.
 
 The mode is registered on demand (:func:`follow_mode`): a run has it when it has a second instrument
-(a script's ``instrument`` line, ``hisar-demo --instrument``), so the paper's four modes stay the
+(a script's ``instrument`` line), so the paper's four modes stay the
 registry of every other run.
 """
 

@@ -47,6 +47,20 @@ CHROMIUM = os.environ.get("HISAR_CHROMIUM", "/usr/bin/chromium")
 
 
 @pytest.fixture(scope="session")
+def server_gl() -> None:
+    """OpenGL on this machine without a window (EGL), which the server renders the scope monitor with."""
+    try:
+        import moderngl
+
+        moderngl.create_standalone_context(backend="egl").release()
+    except Exception as error:  # no libEGL, no driver: any failure of the driver
+        message = f"no OpenGL through EGL here ({error})"
+        if os.environ.get("CI"):
+            pytest.fail(message + " (CI must install Mesa's EGL: see .ci/run)")
+        pytest.skip(message)
+
+
+@pytest.fixture(scope="session")
 def browser() -> Iterator[object]:
     if not Path(CHROMIUM).exists() and not shutil.which("chromium"):
         message = f"chromium not found at {CHROMIUM}"

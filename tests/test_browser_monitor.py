@@ -120,6 +120,7 @@ COUNT_PICTURES = """() => {
 }"""
 
 
+@pytest.mark.usefixtures("server_gl")  # (a monitor the page renders itself shows about one picture in 2 s)
 def test_the_monitors_picture_changes_while_the_arm_moves_not_only_when_it_stops(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
     monitor = controls(demo).monitor
     wait_frames(monitor, 0)

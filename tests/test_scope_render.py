@@ -24,6 +24,8 @@ from hisar.simulation import Simulation
 from hisar.teleop import Teleoperator
 from hisar.transforms import make_pose, rot
 
+pytestmark = pytest.mark.usefixtures("server_gl")
+
 FOV = np.radians(70.0)
 WHITE, BLUE = (250, 250, 250), (20, 40, 230)
 
@@ -161,3 +163,21 @@ def test_the_feed_renders_once_per_new_state_for_every_monitor_and_nothing_at_re
     finally:
         feed.close()
     assert not feed.failed, "the server has OpenGL (EGL): the feed rendered"
+
+
+def test_the_render_process_draws_what_the_renderer_draws_here(camera: np.ndarray) -> None:
+    """The server renders in a process of its own (GL holds the GIL): the same pixels, and a clean close."""
+    from app.scope_render import RenderProcess
+
+    scene = [ball(camera[:3, 3] + 0.08 * camera[:3, 2], 0.01, WHITE)]
+    here = CavityRenderer(scene, WIDTH, HEIGHT)
+    there = RenderProcess(scene, WIDTH, HEIGHT)
+    try:
+        for k in range(3):
+            moved = camera.copy()
+            moved[:3, 3] += 0.004 * k * camera[:3, 0]
+            np.testing.assert_array_equal(there.render(moved, FOV), here.render(moved, FOV))
+    finally:
+        here.release()
+        there.close()
+    assert not there._process.is_alive()
