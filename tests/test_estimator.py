@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from hisar.estimator import REESTIMATE_DISTANCE, Axis, FulcrumEstimator, closest_point_between
+from hisar.port import PortOptions
 from hisar.simulation import Simulation
 from hisar.tasks import Mode, build_task
 
@@ -212,6 +213,40 @@ def test_under_encoder_noise_least_squares_beats_the_two_line_method():
     assert rms["wall-model"] <= 0.6e-3  # a fixed point is one of its walls (play 0)
 
 
+def rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def pan_square_under_the_compliant_wall(estimator: str, watched: str):  # type: ignore[no-untyped-def]
+    """pan-square at 500 Hz under the compliant port with 0.005° of noise, ``estimator`` driving and
+    ``watched`` alongside: the true λ, both estimates (one a cycle each), and the simulation."""
+    import math
+
+    from hisar.assets import assets_dir
+    from hisar.script import ScriptRunner, load_script
+    from hisar.teleop import Teleoperator
+
+    rate = 500.0
+    sim = Simulation(
+        dt=1 / rate,
+        estimator=estimator,
+        watch=(watched,),
+        port_options=PortOptions("compliant"),
+        encoder_noise=math.radians(0.005),
+    )
+    teleop = Teleoperator(sim)
+    runner = ScriptRunner(load_script(assets_dir() / "scripts" / "pan-square.script"), rate)
+    lam, driving, alongside = [], [], []
+    while not runner.finished:
+        for command in runner.commands(teleop.cycle_index, teleop):
+            teleop.submit(command)
+        cycle = teleop.cycle().cycle_report
+        lam.append(cycle.plant.lambda_true)
+        driving.append(cycle.estimator.lambda_hat)
+        alongside.append(cycle.watched[0][1].lambda_hat)
+    return np.array(lam), np.array(driving), np.array(alongside), sim
+
+
 def test_under_the_compliant_wall_the_loop_does_not_chatter_and_least_squares_beats_two_lines():
     """Issue 13's target is 0.5 mm RMS under the compliant port with 0.005° of noise; pan-square here.
 
@@ -222,43 +257,14 @@ def test_under_the_compliant_wall_the_loop_does_not_chatter_and_least_squares_be
     least-squares estimate is several times better than Fig. 3's pair of axes on the same readings,
     but not at the target: the wall-model estimator is (the next test).
     """
-    import math
-
-    from hisar.assets import assets_dir
-    from hisar.port import PortOptions
-    from hisar.script import ScriptRunner, load_script
-    from hisar.teleop import Teleoperator
-
-    rate = 500.0
-    sim = Simulation(
-        dt=1 / rate,
-        estimator="least-squares",
-        watch=("two-line",),
-        port_options=PortOptions("compliant"),
-        encoder_noise=math.radians(0.005),
-    )
-    teleop = Teleoperator(sim)
-    runner = ScriptRunner(load_script(assets_dir() / "scripts" / "pan-square.script"), rate)
-    lam, least_squares, two_line = [], [], []
-    while not runner.finished:
-        for command in runner.commands(teleop.cycle_index, teleop):
-            teleop.submit(command)
-        cycle = teleop.cycle().cycle_report
-        lam.append(cycle.plant.lambda_true)
-        least_squares.append(cycle.estimator.lambda_hat)
-        two_line.append(cycle.watched[0][1].lambda_hat)
-    lam = np.array(lam)
-
-    def rms(x: np.ndarray) -> float:
-        return float(np.sqrt(np.mean(np.square(x))))
-
+    lam, least_squares, two_line, _ = pan_square_under_the_compliant_wall("least-squares", "two-line")
     recent = np.array([lam[max(0, k - 4) : k + 1].mean() for k in range(len(lam))])  # causal, 5 cycles
     floor = rms(lam - recent)
     assert floor < 0.25e-3  # measured 0.12 mm: the true λ no longer jumps about within 10 ms
     assert rms(np.diff(lam)) < 0.2e-3  # measured 0.066 mm a cycle (3.2 mm while it chattered)
-    error = rms(np.array(least_squares) - lam)
+    error = rms(least_squares - lam)
     assert error <= 3.5e-3  # measured 2.7 mm
-    assert rms(np.array(two_line) - lam) >= 3 * error  # measured 10.8 mm
+    assert rms(two_line - lam) >= 3 * error  # measured 10.8 mm
 
 
 def test_under_the_compliant_wall_the_wall_model_meets_the_target_least_squares_misses():
@@ -270,41 +276,13 @@ def test_under_the_compliant_wall_the_wall_model_meets_the_target_least_squares_
     and depth, and keeps the one whose axes meet best: its play and depth come out near the plant's
     (which it never reads), and its λ̂ meets the target while it drives the controller.
     """
-    import math
-
-    from hisar.assets import assets_dir
     from hisar.estimator import WallModelEstimator
-    from hisar.port import PortOptions
-    from hisar.script import ScriptRunner, load_script
-    from hisar.teleop import Teleoperator
 
-    rate = 500.0
     options = PortOptions("compliant")
-    sim = Simulation(
-        dt=1 / rate,
-        estimator="wall-model",
-        watch=("least-squares",),
-        port_options=options,
-        encoder_noise=math.radians(0.005),
-    )
-    teleop = Teleoperator(sim)
-    runner = ScriptRunner(load_script(assets_dir() / "scripts" / "pan-square.script"), rate)
-    lam, wall_model, least_squares = [], [], []
-    while not runner.finished:
-        for command in runner.commands(teleop.cycle_index, teleop):
-            teleop.submit(command)
-        cycle = teleop.cycle().cycle_report
-        lam.append(cycle.plant.lambda_true)
-        wall_model.append(cycle.estimator.lambda_hat)
-        least_squares.append(cycle.watched[0][1].lambda_hat)
-    lam = np.array(lam)
-
-    def rms(x: np.ndarray) -> float:
-        return float(np.sqrt(np.mean(np.square(x))))
-
-    error = rms(np.array(wall_model) - lam)
+    lam, wall_model, least_squares, sim = pan_square_under_the_compliant_wall("wall-model", "least-squares")
+    error = rms(wall_model - lam)
     assert error <= 0.5e-3  # measured 0.32 mm
-    assert rms(np.array(least_squares) - lam) >= 3 * error  # measured 2.64 mm, on the same readings
+    assert rms(least_squares - lam) >= 3 * error  # measured 2.64 mm, on the same readings
     est = sim.estimator
     assert isinstance(est, WallModelEstimator)
     assert abs(est.play - options.lateral_play) <= 0.3 * options.lateral_play  # the grid's 0.95 mm for 1 mm
