@@ -131,8 +131,9 @@ class SceneView:
         scene.add_box(
             "/patient/drape_chest", (60, 130, 140), (0.22, 0.5, 0.2), position=center + np.array([-0.3, 0, 0.05])
         )
+        self.cavity = cavity(self.port)  # (the server's scope renderer draws the same meshes)
         self._tissue = []
-        for name, mesh, color in cavity(self.port):
+        for name, mesh, color in self.cavity:
             if color is None:  # the textured floor
                 handle = scene.add_mesh_trimesh(f"/patient/{name}", mesh, receive_shadow=True)
             else:

@@ -69,10 +69,13 @@ def look_at_pose(position: NDArray[np.float64], look_at: NDArray[np.float64], up
     return T
 
 
-def overlaid(image: NDArray[np.uint8], view: View, mode: Mode, geometry: Geometry, label: str) -> NDArray[np.uint8]:
+def overlaid(
+    image: NDArray[np.uint8], view: View, mode: Mode, geometry: Geometry, mode_label: Callable[[Mode], str]
+) -> NDArray[np.uint8]:
     """The monitor's picture: the scope's image with its crosshair, horizon and the mode's directions."""
     if view.scope:
-        return draw_overlay(image, view.pose[:3, :3], mode_glyphs(mode.spec, geometry.gaze_distance), caption=label)
+        glyphs = mode_glyphs(mode.spec, geometry.gaze_distance)
+        return draw_overlay(image, view.pose[:3, :3], glyphs, caption=f"{mode_label(mode)} mode")
     return draw_overlay(image, None, [], caption="overview")
 
 
@@ -99,14 +102,13 @@ class ScopeFeed:
         self.geometry = geometry
         self.mode_label = mode_label
         self.max_hz = max_hz
-        self.renderer_name = ""  # the GL renderer's (a GPU, or Mesa's llvmpipe)
         self.failed = False
         self.renders = 0
         self.render_seconds = 0.0  # spent rendering and drawing the overlay (the benchmark's figure)
         self._cavity = cavity
         self._monitors: list[ScopeMonitor] = []
         self._lock = threading.Lock()
-        self._wanted: tuple[FeedKey, Mat, Instrument | None] | None = None
+        self._wanted: tuple[FeedKey, Mat] | None = None  # the state's key, and the scope's pose c
         self._latest: tuple[FeedKey, NDArray[np.uint8]] | None = None
         self._wake = threading.Event()
         self._closed = threading.Event()
@@ -128,7 +130,7 @@ class ScopeFeed:
         key: FeedKey = (c.tobytes(), mode, scene, instrument)
         wanted = self._wanted
         if wanted is None or wanted[0] != key:
-            self._wanted = (key, c.copy(), instrument)
+            self._wanted = (key, c.copy())
             self._wake.set()
 
     def wake(self) -> None:
@@ -147,8 +149,7 @@ class ScopeFeed:
         except Exception as error:  # any failure of the driver: the pages render instead
             self._fail(f"no OpenGL on the server ({error})")
             return
-        self.renderer_name = renderer.renderer
-        log.info("scope monitor: rendered on the server (%s)", self.renderer_name)
+        log.info("scope monitor: rendered on the server (%s)", renderer.renderer)
         period = 1.0 / self.max_hz
         try:
             while not self._closed.is_set():
@@ -159,17 +160,17 @@ class ScopeFeed:
                     wanting = [m for m in self._monitors if m.wants_scope()]
                 if self._closed.is_set() or wanted is None or not wanting:
                     continue
-                key, c, instrument = wanted
+                key, c = wanted
                 latest = self._latest
                 started = time.monotonic()
                 if latest is None or latest[0] != key:
                     view = View(c, self.geometry.angle_of_view, scope=True)
                     try:
-                        image = renderer.render(c, view.fov, instrument)
+                        image = renderer.render(c, view.fov, key[3])
                     except (EOFError, OSError) as error:
                         self._fail(f"the render process stopped ({error!r})")
                         return
-                    image = overlaid(image, view, key[1], self.geometry, f"{self.mode_label(key[1])} mode")
+                    image = overlaid(image, view, key[1], self.geometry, self.mode_label)
                     latest = self._latest = (key, image)
                     self.renders += 1
                     self.render_seconds += time.monotonic() - started
@@ -340,7 +341,7 @@ class ScopeMonitor:
         )
         if image.size == 0:
             raise RuntimeError("the page sent an empty render")
-        self.image.image = overlaid(image, view, mode, self.geometry, f"{self.mode_label(mode)} mode")
+        self.image.image = overlaid(image, view, mode, self.geometry, self.mode_label)
         self._shown = self._key(view, mode, scene)
         self._fed = None
         self.frames += 1

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from app.instrument_view import SHAFT_COLOR, SHAFT_LENGTH, SHAFT_RADIUS, TIP_COLOR
 from app.meshes import Color, pose_along
 from hisar.follow import Instrument
-from hisar.transforms import Mat
+from hisar.transforms import Mat, inverse
 
 STARTUP_S = 30.0  # for the render process to import, open EGL and load the cavity (~1 s here)
 NEAR, FAR = 0.002, 1.0  # m: the lens is millimetres from tissue; the cavity is ~0.5 m across
@@ -106,11 +106,7 @@ def projection(fov: float, aspect: float, near: float = NEAR, far: float = FAR) 
 
 def view_projection(pose: Mat, fov: float, aspect: float) -> NDArray[np.float64]:
     """{b} to clip space for a camera at ``pose`` (4x4 in {b}, OpenCV axes)."""
-    R, t = pose[:3, :3], pose[:3, 3]
-    view = np.eye(4)
-    view[:3, :3] = R.T
-    view[:3, 3] = -R.T @ t
-    return projection(fov, aspect) @ view
+    return projection(fov, aspect) @ inverse(pose)
 
 
 class _Drawable:

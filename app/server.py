@@ -27,7 +27,7 @@ from app.gate import MessageGate, allowed_hosts, install_hooks
 from app.loop import ServedLoop
 from app.ownership import ControlOwnership
 from app.panel import MODE_LABELS, ClientControls, RecordingPanel, StatusPanel
-from app.scene import SceneView, cavity
+from app.scene import SceneView
 from app.scope_monitor import ScopeFeed
 from app.seam import InputSeam
 from app.watchdog import STOP_AFTER_S, LoopWatchdog
@@ -168,7 +168,7 @@ class DemoServer:
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         self.scene = SceneView(self.server, self.loop.geometry, self.loop.port)
         if self.config.monitor_render == "server":  # one image through the scope for every browser's monitor
-            self.scope_feed = ScopeFeed(cavity(self.loop.port), self.loop.geometry, MODE_LABELS.__getitem__)
+            self.scope_feed = ScopeFeed(self.scene.cavity, self.loop.geometry, MODE_LABELS.__getitem__)
         # A click on tissue centres it in the image (a driver's click; the seam refuses a watcher's).
         self.scene.on_tissue_click(lambda client_id, point: self.seam.submit(client_id, cmd.CentreOn(point)))
         self.status = StatusPanel(self.server, self.loop, self.loop.geometry)
