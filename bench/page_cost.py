@@ -35,10 +35,14 @@ from bench.common import CpuMonitor
 CHROMIUM = os.environ.get("HISAR_CHROMIUM", "/usr/bin/chromium")
 FRAME_COUNTER = """
 window.__frames = 0;
-window.__pictures = 0;  // new pictures in an <img>: the scope monitor's, as the page shows them
-document.addEventListener("DOMContentLoaded", () => new MutationObserver(records => {
-  window.__pictures += records.length;
-}).observe(document.body, { subtree: true, attributes: true, attributeFilter: ["src"] }));
+window.__pictures = 0;  // pictures an <img> shows for the first time: the scope monitor's, as the page shows them
+document.addEventListener("DOMContentLoaded", () => {
+  const seen = new Set();  // (React may set a new src or put in a new <img>: both are looked at)
+  new MutationObserver(() => {
+    for (const img of document.querySelectorAll("img"))
+      if (img.src && !seen.has(img.src)) { seen.add(img.src); window.__pictures++; }
+  }).observe(document.body, { subtree: true, childList: true, attributes: true, attributeFilter: ["src"] });
+});
 for (const C of [WebGL2RenderingContext, WebGLRenderingContext]) {
   const bind = C.prototype.bindFramebuffer, clear = C.prototype.clear;
   C.prototype.bindFramebuffer = function (t, fb) { this.__fb = fb; return bind.call(this, t, fb); };

@@ -113,10 +113,17 @@ def test_the_monitor_shows_the_scope_image_and_follows_the_arm(page, demo: DemoS
 
 
 COUNT_PICTURES = """() => {
-  window.__pictures = [];  // [when, src] of every new picture in an <img>: the monitor's is the one that changes
-  new MutationObserver(records => {
-    for (const r of records) window.__pictures.push([performance.now(), r.target.src]);
-  }).observe(document.body, { subtree: true, attributes: true, attributeFilter: ["src"] });
+  // [when, src] of each picture an <img> shows for the first time: the monitor's are the ones that
+  // change. React may set a new src or put in a new <img>: both are looked at after any change.
+  window.__pictures = [];
+  const seen = new Set();
+  const look = () => {
+    for (const img of document.querySelectorAll("img"))
+      if (img.src && !seen.has(img.src)) { seen.add(img.src); window.__pictures.push([performance.now(), img.src]); }
+  };
+  look();
+  const changes = { subtree: true, childList: true, attributes: true, attributeFilter: ["src"] };
+  new MutationObserver(look).observe(document.body, changes);
 }"""
 
 
