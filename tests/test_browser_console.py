@@ -183,11 +183,11 @@ MODES = [
 ]
 
 
-# Known to fail on a software-rendering page (issue 12 item 7 stays open): in the fresh-clone run
-# of .ci/run on this VM, Pan's and Zoom's holds ended in the lost-hold warning and a Rotate click
-# moved 0.110 rad (> 3 click steps): a page drawing at about 0.4 frames/s sends its hold messages
-# and its release late, past the 0.4 s dead-man. Over the raw protocol, with the messages on time,
-# a click is one step and warns nothing (test_hardening). Not strict: a quick page passes.
+# A page drawing at about 0.4 frames/s (software WebGL, a loaded machine) sends its hold messages
+# and its release late: the lost-hold grace keeps the holds from warning, but a click whose release
+# comes late still moves more than a step (a Rotate click 0.110 and 0.123 rad, > 3 click steps, in
+# two fresh-clone runs of .ci/run here; passes otherwise). Over the raw protocol, with the messages
+# on time, a click is one step and warns nothing (test_hardening). Open in issue 12.
 @pytest.mark.parametrize(("label", "mode"), MODES, ids=[m[0] for m in MODES])
 def test_every_jog_click_steps_and_every_hold_moves_without_a_warning(page, demo: DemoServer, label, mode) -> None:  # type: ignore[no-untyped-def]
     from app.panel import JOG_BUTTONS
