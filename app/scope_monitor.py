@@ -38,7 +38,8 @@ from hisar.transforms import Mat, quat_wxyz
 log = logging.getLogger("hisar.demo")
 
 WIDTH, HEIGHT = 320, 240  # px: the 4:3 of the view cone; small enough for software rendering
-MAX_HZ = 15.0  # renders per second at most (the issue asks >= 10 Hz while the arm moves)
+MAX_HZ = 10.0  # images per second at most (the issue's rate while the arm moves): a page that renders in
+# software spends its main thread on every one, and at 15 its clicks' releases came late enough to move 3 steps
 RENDER_TIMEOUT_S = 10.0  # s without a frame (a hidden tab, software WebGL under load): ask again later
 JPEG_QUALITY = 80
 

@@ -244,6 +244,7 @@ class RenderProcess:
 
 def _serve(conn: Connection, cavity: Cavity, width: int, height: int) -> None:
     """The render process: open the renderer, say so (or why not), then answer each request with pixels."""
+    os.nice(10)  # the picture yields to the control loop and the browsers on a small machine
     try:
         renderer = CavityRenderer(cavity, width, height)
     except Exception as error:  # no EGL, no OpenGL 3.3: the server's browsers render instead
