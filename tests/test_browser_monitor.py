@@ -138,7 +138,7 @@ def test_the_monitors_picture_changes_while_the_arm_moves_not_only_when_it_stops
     end = page.evaluate("performance.now()")
     wait_idle(demo, page)
     during = {src for t, src in page.evaluate("window.__pictures") if start + 300 < t < end}
-    # The server renders the scope's image at up to 15 Hz for every page; a page rendering WebGL in
+    # The server renders the scope's image at up to 10 Hz for every page; a page rendering WebGL in
     # software shows about one a frame of its own, 2-5 a second here (bench/page_cost.py). A monitor
     # that waited for the arm to stop, or that the page rendered itself (0.5 a second), shows one.
     assert len(during) >= 3, f"the page showed {len(during)} pictures through the scope in 1.7 s of motion"
