@@ -6,6 +6,7 @@ Every control only submits a command to the loop's queue; nothing here touches r
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable, Coroutine, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -102,6 +103,27 @@ JOG_BUTTONS: Mapping[Mode, tuple[tuple[str, tuple[float, ...]], ...]] = _PerMode
 GIZMO_AXES: Mapping[Mode, tuple[tuple[bool, bool, bool], bool]] = _PerMode({}, _gizmo_handles)
 SPEED_MIN = 10  # %
 HOLD_HZ = 10.0  # hold-to-move messages per second (the browser caps GUI messages at ~20 Hz)
+CLICK_REPEATS = 2  # a press moves on only from this repeat of its hold (200 ms pressed, in the page's time)
+PRESS_GAP_S = 0.4  # holds this far apart belong to two presses (the first one's release never came)
+
+
+class _Press:
+    """Counts one button's hold messages in the current press (see ClientControls._press)."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.last = -1e9
+
+    def hold(self, now: float) -> int:
+        """A hold message arrived at ``now`` (s, monotonic); return how many this press has had."""
+        self.count = 1 if now - self.last > PRESS_GAP_S else self.count + 1
+        self.last = now
+        return self.count
+
+    def release(self) -> None:
+        self.count, self.last = 0, -1e9
+
+
 MASK = "•"  # what the token field shows for each character typed
 KEY_CAMERA_SETTLE_S = 5.0  # after a jog key's release, the camera stays held until the page reports it back, or this
 
@@ -218,8 +240,9 @@ class ClientControls:
                     button = gui.add_button(
                         label, visible=mode is self.mode, hint="Hold to move; click for a small step"
                     )
-                    button.on_hold(self._hold(direction), callback_hz=HOLD_HZ)
-                    button.on_click(self._release(direction))
+                    hold, release = self._press(direction)
+                    button.on_hold(hold, callback_hz=HOLD_HZ)
+                    button.on_click(release)
                     self.jog[mode].append(button)
             self.speed = gui.add_slider(
                 "Speed (%)", min=SPEED_MIN, max=100, step=5, initial_value=round(settings["speed_fraction"] * 100)
@@ -371,18 +394,35 @@ class ClientControls:
     # where a release could overtake the hold before it (the jog then started after its release and
     # ran into the dead-man: "the hold signal stopped arriving" after every click); a coroutine it
     # awaits on its event loop, in message order. These only hand a command to the seam.
+    #
+    # A press is a click until it is held: its first hold message is a step (a hold and a release at
+    # once, as a key's first keydown), and motion goes on only from the CLICK_REPEATS-th repeat. The
+    # page sends that first hold at once on pointer-down, but the release (viser's click) waits at
+    # least its 50 ms GUI throttle, longer on a page busy rendering: a Rotate click released late
+    # moved 3.5 click steps. The repeats are counted in the page's time, so a late release no longer
+    # moves the arm.
 
-    def _hold(self, direction: tuple[float, ...]) -> Callable[[viser.GuiEvent], Coroutine[Any, Any, None]]:
+    def _press(
+        self, direction: tuple[float, ...]
+    ) -> tuple[
+        Callable[[viser.GuiEvent], Coroutine[Any, Any, None]], Callable[[viser.GuiEvent], Coroutine[Any, Any, None]]
+    ]:
+        """One jog button's hold and release (its click) handlers."""
+        press = _Press()
+
         async def hold(_: viser.GuiEvent) -> None:
-            self._submit(cmd.Jog(direction, "hold"))
+            count = press.hold(time.monotonic())
+            if count == 1:
+                if self._submit(cmd.Jog(direction, "hold")):
+                    self._submit(cmd.Jog(direction, "release"))
+            elif count > CLICK_REPEATS:
+                self._submit(cmd.Jog(direction, "hold"))
 
-        return hold
-
-    def _release(self, direction: tuple[float, ...]) -> Callable[[viser.GuiEvent], Coroutine[Any, Any, None]]:
         async def release(_: viser.GuiEvent) -> None:
+            press.release()
             self._submit(cmd.Jog(direction, "release"))
 
-        return release
+        return hold, release
 
     def _key_held(self, held: bool) -> None:
         """A jog key went down or up: viser's camera keys overlap ours, so the camera stays put meanwhile."""

@@ -183,11 +183,10 @@ MODES = [
 ]
 
 
-# A page drawing at about 0.4 frames/s (software WebGL, a loaded machine) sends its hold messages
-# and its release late: the lost-hold grace keeps the holds from warning, but a click whose release
-# comes late still moves more than a step (a Rotate click 0.110 and 0.123 rad, > 3 click steps, in
-# two fresh-clone runs of .ci/run here; passes otherwise). Over the raw protocol, with the messages
-# on time, a click is one step and warns nothing (test_hardening). Open in issue 12.
+# A page rendering in software sends a click's release late (viser's 50 ms GUI throttle, then its own
+# frames): a click is still one step, because only a hold repeat moves on (ClientControls._press;
+# before, a late Rotate release moved 0.110-0.123 rad, over 3 click steps, in fresh-clone runs). A
+# click ramps up until it has gone a click step and down as fast: under two steps.
 @pytest.mark.parametrize(("label", "mode"), MODES, ids=[m[0] for m in MODES])
 def test_every_jog_click_steps_and_every_hold_moves_without_a_warning(page, demo: DemoServer, label, mode) -> None:  # type: ignore[no-untyped-def]
     from app.panel import JOG_BUTTONS
@@ -210,7 +209,7 @@ def test_every_jog_click_steps_and_every_hold_moves_without_a_warning(page, demo
             if not protective_stop(demo):
                 break
         print(f"\n{name}: click {step:.4g}, hold 0.8 s {held:.4g} ({'m' if spec.linear else 'rad'})")
-        assert 0 < step < 3 * spec.click_step, f"{name}: a click moved {step} ({demo.loop.latest.stopped})"
+        assert 0 < step < 2 * spec.click_step, f"{name}: a click moved {step} ({demo.loop.latest.stopped})"
         # (further than a click: pivot is partly blocked by the port, so only just, in some directions)
         assert held > step, f"{name}: a 0.8 s hold moved {held}, a click {step} ({demo.loop.latest.stopped})"
     time.sleep(0.5)  # a refusal reaches the page at the status rate (8 Hz)

@@ -360,30 +360,51 @@ def test_a_stopped_control_process_is_shown_within_half_a_second_and_latches_a_s
 
 
 def test_a_click_on_a_jog_button_moves_one_step_and_warns_nothing(demo: DemoServer) -> None:
-    """A click is a hold message and, milliseconds later, the click (the release), as a browser sends them."""
+    """A click is a hold message and, some time later, the click (the release), as a browser sends them.
+
+    The release waits at least viser's 50 ms GUI throttle, and far longer on a page busy rendering in
+    software: however late it comes, with no hold repeat before it the press is one step. Only repeats
+    (the button held in the page's own time) move on, and a release then stops without a warning.
+    """
     from hisar.transforms import pose_displacement
 
-    async def scenario() -> tuple[list[float], RawClient]:
-        client, receiver = await connected(demo, "clicker")
-        steps = []
-        for _ in range(5):
-            await eventually(lambda: demo.loop.latest is not None and demo.loop.latest.motion == "idle", 5.0)
-            await asyncio.sleep(0.1)
-            before = demo.loop.latest.cycle_report.kinematics_after.poses["g"]
+    release_delays = (0.0, 0.0, 0.05, 0.15, 0.35)  # s from the hold to the release
+
+    def gaze_moved_from(before: np.ndarray) -> bool:
+        return not np.array_equal(before, demo.loop.latest.cycle_report.kinematics_after.poses["g"])
+
+    async def moved(client: RawClient, holds: int, release_after: float) -> float:
+        await eventually(lambda: demo.loop.latest is not None and demo.loop.latest.motion == "idle", 5.0)
+        await asyncio.sleep(0.1)
+        before = demo.loop.latest.cycle_report.kinematics_after.poses["g"]
+        for k in range(holds):
+            if k:
+                await asyncio.sleep(0.1)  # the page's 10 Hz repeats
             await client.hold("→ Right")
-            await client.click("→ Right")
-            await asyncio.sleep(0.2)
-            await eventually(lambda: demo.loop.latest.motion == "idle", 5.0)
-            after = demo.loop.latest.cycle_report.kinematics_after.poses["g"]
-            steps.append(float(pose_displacement(before, after)[0]))
+        await asyncio.sleep(release_after)
+        await client.click("→ Right")
+        sent = time.monotonic()
+        await eventually(lambda: gaze_moved_from(before) or time.monotonic() - sent > 1.0, 5.0)
+        await eventually(lambda: demo.loop.latest.motion == "idle", 5.0)
+        after = demo.loop.latest.cycle_report.kinematics_after.poses["g"]
+        return float(pose_displacement(before, after)[0])
+
+    async def scenario() -> tuple[list[float], float, RawClient]:
+        client, receiver = await connected(demo, "clicker")
+        steps = [await moved(client, 1, delay) for delay in release_delays]
+        held = await moved(client, 8, 0.0)  # 0.8 s held
         await asyncio.sleep(1.0)  # a late dead-man warning would have arrived by now
         receiver.cancel()
         await client.close()
-        return steps, client
+        return steps, held, client
 
-    steps, client = run(scenario())
+    steps, held, client = run(scenario())
+    print(f"click steps (m) with the release {release_delays} s late: {steps}; a 0.8 s hold {held:.4f} m")
     click_step = Mode.TRANSLATE_GAZE.spec.click_step
-    assert all(0.9 * click_step < step < 2.5 * click_step for step in steps), steps
+    # A click ramps up until it has gone a click step, then down as fast: under two steps, every time.
+    assert all(0.9 * click_step < step < 2 * click_step for step in steps), steps
+    assert max(steps) - min(steps) < 0.01 * click_step, f"a late release moved further: {steps}"
+    assert held > 3 * max(steps), f"a 0.8 s hold moved {held} m"
     assert not client.notified("Motion refused"), client.notifications
 
 
