@@ -22,6 +22,7 @@ from app.instrument_gizmo import InstrumentGizmo
 from app.keyboard import KeyboardControls, key_table
 from app.loop import LoopStats, ServedLoop
 from app.ownership import ControlOwnership
+from app.plots import ClientPlots
 from app.scene import set_pose
 from app.scope_monitor import ScopeFeed, ScopeMonitor, View, look_at_pose
 from app.seam import InputSeam
@@ -287,6 +288,8 @@ class ClientControls:
         self._open_to_all(gate, self.surgeon, self.monitor_on, self.shadows)  # this browser's own view
         with gui.add_folder("Keyboard", order=2.5, expand_by_default=False):
             gui.add_markdown(key_table(MODE_LABELS.__getitem__))
+        self.plots = ClientPlots(gui)
+        self._open_to_all(gate, self.plots.live)  # this browser's own view
         self.keyboard = KeyboardControls(client, seam, gate, lambda: self.mode, on_mode, self._key_held)
         self.decorations = ViewDecorations(client, loop.geometry)
         self.monitor = ScopeMonitor(client, loop.geometry, self._swap, MODE_LABELS.__getitem__, scope_feed)
@@ -617,24 +620,8 @@ def status_markdown(
     return "\n".join(lines)
 
 
-AXIS_COLORS = ("#d33", "#2a2", "#36f")  # x, y, z
-
-
-def _time_plot(gui: viser.GuiApi, title: str, labels: tuple[str, ...]) -> viser.GuiUplotHandle:
-    """A uPlot of series against time (s), one colour per axis."""
-    colored = [{"label": label, "stroke": color} for label, color in zip(labels, AXIS_COLORS, strict=False)]
-    series = ({"label": "s"}, *colored)
-    return gui.add_uplot(
-        (np.zeros(1),) * len(series),
-        series,
-        title=title,
-        scales={"x": {"time": False}, "y": {"auto": True}},
-        aspect=2.0,
-    )
-
-
 class StatusPanel:
-    """Shared readouts: the status table, tracking-error (per DOF and per weighted task row) and fulcrum plots."""
+    """Shared readouts: the status table, the last refusal, the watchdog's alarm (the plots: app/plots.py)."""
 
     def __init__(self, server: viser.ViserServer, loop: ServedLoop, geometry: Geometry) -> None:
         self.loop = loop
@@ -644,16 +631,6 @@ class StatusPanel:
             self.alarm = gui.add_markdown("")  # the watchdog's: set from its thread, at once
             self.refusal = gui.add_markdown("")
             self.text = gui.add_markdown("starting…")
-        with gui.add_folder("Plots", order=4, expand_by_default=True):
-            self.position_plot = _time_plot(gui, "Gaze tracking error, translation (mm)", ("x mm", "y mm", "z mm"))
-            self.rotation_plot = _time_plot(
-                gui, "Gaze tracking error, rotation (mrad)", ("rx mrad", "ry mrad", "rz mrad")
-            )
-            # The trade-off the weights make (Section 4): the mode's H rows against its L rows.
-            self.task_rows_plot = _time_plot(
-                gui, "Task rows: tracking error by weight (mm, rotations as arcs)", ("H rows mm", "L rows mm")
-            )
-            self.fulcrum_plot = _time_plot(gui, "Fulcrum x, y motion per cycle (µm)", ("x µm", "y µm"))
 
     def show_watchdog(self, text: str) -> None:
         self.alarm.content = text
@@ -673,24 +650,6 @@ class StatusPanel:
             loop.priority,
             Weights.from_json(weights) if weights is not None else None,
         )
-
-    def update_plots(self, points: int = 150) -> None:
-        """The last seconds of the traces, thinned to ``points`` and sent as float32 (bandwidth: bench/)."""
-        tracking = self.loop.rings.tracking.latest()
-        fulcrum = self.loop.rings.fulcrum.latest()
-        rows = self.loop.rings.task_rows.latest()
-        n = len(tracking)
-        if n < 2:
-            return
-        step = max(1, n // points)
-        t = ((np.arange(n)[::step] - n) / self.loop.rate_hz).astype(np.float32)
-        tr = (tracking[::step] * 1e3).astype(np.float32)
-        fu = (fulcrum[::step] * 1e6).astype(np.float32)
-        tr_rows = (rows[-n:][::step] * 1e3).astype(np.float32)  # (H, M, L); Appendix I's tasks have no M rows
-        self.position_plot.data = (t, tr[:, 0], tr[:, 1], tr[:, 2])
-        self.rotation_plot.data = (t, tr[:, 3], tr[:, 4], tr[:, 5])
-        self.task_rows_plot.data = (t, tr_rows[:, 0], tr_rows[:, 2])
-        self.fulcrum_plot.data = (t, fu[:, 0], fu[:, 1])
 
 
 REPLAY_SPEEDS = {"0.25×": 0.25, "0.5×": 0.5, "1×": 1.0, "2×": 2.0, "4×": 4.0}

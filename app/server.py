@@ -27,6 +27,7 @@ from app.gate import MessageGate, allowed_hosts, install_hooks
 from app.loop import ServedLoop
 from app.ownership import ControlOwnership
 from app.panel import MODE_LABELS, ClientControls, RecordingPanel, StatusPanel
+from app.plots import plot_data
 from app.scene import SceneView
 from app.scope_monitor import ScopeFeed
 from app.seam import InputSeam
@@ -297,7 +298,9 @@ class DemoServer:
                     last_devices = now
                 self._show_refusals()  # at once, at rest too: a refusal answers what the person just did
                 if now - last_plot >= 1.0 / PLOT_HZ and now - last_motion <= PLOT_TAIL_S:
-                    self.status.update_plots()
+                    data = plot_data(self.loop.rings, self.loop.rate_hz)
+                    for controls in clients:
+                        controls.plots.show(data)
                     last_plot = now
                 if self._clients_left and now - last_trim >= TRIM_INTERVAL_S:
                     self._clients_left = False

@@ -9,7 +9,7 @@ the one monotonic ``time.perf_counter`` clock that the clients compare against):
 * ``loop.submit``: when a gizmo command arrived from viser's callback pool;
 * with ``--thread-loop`` (the loop as a thread of the server, the baseline) also ``teleop.submit``:
   when the loop thread took it off the queue, and ``teleop.cycle``: the start of every cycle;
-* ``scene.update``, ``status.update_text/update_plots`` and ``ClientControls.update``: when the
+* ``scene.update``, ``status.update_text`` and ``ClientControls.update``: when the
   publisher thread was busy (it shares the GIL with a loop thread);
 
 and a sampler thread reads the loop's period and cycle-time ring buffers (a control process sends
@@ -195,7 +195,6 @@ class Instruments:
         if self.detail:
             wrap(self.demo.scene, "update", self.busy["scene"])
             wrap(self.demo.status, "update_text", self.busy["status"])
-            wrap(self.demo.status, "update_plots", self.busy["status"])
         self._sampler.start()
 
     def _sample(self) -> None:

@@ -290,3 +290,36 @@ def test_the_keys_drive_and_space_latches_a_stop(page, demo: DemoServer) -> None
     time.sleep(0.2)
     wait_idle(demo, page)
     np.testing.assert_allclose(demo.loop.latest.cycle_report.q, demo.loop.settings()["home_q"], atol=2e-4)
+
+
+# The series' colours (app.plots.AXIS_COLORS), as the page draws them on the plot's canvas.
+PLOT_INK_JS = """() => {
+  const canvases = [...document.querySelectorAll('.uplot canvas')];
+  return canvases.map((c) => {
+    const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+    let ink = 0;
+    for (let i = 0; i < d.length; i += 4)
+      if (d[i + 3] > 128 && Math.max(d[i], d[i + 1], d[i + 2]) - Math.min(d[i], d[i + 1], d[i + 2]) > 100) ink++;
+    return ink;
+  });
+}"""
+
+
+def test_the_plots_are_off_until_ticked_then_draw_the_motion(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
+    """A page never pays for the plots (each draw can hold a software page a second) unless it asks."""
+    choose_mode(page, demo, "Pan", Mode.TRANSLATE_GAZE)
+    before = gaze(demo)
+    press(page, "→ Right", 0.6)
+    wait_still(demo, before)
+    assert page.locator(".uplot").count() == 0, "plots drawn without being asked for"
+    page.get_by_text("Plots", exact=True).click()  # open the folder
+    page.get_by_role("checkbox", name="Live plots").check()
+    page.locator(".uplot canvas").nth(3).wait_for(timeout=CHANGE_MS)
+    deadline = time.monotonic() + CHANGE_S
+    while min(ink := page.evaluate(PLOT_INK_JS)) == 0:  # the last motion's traces, at once, at rest
+        assert time.monotonic() < deadline, f"coloured pixels per plot: {ink}"
+        time.sleep(0.1)
+    page.locator(".uplot").first.screenshot(path=str(ARTIFACTS / "plots.png"))
+    assert len(ink) == 4, ink
+    page.get_by_role("checkbox", name="Live plots").uncheck()
+    page.locator(".uplot").first.wait_for(state="detached", timeout=CHANGE_MS)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from test_hardening import demo
 
+from app.plots import plot_data
 from app.server import DemoServer
 from bench.wsclient import RawClient, run
 from hisar.weights import PAPER_WEIGHTS, Weights
@@ -71,8 +72,9 @@ def test_the_driver_changes_the_weights_while_driving_and_bad_values_are_refused
         assert demo.loop.cycles > cycles and demo.loop.running
         assert "L 0.2" in demo.status.text.content
         # The trade-off plot got the pan's H and L rows.
-        demo.status.update_plots()
-        _, h_rows, l_rows = demo.status.task_rows_plot.data
+        data = plot_data(demo.loop.rings, demo.loop.rate_hz)
+        assert data is not None
+        _, h_rows, l_rows = data.task_rows
         assert np.nanmax(h_rows) > 0 and np.nanmax(l_rows) > 0
         # Back to the paper's, for every browser.
         await driver.click("Reset to the paper's weights")

@@ -1,0 +1,117 @@
+"""The live plots (tracking error, the weights' trade-off, the fulcrum's motion): each browser's own, off
+until it asks for them.
+
+A uPlot draws on a 2D canvas, and where the browser composites on a slow GPU (software GL, a weak
+virtual GPU) every draw of one waits for the GPU to finish all the page has queued before it, the 3D
+scene's frames included: measured in headless Chromium with SwiftShader, the four plots at 4 Hz held the
+page's main thread 0.4-1.1 s at a time, a dozen times a minute of motion. The page then answers
+nothing (a held button's repeats, a release, a key) for that long. Without the plots its longest
+tasks were 0.3 s. So the plots are opt-in, per browser: an engineer turns them on, a surgeon's page
+never pays for them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+from numpy.typing import NDArray
+
+from app.loop import LoopRings
+
+AXIS_COLORS = ("#d33", "#2a2", "#36f")  # x, y, z
+POINTS = 150  # per trace: the last seconds thinned to this many (bandwidth: bench/)
+
+Trace = tuple[NDArray[np.float32], ...]
+
+
+@dataclass(frozen=True)
+class PlotData:
+    """One update of every plot: each a tuple of the time (s, to now) and its series."""
+
+    position: Trace  # gaze tracking error, translation (mm)
+    rotation: Trace  # gaze tracking error, rotation (mrad)
+    task_rows: Trace  # the mode's H rows and L rows (mm, rotations as arcs)
+    fulcrum: Trace  # the fulcrum's x, y motion per cycle (µm)
+
+
+def plot_data(rings: LoopRings, rate_hz: float, points: int = POINTS) -> PlotData | None:
+    """The last seconds of the loop's traces, thinned to ``points`` and as float32; None before two cycles."""
+    tracking = rings.tracking.latest()
+    fulcrum = rings.fulcrum.latest()
+    rows = rings.task_rows.latest()
+    n = len(tracking)
+    if n < 2:
+        return None
+    step = max(1, n // points)
+    t = ((np.arange(n)[::step] - n) / rate_hz).astype(np.float32)
+    tr = (tracking[::step] * 1e3).astype(np.float32)
+    fu = (fulcrum[::step] * 1e6).astype(np.float32)
+    tr_rows = (rows[-n:][::step] * 1e3).astype(np.float32)  # (H, M, L); Appendix I's tasks have no M rows
+    return PlotData(
+        position=(t, tr[:, 0], tr[:, 1], tr[:, 2]),
+        rotation=(t, tr[:, 3], tr[:, 4], tr[:, 5]),
+        task_rows=(t, tr_rows[:, 0], tr_rows[:, 2]),
+        fulcrum=(t, fu[:, 0], fu[:, 1]),
+    )
+
+
+def _time_plot(gui: viser.GuiApi, title: str, labels: tuple[str, ...]) -> viser.GuiUplotHandle:
+    """A uPlot of series against time (s), one colour per axis."""
+    colored = [{"label": label, "stroke": color} for label, color in zip(labels, AXIS_COLORS, strict=False)]
+    series = ({"label": "s"}, *colored)
+    return gui.add_uplot(
+        (np.zeros(1),) * len(series),
+        series,
+        title=title,
+        scales={"x": {"time": False}, "y": {"auto": True}},
+        aspect=2.0,
+        visible=False,
+    )
+
+
+class ClientPlots:
+    """One browser's plots, under a checkbox: hidden and not sent until it is ticked."""
+
+    def __init__(self, gui: viser.GuiApi) -> None:
+        with gui.add_folder("Plots", order=4, expand_by_default=False):
+            self.live = gui.add_checkbox(
+                "Live plots",
+                initial_value=False,
+                hint="Tracking error, the weights' trade-off and the fulcrum's motion. "
+                "Costly where the browser renders in software: its page may pause for a second at each update",
+            )
+            self.position = _time_plot(gui, "Gaze tracking error, translation (mm)", ("x mm", "y mm", "z mm"))
+            self.rotation = _time_plot(gui, "Gaze tracking error, rotation (mrad)", ("rx mrad", "ry mrad", "rz mrad"))
+            # The trade-off the weights make (Section 4): the mode's H rows against its L rows.
+            self.task_rows = _time_plot(
+                gui, "Task rows: tracking error by weight (mm, rotations as arcs)", ("H rows mm", "L rows mm")
+            )
+            self.fulcrum = _time_plot(gui, "Fulcrum x, y motion per cycle (µm)", ("x µm", "y µm"))
+        self._last: PlotData | None = None
+        self.live.on_update(lambda _: self._live_toggled())
+
+    @property
+    def _plots(self) -> tuple[viser.GuiUplotHandle, ...]:
+        return self.position, self.rotation, self.task_rows, self.fulcrum
+
+    def _live_toggled(self) -> None:
+        for plot in self._plots:
+            plot.visible = self.live.value
+        if self.live.value and self._last is not None:
+            self._send(self._last)  # at once, at rest too: the traces as they are now
+
+    def show(self, data: PlotData | None) -> None:
+        """The traces now, sent only if this browser shows its plots."""
+        if data is None:
+            return
+        self._last = data
+        if self.live.value:
+            self._send(data)
+
+    def _send(self, data: PlotData) -> None:
+        self.position.data = data.position
+        self.rotation.data = data.rotation
+        self.task_rows.data = data.task_rows
+        self.fulcrum.data = data.fulcrum
