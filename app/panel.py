@@ -108,6 +108,17 @@ CLICK_REPEATS = 2  # a press moves on only from this repeat of its hold (200 ms 
 PRESS_GAP_S = 0.4  # holds this far apart belong to two presses (the first one's release never came)
 
 
+# viser draws its canvas at the screen's pixel ratio (stepping down to 0.75 of it when slow) unless
+# the page's URL fixes it. A page that renders WebGL in software pays for every pixel of every frame:
+# at half resolution (bench.page_cost, 1280x720, this 2-core VM) its idle page cost 0.21 core instead
+# of 0.34-0.45, and it drew and showed the scope monitor 2-3 times as often (6.2 and 4.2 a second,
+# not 2.3 and 2.0). The page cannot be told from the server, so the person picks it with a link.
+RESOLUTION_LINKS = (
+    "**Resolution:** [full](./) · [half](./?fixedDpr=0.5), for a browser that draws 3D without a GPU "
+    "(a VM, a remote desktop): smoother, and the monitor's picture comes more often."
+)
+
+
 class _Press:
     """Counts one button's hold messages in the current press (see ClientControls._press)."""
 
@@ -284,6 +295,7 @@ class ClientControls:
                 "Shadows", initial_value=False, hint="A depth cue; costly where the browser renders WebGL in software"
             )
             self.shadows.on_update(self._shadows_toggled)
+            gui.add_markdown(RESOLUTION_LINKS)
             self.monitor_on.on_update(self._monitor_toggled)
         self._open_to_all(gate, self.surgeon, self.monitor_on, self.shadows)  # this browser's own view
         with gui.add_folder("Keyboard", order=2.5, expand_by_default=False):

@@ -189,6 +189,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--settle", type=float, default=30.0, help="seconds a new page settles before measuring")
     parser.add_argument("--monitor-render", choices=("server", "browser"), default="server")
     parser.add_argument("--browser", choices=tuple(BROWSER_FLAGS), default="fallback", help="how Chromium renders")
+    parser.add_argument("--query", default="", help="the page's URL query, e.g. fixedDpr=0.5 (viser's pixel ratio)")
+    parser.add_argument("--one-page", action="store_true", help="skip the three-page cases")
     args = parser.parse_args(argv)
 
     from playwright.sync_api import sync_playwright
@@ -206,7 +208,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             def open_page():  # type: ignore[no-untyped-def]
                 page = browser.new_page(viewport={"width": args.width, "height": args.height})
                 page.add_init_script(FRAME_COUNTER)
-                page.goto(f"http://127.0.0.1:{demo.port}/")
+                page.goto(f"http://127.0.0.1:{demo.port}/" + (f"?{args.query}" if args.query else ""))
                 page.wait_for_selector("svg.tabler-icon-cloud-check", timeout=120_000)
                 page.get_by_text("· motion").first.wait_for(timeout=120_000)
                 pages.append(page)
@@ -218,14 +220,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             for case in cases:
                 rows.append((case, measure(demo, pages, case, args.seconds)))
                 print_row(*rows[-1], args)
-            open_page()
-            open_page()
-            time.sleep(args.settle)
-            for monitor in (False, True):
-                for moving in (False, True):
-                    case = Case(3, moving, monitor)
-                    rows.append((case, measure(demo, pages, case, args.seconds)))
-                    print_row(*rows[-1], args)
+            if not args.one_page:
+                open_page()
+                open_page()
+                time.sleep(args.settle)
+                for monitor in (False, True):
+                    for moving in (False, True):
+                        case = Case(3, moving, monitor)
+                        rows.append((case, measure(demo, pages, case, args.seconds)))
+                        print_row(*rows[-1], args)
             browser.close()
     finally:
         demo.stop()
