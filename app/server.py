@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import viser
 
@@ -47,10 +48,12 @@ DEFAULT_RATE_HZ = 500.0
 DEFAULT_SCENE_HZ = 30.0
 # Readouts cost the page more than the scene at rest: each is a React re-render and a re-layout of the
 # panel, and with software WebGL an idle page spent ~0.3 core on them at 8 Hz (status) and 4 Hz (plots).
-# So they run at these rates while the arm moves, at a slow rate at rest, and the plots stop once the
-# motion has scrolled out of them (their traces are flat at rest).
+# So they run at these rates while the arm moves, at a slow rate at rest (its figures, the loop's
+# timings, change little then: at 1 Hz they still cost a SwiftShader page 0.1 of its 0.45 core idle),
+# and at once when a setting, the recording or the pause changes. The plots stop once the motion has
+# scrolled out of them (their traces are flat at rest).
 STATUS_HZ = 4.0
-STATUS_AT_REST_HZ = 1.0
+STATUS_AT_REST_HZ = 0.2
 PLOT_HZ = 4.0
 DEVICE_HZ = 8.0  # the gamepad / 3D mouse readout: its axes live, at rest too
 PLOT_TAIL_S = 3.0  # after the arm comes to rest, the plots go on this long (the traces come to zero)
@@ -269,6 +272,7 @@ class DemoServer:
         next_frame = time.perf_counter()
         last_status = last_plot = last_trim = last_motion = last_devices = 0.0
         last_q: bytes | None = None
+        last_state: tuple[Any, ...] | None = None
         while not self._stop.is_set():
             self.loop.refresh()
             report = self.loop.latest
@@ -288,6 +292,15 @@ class DemoServer:
                 # latency p95 falls from 55 to 28 ms (bench/).
                 self.server.flush()
                 now = time.perf_counter()
+                # What a person changes (a setting, the port model, the recording, the pause):
+                state = (
+                    self.loop.settings(),
+                    report.cycle_report.plant.port_model,
+                    self.loop.recording,
+                    self.loop.paused,
+                )
+                if state != last_state:
+                    last_state, last_status = state, 0.0  # shown at once, at rest too
                 resting = now - last_motion > 1.0 / STATUS_HZ
                 if now - last_status >= 1.0 / (STATUS_AT_REST_HZ if resting else STATUS_HZ):
                     self.status.update_text(report)

@@ -133,15 +133,18 @@ def test_the_monitors_picture_changes_while_the_arm_moves_not_only_when_it_stops
     wait_frames(monitor, 0)
     wait_idle(demo, page)
     page.evaluate(COUNT_PICTURES)
-    start = page.evaluate("performance.now()")
-    press(page, "← Left", 2.0)  # a person's hold: the arm moves the whole time
-    end = page.evaluate("performance.now()")
-    wait_idle(demo, page)
-    during = {src for t, src in page.evaluate("window.__pictures") if start + 300 < t < end}
+    during: set[str] = set()
+    for button in ("← Left", "→ Right"):  # a person's holds, there and back: the arm moves the whole time
+        start = page.evaluate("performance.now()")
+        press(page, button, 1.6)
+        end = page.evaluate("performance.now()")
+        wait_idle(demo, page)
+        during |= {src for t, src in page.evaluate("window.__pictures") if start + 300 < t < end}
     # The server renders the scope's image at up to 10 Hz for every page; a page rendering WebGL in
-    # software shows about one a frame of its own, 2-5 a second here (bench/page_cost.py). A monitor
-    # that waited for the arm to stop, or that the page rendered itself (0.5 a second), shows one.
-    assert len(during) >= 3, f"the page showed {len(during)} pictures through the scope in 1.7 s of motion"
+    # software shows about one a frame of its own, 2-6 a second here (bench/page_cost.py). A monitor
+    # that waited for the arm to stop, or that the page rendered itself (0.5 a second), shows one a hold.
+    print(f"\nthe monitor showed {len(during)} pictures in 2 x 1.3 s of motion")
+    assert len(during) >= 3, f"the page showed {len(during)} pictures through the scope in 2 x 1.3 s of motion"
 
 
 def gallbladder_x(picture: np.ndarray) -> float:

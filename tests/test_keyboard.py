@@ -104,7 +104,10 @@ def test_a_lost_mouse_hold_warns_in_plain_words(demo: DemoServer) -> None:
         client, receiver = await connected(demo, "holder")
         await eventually(lambda: demo.ownership.driver is not None and idle(demo), 5.0)
         before = gaze(demo)
-        await client.hold("→ Right")  # and then nothing: the tab froze, the network went
+        for _ in range(4):  # held 0.3 s (a lone hold is a click: a step, nothing to lose)
+            await client.hold("→ Right")
+            await asyncio.sleep(0.1)
+        # and then nothing: the tab froze, the network went
         await eventually(lambda: client.notified("Motion stopped"), 5.0)
         receiver.cancel()
         await client.close()
