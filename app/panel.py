@@ -110,9 +110,9 @@ PRESS_GAP_S = 0.4  # holds this far apart belong to two presses (the first one's
 
 # viser draws its canvas at the screen's pixel ratio (stepping down to 0.75 of it when slow) unless
 # the page's URL fixes it. A page that renders WebGL in software pays for every pixel of every frame:
-# at half resolution (bench.page_cost, 1280x720, this 2-core VM) its idle page cost 0.21 core instead
-# of 0.34-0.45, and it drew and showed the scope monitor 2-3 times as often (6.2 and 4.2 a second,
-# not 2.3 and 2.0). The page cannot be told from the server, so the person picks it with a link.
+# at half resolution (bench.page_cost, 1280x720, a 2-core VM) its idle page cost 0.10-0.20 core instead
+# of 0.29-0.41, and it showed the scope monitor's pictures 3.5-6.2 times a second instead of 2.2-2.4.
+# The server cannot set a page's pixel ratio, so the person picks it with a link.
 RESOLUTION_LINKS = (
     "**Resolution:** [full](./) · [half](./?fixedDpr=0.5), for a browser that draws 3D without a GPU "
     "(a VM, a remote desktop): smoother, and the monitor's picture comes more often."
