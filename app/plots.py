@@ -6,12 +6,13 @@ virtual GPU) every draw of one waits for the GPU to finish all the page has queu
 scene's frames included: measured in headless Chromium with SwiftShader, the four plots at 4 Hz held the
 page's main thread 0.4-1.1 s at a time, a dozen times a minute of motion. The page then answers
 nothing (a held button's repeats, a release, a key) for that long. Without the plots its longest
-tasks were 0.3 s. So the plots are opt-in, per browser: an engineer turns them on, a surgeon's page
-never pays for them.
+tasks were one-off (shader compiles; viser's steps of its pixel ratio). So the plots are opt-in, per
+browser: an engineer turns them on, a surgeon's page never pays for them.
 """
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,51 +68,65 @@ def _time_plot(gui: viser.GuiApi, title: str, labels: tuple[str, ...]) -> viser.
         title=title,
         scales={"x": {"time": False}, "y": {"auto": True}},
         aspect=2.0,
-        visible=False,
     )
 
 
 class ClientPlots:
-    """One browser's plots, under a checkbox: hidden and not sent until it is ticked."""
+    """One browser's plots, under a checkbox: made when it is ticked, removed when it is cleared.
+
+    (Not made hidden at connection: a new browser's panel costs the server less, as before.)
+    """
 
     def __init__(self, gui: viser.GuiApi) -> None:
-        with gui.add_folder("Plots", order=4, expand_by_default=False):
+        self._gui = gui
+        self._folder = gui.add_folder("Plots", order=4, expand_by_default=False)
+        with self._folder:
             self.live = gui.add_checkbox(
                 "Live plots",
                 initial_value=False,
                 hint="Tracking error, the weights' trade-off and the fulcrum's motion. "
                 "Costly where the browser renders in software: its page may pause for a second at each update",
             )
-            self.position = _time_plot(gui, "Gaze tracking error, translation (mm)", ("x mm", "y mm", "z mm"))
-            self.rotation = _time_plot(gui, "Gaze tracking error, rotation (mrad)", ("rx mrad", "ry mrad", "rz mrad"))
-            # The trade-off the weights make (Section 4): the mode's H rows against its L rows.
-            self.task_rows = _time_plot(
-                gui, "Task rows: tracking error by weight (mm, rotations as arcs)", ("H rows mm", "L rows mm")
-            )
-            self.fulcrum = _time_plot(gui, "Fulcrum x, y motion per cycle (µm)", ("x µm", "y µm"))
+        self._plots: tuple[viser.GuiUplotHandle, ...] = ()
         self._last: PlotData | None = None
+        self._lock = threading.Lock()  # the checkbox's callback (viser's pool) and show (the publisher)
         self.live.on_update(lambda _: self._live_toggled())
 
-    @property
-    def _plots(self) -> tuple[viser.GuiUplotHandle, ...]:
-        return self.position, self.rotation, self.task_rows, self.fulcrum
-
     def _live_toggled(self) -> None:
-        for plot in self._plots:
-            plot.visible = self.live.value
-        if self.live.value and self._last is not None:
-            self._send(self._last)  # at once, at rest too: the traces as they are now
+        with self._lock:
+            if self.live.value and not self._plots:
+                gui = self._gui
+                with self._folder:
+                    self._plots = (
+                        _time_plot(gui, "Gaze tracking error, translation (mm)", ("x mm", "y mm", "z mm")),
+                        _time_plot(gui, "Gaze tracking error, rotation (mrad)", ("rx mrad", "ry mrad", "rz mrad")),
+                        # The trade-off the weights make (Section 4): the mode's H rows against its L rows.
+                        _time_plot(
+                            gui,
+                            "Task rows: tracking error by weight (mm, rotations as arcs)",
+                            ("H rows mm", "L rows mm"),
+                        ),
+                        _time_plot(gui, "Fulcrum x, y motion per cycle (µm)", ("x µm", "y µm")),
+                    )
+                if self._last is not None:
+                    self._send(self._last)  # at once, at rest too: the traces as they are now
+            elif not self.live.value:
+                for plot in self._plots:
+                    plot.remove()
+                self._plots = ()
 
     def show(self, data: PlotData | None) -> None:
         """The traces now, sent only if this browser shows its plots."""
         if data is None:
             return
-        self._last = data
-        if self.live.value:
-            self._send(data)
+        with self._lock:
+            self._last = data
+            if self._plots:
+                self._send(data)
 
     def _send(self, data: PlotData) -> None:
-        self.position.data = data.position
-        self.rotation.data = data.rotation
-        self.task_rows.data = data.task_rows
-        self.fulcrum.data = data.fulcrum
+        position, rotation, task_rows, fulcrum = self._plots
+        position.data = data.position
+        rotation.data = data.rotation
+        task_rows.data = data.task_rows
+        fulcrum.data = data.fulcrum

@@ -59,11 +59,20 @@ def random_message(rng: random.Random, uuids: list[str], owner: str | None) -> b
     return msgspec.msgpack.encode({"type": rng.choice(["ViewerCameraMessage", "GuiUpdateMessage", "Bogus"])})
 
 
+FUZZ_MESSAGES = 400  # at least: each reconnection costs a second's fraction, more on a loaded machine
+
+
 async def fuzz(url: str, seconds: float, counts: dict[str, int]) -> None:
+    """Send malformed messages for ``seconds``, and on until FUZZ_MESSAGES are sent (up to 3 x as long)."""
     rng = random.Random(20261213)
-    deadline = time.monotonic() + seconds
+    start = time.monotonic()
+
+    def going() -> bool:
+        elapsed = time.monotonic() - start
+        return elapsed < seconds or (counts["sent"] < FUZZ_MESSAGES and elapsed < 3 * seconds)
+
     uuids: list[str] = []
-    while time.monotonic() < deadline:
+    while going():
         client = RawClient(url, "fuzzer", keep_frames=not uuids)
         await client.connect()
         receiver = asyncio.create_task(client.receive())
@@ -72,7 +81,7 @@ async def fuzz(url: str, seconds: float, counts: dict[str, int]) -> None:
             uuids = [m["uuid"] for f in client.frames for m in f.messages if "uuid" in m and "Gui" in m.get("type", "")]
         counts["connections"] += 1
         try:
-            while time.monotonic() < deadline:
+            while going():
                 # A server that dropped us may stop reading before it closes: do not wait on it.
                 await asyncio.wait_for(client._ws.send(random_message(rng, uuids, client.gizmo_owner)), 0.5)  # type: ignore[union-attr]
                 counts["sent"] += 1
@@ -117,5 +126,5 @@ def test_malformed_websocket_messages_do_not_disturb_the_server() -> None:
     finally:
         demo.stop()
     print(f"fuzz: {counts['sent']} messages, {counts['reconnects']} reconnects, {monitor.steps} cycles checked")
-    assert counts["sent"] > 300 and counts["reconnects"] > 3
+    assert counts["sent"] >= FUZZ_MESSAGES and counts["reconnects"] > 3
     assert not monitor.broken, monitor.broken
