@@ -22,7 +22,7 @@ from app.instrument_gizmo import InstrumentGizmo
 from app.keyboard import KeyboardControls, key_table
 from app.loop import LoopStats, ServedLoop
 from app.ownership import ControlOwnership
-from app.plots import ClientPlots
+from app.plots import ClientPlots, plot_data
 from app.scene import set_pose
 from app.scope_monitor import ScopeFeed, ScopeMonitor, View, look_at_pose
 from app.seam import InputSeam
@@ -300,7 +300,7 @@ class ClientControls:
         self._open_to_all(gate, self.surgeon, self.monitor_on, self.shadows)  # this browser's own view
         with gui.add_folder("Keyboard", order=2.5, expand_by_default=False):
             gui.add_markdown(key_table(MODE_LABELS.__getitem__))
-        self.plots = ClientPlots(gui)
+        self.plots = ClientPlots(gui, lambda: plot_data(loop.rings, loop.rate_hz))
         self._open_to_all(gate, self.plots.live)  # this browser's own view
         self.keyboard = KeyboardControls(client, seam, gate, lambda: self.mode, on_mode, self._key_held)
         self.decorations = ViewDecorations(client, loop.geometry)

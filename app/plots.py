@@ -13,6 +13,7 @@ browser: an engineer turns them on, a surgeon's page never pays for them.
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,10 +76,12 @@ class ClientPlots:
     """One browser's plots, under a checkbox: made when it is ticked, removed when it is cleared.
 
     (Not made hidden at connection: a new browser's panel costs the server less, as before.)
+    ``traces`` gives the traces now, for the plots' first picture, at rest too.
     """
 
-    def __init__(self, gui: viser.GuiApi) -> None:
+    def __init__(self, gui: viser.GuiApi, traces: Callable[[], PlotData | None]) -> None:
         self._gui = gui
+        self._traces = traces
         self._folder = gui.add_folder("Plots", order=4, expand_by_default=False)
         with self._folder:
             self.live = gui.add_checkbox(
@@ -88,7 +91,6 @@ class ClientPlots:
                 "Costly where the browser renders in software: its page may pause for a second at each update",
             )
         self._plots: tuple[viser.GuiUplotHandle, ...] = ()
-        self._last: PlotData | None = None
         self._lock = threading.Lock()  # the checkbox's callback (viser's pool) and show (the publisher)
         self.live.on_update(lambda _: self._live_toggled())
 
@@ -108,23 +110,25 @@ class ClientPlots:
                         ),
                         _time_plot(gui, "Fulcrum x, y motion per cycle (µm)", ("x µm", "y µm")),
                     )
-                if self._last is not None:
-                    self._send(self._last)  # at once, at rest too: the traces as they are now
+                self._send(self._traces())
             elif not self.live.value:
                 for plot in self._plots:
                     plot.remove()
                 self._plots = ()
 
+    @property
+    def showing(self) -> bool:
+        return bool(self._plots)
+
     def show(self, data: PlotData | None) -> None:
-        """The traces now, sent only if this browser shows its plots."""
-        if data is None:
-            return
+        """The traces now (the publisher's), if this browser shows its plots."""
         with self._lock:
-            self._last = data
             if self._plots:
                 self._send(data)
 
-    def _send(self, data: PlotData) -> None:
+    def _send(self, data: PlotData | None) -> None:
+        if data is None:
+            return
         position, rotation, task_rows, fulcrum = self._plots
         position.data = data.position
         rotation.data = data.rotation

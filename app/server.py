@@ -311,9 +311,11 @@ class DemoServer:
                     last_devices = now
                 self._show_refusals()  # at once, at rest too: a refusal answers what the person just did
                 if now - last_plot >= 1.0 / PLOT_HZ and now - last_motion <= PLOT_TAIL_S:
-                    data = plot_data(self.loop.rings, self.loop.rate_hz)
-                    for controls in clients:
-                        controls.plots.show(data)
+                    showing = [controls.plots for controls in clients if controls.plots.showing]
+                    if showing:  # (made only for the browsers that show them)
+                        data = plot_data(self.loop.rings, self.loop.rate_hz)
+                        for plots in showing:
+                            plots.show(data)
                     last_plot = now
                 if self._clients_left and now - last_trim >= TRIM_INTERVAL_S:
                     self._clients_left = False
