@@ -183,10 +183,17 @@ def test_swap_puts_the_scope_in_the_main_view_and_the_overview_in_the_monitor(pa
 def test_a_click_on_the_gallbladder_brings_it_to_the_image_centre(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
     ctl = controls(demo)
     frames = ctl.monitor.frames
+    pin, reports = ctl.camera_pin, ctl.camera_pin.reports
     page.get_by_role("button", name="Swap: scope in the main view").click()
     page.get_by_role("button", name="Swap: overview in the main view").wait_for(timeout=CHANGE_MS)
     wait_idle(demo, page)
     wait_frames(ctl.monitor, frames)  # the overview, in the monitor
+    # The person clicks on what the page shows: wait for the page to report its camera on the scope
+    # (a page in software WebGL applies the server's camera late; a click before picks another point).
+    deadline = time.monotonic() + 2 * CHANGE_S
+    while not (pin.reports > reports and pin.back_on_pin):
+        assert time.monotonic() < deadline, f"the page reported {pin.reports - reports} cameras, none on the scope"
+        time.sleep(0.02)
     gallbladder = next(mesh for handle, mesh in demo.scene._tissue if handle.name.endswith("gallbladder"))
     c = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
     viewport = page.viewport_size
