@@ -9,6 +9,8 @@ namespace only:
 * the websocket handshake (``process_request`` of viser's ``websockets.serve`` call): a request
   whose ``Host`` is not an address this server answers to, or an upgrade whose ``Origin`` is not
   this server's page, is refused with 403 before viser sees a connection;
+* the same hook answers the few plain requests of our own (:meth:`MessageGate.add_route`: a click on
+  the scope monitor's image map), for this server's host and from its own page only;
 * the per-connection message consumer (``viser.infra._infra._message_consumer``): each message is
   judged by :meth:`MessageGate.admit` before viser dispatches it.
 
@@ -139,6 +141,7 @@ class MessageGate:
         self._lock = threading.Lock()
         self.counts: dict[str, int] = {}  # what was dropped, by reason (tests and the log read it)
         self.port: int | None = None
+        self._routes: dict[str, Callable[[str, str], int]] = {}
 
     # -- which elements are whose -----------------------------------------------------------
 
@@ -167,6 +170,30 @@ class MessageGate:
             if parts.scheme not in ("http", "https") or not same:
                 return f"websocket from another page ({origin}) refused"
         return None
+
+    def add_route(self, prefix: str, handler: Callable[[str, str], int]) -> None:
+        """Answer plain requests for paths under ``prefix``: ``handler(rest of the path, query)`` gives
+        the HTTP status (it runs on viser's event loop: it must be quick)."""
+        self._routes[prefix] = handler
+
+    def answer(self, path: str, headers: Any) -> tuple[int, str] | None:
+        """The status and text for a request of ours (its host already checked), or None (viser's)."""
+        parts = urlsplit(path)
+        prefix = next((p for p in self._routes if parts.path.startswith(p)), None)
+        if prefix is None:
+            return None
+        # A link followed from our own page says same-origin; a request another page makes does not
+        # (a browser that sends no Sec-Fetch-Site still needs the token, which only our page has).
+        site = headers.get("Sec-Fetch-Site")
+        if site is not None and site != "same-origin":
+            self._drop("cross-site request")
+            return 403, f"a request from another page ({site}) refused"
+        try:
+            status = self._routes[prefix](parts.path[len(prefix) :], parts.query)
+        except Exception:  # a handler's fault is a refusal, never the server's end
+            log.exception("request %s failed", parts.path)
+            return 500, "failed"
+        return status, ""
 
     # -- messages ---------------------------------------------------------------------------
 
@@ -337,6 +364,9 @@ def _gated_serve(handler: Any, *args: Any, process_request: Any = None, **kwargs
                 gate._drop("handshake")
                 log.warning("refused a request: %s", refusal)
                 return connection.respond(403, refusal + "\n")
+            answer = gate.answer(request.path, request.headers)
+            if answer is not None:
+                return connection.respond(answer[0], answer[1])
         return process_request(connection, request) if process_request is not None else None
 
     return websockets.asyncio.server.serve(handler, *args, process_request=checked, **kwargs)

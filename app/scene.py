@@ -153,6 +153,11 @@ class SceneView:
 
             handle.on_click(clicked)
 
+    def tissue_hit(self, origin: NDArray[np.float64], direction: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """Where a ray first meets the tissue (the cavity's floor and organs), or None."""
+        hits = [hit for _, mesh in self._tissue if (hit := meshes.ray_hit(mesh, origin, direction)) is not None]
+        return min(hits, key=lambda hit: float(np.linalg.norm(hit - origin)), default=None)
+
     def _add_arm(self) -> None:
         model = self.robot.model
         for link, mesh in meshes.link_meshes(model, self.robot.urdf).items():

@@ -13,11 +13,22 @@ image where the server has no OpenGL (no EGL). Images are made only when what th
 arm moved, the second instrument, the mode or the swap), at most ``MAX_HZ``; at rest nothing is sent.
 A page that does not answer (a hidden tab renders no frames) is asked again later: the monitor never
 blocks anything else.
+
+A click on the monitor's picture centres the tissue under it (issue 12.6). viser's GUI image takes no
+clicks and the page runs no script of ours, so the picture is plain HTML: a server-side image map
+(``<img ismap>`` in a link), whose click the browser itself sends as ``?x,y`` in the picture's
+pixels to ``/monitor-click/<token>`` in a hidden frame; the gate answers it (app.gate: same host,
+same origin) and the token, this browser's own and sent only to it, says whose monitor was clicked.
+The pixel maps back through the camera of the picture shown: the scope's, or the overview's swapped.
 """
 
 from __future__ import annotations
 
+import base64
+import io
 import logging
+import math
+import secrets
 import threading
 import time
 from collections.abc import Callable
@@ -27,6 +38,7 @@ import numpy as np
 import trimesh
 import viser
 from numpy.typing import NDArray
+from PIL import Image
 
 from app.meshes import Color
 from app.scope_overlay import draw_overlay, mode_glyphs
@@ -42,6 +54,8 @@ MAX_HZ = 10.0  # images per second at most (the issue's rate while the arm moves
 # software spends its main thread on every one, and at 15 its clicks' releases came late enough to move 3 steps
 RENDER_TIMEOUT_S = 10.0  # s without a frame (a hidden tab, software WebGL under load): ask again later
 JPEG_QUALITY = 80
+CLICK_PATH = "/monitor-click/"  # + the monitor's token, ?x,y: a click on its picture (app.gate routes it)
+CLICK_FRAME = "hisar-monitor-clicks"  # the hidden frame the image map's clicks load in (answered 204)
 
 
 @dataclass(frozen=True)
@@ -52,6 +66,28 @@ class View:
     pose: Mat
     fov: float
     scope: bool
+
+
+def image_ray(view: View, x: float, y: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The ray through pixel (x, y) of a WIDTH x HEIGHT picture of ``view``: its origin and unit direction
+    in {b}. A pinhole with the view's vertical angle, OpenCV axes (+x right, +y down), as rendered."""
+    f = (HEIGHT / 2) / math.tan(view.fov / 2)
+    d = view.pose[:3, :3] @ np.array([(x + 0.5 - WIDTH / 2) / f, (y + 0.5 - HEIGHT / 2) / f, 1.0])
+    return view.pose[:3, 3].copy(), d / np.linalg.norm(d)
+
+
+def picture_html(image: NDArray[np.uint8], token: str) -> str:
+    """The monitor's picture as an image map: a click on it loads CLICK_PATH + token + ?x,y, hidden."""
+    jpeg = io.BytesIO()
+    Image.fromarray(image).save(jpeg, format="JPEG", quality=JPEG_QUALITY)
+    data = base64.b64encode(jpeg.getvalue()).decode("ascii")
+    height, width = image.shape[:2]
+    return (
+        f'<a href="{CLICK_PATH}{token}" target="{CLICK_FRAME}" draggable="false" style="cursor:crosshair">'
+        f'<img ismap src="data:image/jpeg;base64,{data}" width="{width}" height="{height}" draggable="false"'
+        ' alt="the image through the scope; click on tissue to centre it"'
+        f' style="display:block;width:{width}px;height:{height}px;margin:0 auto"></a>'
+    )
 
 
 def look_at_pose(position: NDArray[np.float64], look_at: NDArray[np.float64], up: NDArray[np.float64]) -> Mat:
@@ -210,10 +246,11 @@ class ScopeMonitor:
         self.max_hz = max_hz
         gui = client.gui
         self.panel = gui.add_panel()
+        self.token = secrets.token_urlsafe(16)  # names this monitor in its clicks (sent to this page only)
+        self.picture_view: View | None = None  # the camera of the picture shown: where a click on it points
         with self.panel.add_tab("Scope monitor", viser.Icon.CAMERA):
-            self.image = gui.add_image(
-                np.full((HEIGHT, WIDTH, 3), 24, dtype=np.uint8), format="jpeg", jpeg_quality=JPEG_QUALITY
-            )
+            self.image = gui.add_html(picture_html(np.full((HEIGHT, WIDTH, 3), 24, dtype=np.uint8), self.token))
+            gui.add_html(f'<iframe name="{CLICK_FRAME}" title="monitor clicks" style="display:none"></iframe>')
             self.caption = gui.add_markdown("Through the scope (70°)")
             self.swap = gui.add_button("Swap: scope in the main view", icon=viser.Icon.ARROWS_EXCHANGE)
             self.swap.on_click(lambda _: on_swap())
@@ -268,11 +305,23 @@ class ScopeMonitor:
         """The feed's image of the state ``key`` (the feed's thread); shown unless it already is."""
         if key == self._fed or not self.wants_scope():
             return
-        self.image.image = image
+        pose = np.frombuffer(key[0]).reshape(4, 4)
+        self._picture(image, View(pose, self.geometry.angle_of_view, scope=True))
         self._fed = key
         pose, mode, scene, _ = key
         self._shown = (pose, True, mode, scene)
         self.frames += 1
+
+    def _picture(self, image: NDArray[np.uint8], view: View) -> None:
+        self.image.content = picture_html(image, self.token)
+        self.picture_view = view
+
+    def ray_at(self, x: float, y: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """The ray through pixel (x, y) of the picture shown (its origin and direction), or None."""
+        view = self.picture_view
+        if view is None or not self.panel.visible or not (0 <= x < WIDTH and 0 <= y < HEIGHT):
+            return None
+        return image_ray(view, x, y)
 
     def showing(self, scene: bytes) -> bool:
         """Whether the last image shown was of the scene in state ``scene`` (the joint angles)."""
@@ -342,7 +391,7 @@ class ScopeMonitor:
         )
         if image.size == 0:
             raise RuntimeError("the page sent an empty render")
-        self.image.image = overlaid(image, view, mode, self.geometry, self.mode_label)
+        self._picture(overlaid(image, view, mode, self.geometry, self.mode_label), view)
         self._shown = self._key(view, mode, scene)
         self._fed = None
         self.frames += 1

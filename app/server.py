@@ -12,6 +12,7 @@ import ctypes.util
 import gc
 import logging
 import queue
+import secrets
 import sys
 import threading
 import time
@@ -30,7 +31,7 @@ from app.ownership import ControlOwnership
 from app.panel import MODE_LABELS, ClientControls, RecordingPanel, StatusPanel
 from app.plots import plot_data
 from app.scene import SceneView
-from app.scope_monitor import ScopeFeed
+from app.scope_monitor import CLICK_PATH, ScopeFeed
 from app.seam import InputSeam
 from app.watchdog import STOP_AFTER_S, LoopWatchdog
 from hisar import commands as cmd
@@ -175,6 +176,7 @@ class DemoServer:
             self.scope_feed = ScopeFeed(self.scene.cavity, self.loop.geometry, MODE_LABELS.__getitem__)
         # A click on tissue centres it in the image (a driver's click; the seam refuses a watcher's).
         self.scene.on_tissue_click(lambda client_id, point: self.seam.submit(client_id, cmd.CentreOn(point)))
+        self.gate.add_route(CLICK_PATH, self._monitor_clicked)  # and a click on the monitor's picture
         self.status = StatusPanel(self.server, self.loop, self.loop.geometry)
         self.recording_panel = RecordingPanel(self.server, self.loop, self.ownership, self.config.record_dir)
         self.server.on_client_connect(self._client_connected)
@@ -331,6 +333,26 @@ class DemoServer:
                 self._stop.wait(delay)
             else:
                 next_frame = time.perf_counter()
+
+    def _monitor_clicked(self, token: str, query: str) -> int:
+        """A click on a monitor's picture (the image map's ``?x,y``; on viser's event loop): the tissue
+        under it is centred, as a click on it in the scene is. The HTTP status: 204, the page stays."""
+        with self._clients_lock:
+            controls = next((c for c in self.clients.values() if secrets.compare_digest(c.monitor.token, token)), None)
+        if controls is None:
+            return 404
+        try:
+            x, y = (int(v) for v in query.split(","))
+        except ValueError:
+            return 400
+        client_id = controls.client.client_id
+        ray = controls.monitor.ray_at(x, y)
+        point = self.scene.tissue_hit(*ray) if ray is not None else None
+        if point is None:
+            self.seam.notify(client_id, "Nothing to centre", "There is no tissue at that point of the image.")
+        else:
+            self.seam.submit(client_id, cmd.CentreOn((float(point[0]), float(point[1]), float(point[2]))))
+        return 204
 
     def _show_devices(self, clients: list[ClientControls]) -> None:
         if self.devices is None:

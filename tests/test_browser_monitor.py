@@ -16,7 +16,7 @@ from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, demo, press
 from test_browser_console import WATCHDOG_STOPS, page, wait_camera_on, wait_idle
 
 from app import meshes
-from app.scope_monitor import WIDTH
+from app.scope_monitor import HEIGHT, WIDTH, image_ray
 from app.server import DemoServer
 from hisar.transforms import quat_wxyz
 
@@ -31,17 +31,20 @@ def controls(demo: DemoServer):  # type: ignore[no-untyped-def]
     return next(iter(demo.clients.values()))
 
 
+def monitor_box(page) -> dict[str, float]:  # type: ignore[no-untyped-def]
+    """Where the monitor's picture is in the page (the <img> of its image map, replaced at each picture)."""
+    image = page.locator("img[ismap]")
+    image.wait_for(timeout=CHANGE_MS)
+    box = image.bounding_box()
+    assert box is not None and round(box["width"]) == WIDTH, f"the monitor's picture is {box}"
+    return box
+
+
 def monitor_picture(page) -> np.ndarray:  # type: ignore[no-untyped-def]
-    """The monitor's image as the page shows it (RGB): the page's picture of the monitor's size."""
-    deadline = time.monotonic() + CHANGE_S
-    while True:
-        images = page.locator("img")
-        for i in range(images.count()):
-            image = images.nth(i)
-            if image.evaluate("e => e.naturalWidth") == WIDTH:
-                return np.asarray(Image.open(io.BytesIO(image.screenshot())).convert("RGB")).astype(int)
-        assert time.monotonic() < deadline, "no monitor image in the page"
-        time.sleep(0.2)
+    """The monitor's image as the page shows it (RGB): the page's pixels where its picture is."""
+    box = monitor_box(page)
+    clip = {"x": round(box["x"]), "y": round(box["y"]), "width": WIDTH, "height": HEIGHT}
+    return np.asarray(Image.open(io.BytesIO(page.screenshot(clip=clip))).convert("RGB")).astype(int)
 
 
 def wait_frames(monitor, after: int, timeout: float = MONITOR_S) -> None:  # type: ignore[no-untyped-def]
@@ -172,6 +175,12 @@ def test_swap_puts_the_scope_in_the_main_view_and_the_overview_in_the_monitor(pa
     overview = wait_picture_changed(page, before)
     page.screenshot(path=str(ARTIFACTS / "monitor-swapped.png"))
     assert tissue(overview) < tissue(before) / 2, "the monitor shows the room, not the scope's image"
+    # A click on the room in the overview's corner: nothing to centre there, and the page says so.
+    q = demo.loop.latest.cycle_report.q.copy()
+    box = monitor_box(page)
+    page.mouse.click(box["x"] + 4, box["y"] + 4)
+    page.get_by_text("There is no tissue at that point of the image.").wait_for(timeout=CHANGE_MS)
+    assert np.array_equal(demo.loop.latest.cycle_report.q, q), "a click on no tissue moved the arm"
     main = np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("RGB")).astype(int)
     h, w = main.shape[:2]
     assert tissue(main[h // 3 : 2 * h // 3, w // 3 : 2 * w // 3]) > 0.3, "the main view looks through the scope"
@@ -233,3 +242,66 @@ def test_a_click_on_the_gallbladder_brings_it_to_the_image_centre(page, demo: De
     assert g > r and g > b, f"the image centre shows ({r}, {g}, {b}), not the gallbladder's green"
     page.get_by_role("button", name="Swap: overview in the main view").click()
     assert ctl is controls(demo)
+
+
+def off_axis_mm(demo: DemoServer, point: np.ndarray) -> float:
+    c = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
+    offset = c[:3, :3].T @ (point - c[:3, 3])
+    return float(np.hypot(offset[0], offset[1])) * 1e3
+
+
+@pytest.mark.usefixtures("server_gl")  # (the monitor's picture of the scope, as every browser gets it)
+def test_a_click_on_the_gallbladder_in_the_monitor_brings_it_to_the_image_centre(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
+    ctl = controls(demo)
+    monitor = ctl.monitor
+    page.get_by_role("button", name="Home").click()  # (an earlier test may have centred the gallbladder)
+    time.sleep(0.5)
+    wait_idle(demo, page)
+    rest = demo.loop.latest.cycle_report.q.tobytes()
+    deadline = time.monotonic() + MONITOR_S
+    while not (monitor.showing(rest) and monitor.picture_view is not None and monitor.picture_view.scope):
+        assert time.monotonic() < deadline, "the monitor never showed the scope's image of the arm at rest"
+        time.sleep(0.05)
+    before = wait_picture_settled(page, np.zeros_like(monitor_picture(page)))
+    # Where the gallbladder's top is in the picture: the scope's pinhole, as the server renders it.
+    gallbladder = next(mesh for handle, mesh in demo.scene._tissue if handle.name.endswith("gallbladder"))
+    top = gallbladder.vertices[np.argmax(gallbladder.vertices[:, 2])]
+    view = monitor.picture_view
+    in_c = view.pose[:3, :3].T @ (top - view.pose[:3, 3])
+    f = (HEIGHT / 2) / np.tan(view.fov / 2)
+    x, y = WIDTH / 2 + f * in_c[0] / in_c[2], HEIGHT / 2 + f * in_c[1] / in_c[2]
+    assert 10 < x < WIDTH - 10 and 10 < y < HEIGHT - 10, f"the gallbladder is at ({x:.0f}, {y:.0f}), off the picture"
+    assert abs(gallbladder_x(before) - x) < 25, "the page's picture shows the gallbladder where the camera puts it"
+    hit = meshes.ray_hit(gallbladder, *image_ray(view, int(x), int(y)))
+    assert hit is not None
+    away = off_axis_mm(demo, hit)
+    assert away > 10, f"the gallbladder starts {away:.1f} mm off the image centre"
+    box = monitor_box(page)
+    for _ in range(3):  # a protective stop of the watchdog (a loaded machine) cuts a motion short: click again
+        stops = len(WATCHDOG_STOPS)
+        start = demo.loop.latest.cycle_report.q.copy()
+        page.mouse.click(box["x"] + x, box["y"] + y)
+        deadline = time.monotonic() + CHANGE_S
+        while np.array_equal(demo.loop.latest.cycle_report.q, start):
+            assert time.monotonic() < deadline, "the click on the monitor moved nothing"
+            time.sleep(0.05)
+        wait_idle(demo, page)
+        if len(WATCHDOG_STOPS) == stops:
+            break
+        # The same point, where the monitor shows it now.
+        rest = demo.loop.latest.cycle_report.q.tobytes()
+        while not monitor.showing(rest):
+            time.sleep(0.05)
+        view = monitor.picture_view
+        in_c = view.pose[:3, :3].T @ (hit - view.pose[:3, 3])
+        x, y = WIDTH / 2 + f * in_c[0] / in_c[2], HEIGHT / 2 + f * in_c[1] / in_c[2]
+    assert off_axis_mm(demo, hit) < CENTRED_MM, f"the clicked point is {off_axis_mm(demo, hit):.1f} mm from the centre"
+    assert page.url.rstrip("/").endswith(str(demo.port)), f"the click took the page elsewhere ({page.url})"
+    rest = demo.loop.latest.cycle_report.q.tobytes()
+    deadline = time.monotonic() + MONITOR_S
+    while not monitor.showing(rest):
+        assert time.monotonic() < deadline, "the monitor never showed the arm at rest"
+        time.sleep(0.05)
+    after = wait_picture_settled(page, before)
+    Image.fromarray(after.astype(np.uint8)).save(ARTIFACTS / "monitor-click-centred.png")
+    assert abs(gallbladder_x(after) - WIDTH / 2) < 20, "the monitor shows the gallbladder at its centre now"

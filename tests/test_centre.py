@@ -4,6 +4,7 @@ same QP, limits and fulcrum constraint; a point the arm cannot bring there is re
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from hisar import commands as cmd
 from hisar.simulation import Simulation
@@ -100,5 +101,79 @@ def test_a_click_on_the_gallbladder_over_the_protocol_centres_it() -> None:
         assert np.hypot(in_camera[0], in_camera[1]) < 3e-3  # within a few mm of the image centre
         assert in_camera[2] == pytest.approx(server.loop.geometry.gaze_distance, abs=3e-3)
         assert server.loop.monitor is not None and not server.loop.monitor.broken
+    finally:
+        server.stop()
+
+
+@pytest.mark.usefixtures("server_gl")  # (the monitor's picture of the scope, rendered on the server)
+def test_a_click_on_the_monitors_picture_centres_the_driver_s_point_and_nobody_else_s() -> None:
+    """The image map's request, as the browser sends it: ``/monitor-click/<token>?x,y``, same origin."""
+    import asyncio
+    import time
+    import urllib.error
+    import urllib.request
+
+    from app.scope_monitor import CLICK_PATH, HEIGHT, WIDTH
+    from app.server import DemoConfig, DemoServer
+    from bench.wsclient import RawClient, run
+
+    server = DemoServer(DemoConfig(port=0))
+    server.start()
+
+    def get(token: str, query: str, site: str = "same-origin") -> int:
+        url = f"http://127.0.0.1:{server.port}{CLICK_PATH}{token}?{query}"
+        request = urllib.request.Request(url, headers={"Sec-Fetch-Site": site})
+        try:
+            return urllib.request.urlopen(request, timeout=10).status
+        except urllib.error.HTTPError as error:
+            return error.code
+
+    async def session() -> None:
+        driver = RawClient(f"ws://127.0.0.1:{server.port}", "surgeon")
+        watcher = RawClient(f"ws://127.0.0.1:{server.port}", "watcher")
+        receivers = []
+        for client in (driver, watcher):
+            await client.connect()
+            receivers.append(asyncio.create_task(client.receive()))
+            await client.wait_for_element("Stop", timeout=30.0)
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + 30.0
+        while len(server.clients) < 2 or any(c.monitor.picture_view is None for c in server.clients.values()):
+            assert loop.time() < deadline, "no monitor picture"
+            await asyncio.sleep(0.05)
+        mine, theirs = (c for c in server.clients.values())
+        assert server.ownership.may_drive(mine.client.client_id)
+        view = mine.monitor.picture_view
+        in_c = view.pose[:3, :3].T @ (top - view.pose[:3, 3])
+        f = (HEIGHT / 2) / np.tan(view.fov / 2)
+        x, y = int(WIDTH / 2 + f * in_c[0] / in_c[2]), int(HEIGHT / 2 + f * in_c[1] / in_c[2])
+        assert 0 <= x < WIDTH and 0 <= y < HEIGHT
+        q = server.loop.latest.cycle_report.q.copy()
+        assert await asyncio.to_thread(get, mine.monitor.token, f"{x},{y}", "cross-site") == 403  # another page
+        assert await asyncio.to_thread(get, "not-a-token", f"{x},{y}") == 404
+        assert await asyncio.to_thread(get, mine.monitor.token, "x,y") == 400
+        assert await asyncio.to_thread(get, theirs.monitor.token, f"{x},{y}") == 204  # a watcher's: refused
+        await asyncio.sleep(1.0)
+        assert np.array_equal(server.loop.latest.cycle_report.q, q), "a refused click moved the arm"
+        assert await asyncio.to_thread(get, mine.monitor.token, f"{x},{y}") == 204
+        await asyncio.sleep(0.5)
+        deadline = loop.time() + 20.0
+        while server.loop.latest.motion == "centre" and loop.time() < deadline:
+            await asyncio.sleep(0.05)
+        for receiver in receivers:
+            receiver.cancel()
+        for client in (driver, watcher):
+            await client.close()
+
+    try:
+        gallbladder = next(mesh for handle, mesh in server.scene._tissue if handle.name == "/patient/gallbladder")
+        top = gallbladder.vertices[np.argmax(gallbladder.vertices[:, 2])]
+        started = time.monotonic()
+        run(session())
+        assert time.monotonic() - started < 60
+        poses = server.loop.latest.cycle_report.kinematics_after.poses
+        in_camera = np.linalg.inv(poses["c"]) @ np.append(top, 1.0)
+        assert np.hypot(in_camera[0], in_camera[1]) < 3e-3  # within a few mm of the image centre
+        assert server.gate is not None and server.gate.counts.get("cross-site request") == 1
     finally:
         server.stop()
