@@ -23,8 +23,8 @@ TIP_COLOR = (235, 60, 60)
 class InstrumentView:
     """The scene nodes of the second instrument."""
 
-    def __init__(self, server: viser.ViserServer) -> None:
-        scene = server.scene
+    def __init__(self, target: viser.ViserServer | viser.ClientHandle) -> None:
+        scene = target.scene  # every browser's, or one browser's (app.arm_view)
         # The frame sits at the tip, its z axis back along the shaft towards (and past) the port.
         self.frame = scene.add_frame("/instrument2", show_axes=False, visible=False)
         scene.add_cylinder(

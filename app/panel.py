@@ -16,14 +16,15 @@ import numpy as np
 import viser
 
 from app import port_view
+from app.arm_view import ArmFrame, ArmView
 from app.camera_pin import CameraPin
 from app.gate import MessageGate
 from app.instrument_gizmo import InstrumentGizmo
 from app.keyboard import KeyboardControls, key_table
 from app.loop import LoopStats, ServedLoop
+from app.meshes import set_pose
 from app.ownership import ControlOwnership
 from app.plots import ClientPlots, plot_data
-from app.scene import set_pose
 from app.scope_monitor import ScopeFeed, ScopeMonitor, View, look_at_pose
 from app.seam import InputSeam
 from app.weights_panel import WeightControls
@@ -212,8 +213,10 @@ class ClientControls:
         gate: MessageGate | None,
         on_mode: Callable[[Mode], None],
         scope_feed: ScopeFeed | None = None,
+        arm: ArmView | None = None,
     ) -> None:
         self.client = client
+        self.arm = arm  # this browser's own arm and live markers (None: the scene's shared ones)
         self.loop = loop
         self.seam = seam
         self.ownership = seam.ownership
@@ -295,9 +298,17 @@ class ClientControls:
                 "Shadows", initial_value=False, hint="A depth cue; costly where the browser renders WebGL in software"
             )
             self.shadows.on_update(self._shadows_toggled)
+            self.light_overview = gui.add_checkbox(
+                "Light overview",
+                initial_value=False,
+                hint="The arm moves once a second in the overview (at rest, where it stopped): a browser without "
+                "a GPU then has the time to show the scope monitor's pictures as they come",
+                disabled=arm is None,
+            )
+            self.light_overview.on_update(self._light_overview_toggled)
             gui.add_markdown(RESOLUTION_LINKS)
             self.monitor_on.on_update(self._monitor_toggled)
-        self._open_to_all(gate, self.surgeon, self.monitor_on, self.shadows)  # this browser's own view
+        self._open_to_all(gate, self.surgeon, self.monitor_on, self.shadows, self.light_overview)  # its own view
         with gui.add_folder("Keyboard", order=2.5, expand_by_default=False):
             gui.add_markdown(key_table(MODE_LABELS.__getitem__))
         self.plots = ClientPlots(gui, lambda: plot_data(loop.rings, loop.rate_hz))
@@ -478,6 +489,10 @@ class ClientControls:
         if event.client is not None:
             self._set_surgeon_view(bool(self.surgeon.value))
 
+    def _light_overview_toggled(self, event: viser.GuiEvent) -> None:
+        if self.arm is not None:
+            self.arm.light = bool(self.light_overview.value)
+
     def _shadows_toggled(self, event: viser.GuiEvent) -> None:
         self.client.scene.configure_default_lights(enabled=True, cast_shadow=bool(self.shadows.value))
 
@@ -536,7 +551,8 @@ class ClientControls:
             return View(look_at_pose(saved.position, saved.look_at, saved.up), saved.fov, scope=False)
         return View(c, geometry.angle_of_view, scope=True)
 
-    def update(self, report: TeleopReport, geometry: Geometry) -> None:
+    def update(self, report: TeleopReport, geometry: Geometry, frame: ArmFrame | None = None) -> None:
+        """Show ``report`` in this browser (publisher thread); ``frame``: its arm's poses (app.arm_view)."""
         poses = report.cycle_report.kinematics_after.poses
         q = report.cycle_report.q.tobytes()
         self.instrument_gizmo.update(report.instrument)  # (it moves while the arm rests)
@@ -550,13 +566,15 @@ class ClientControls:
                 self._shown_stopped = stopped
             self.monitor.show(self._monitor_view(poses["c"], geometry), self.mode, q)
             self.weights.in_force(self.loop.settings())  # another driver's, a replay's: every browser sees them
-            if not moved and not self._snap_gizmo:
-                return  # at rest: the scene already shows this state
-            if not self.dragging:
+            # The overview: the arm, the view cone and the gizmo, at this browser's rate (a light one's is
+            # slow); the surgeon's view follows the scope at every state.
+            shown = self.arm.show(frame) if self.arm is not None and frame is not None else moved
+            if self._snap_gizmo or (shown and not self.dragging):
                 set_pose(self.gizmo, poses["g"])
                 self._snap_gizmo = False
-            self.decorations.update(poses["c"], poses["g"])
-            if self.surgeon_view:  # both OpenCV: +z forward, +y down
+            if shown:
+                self.decorations.update(poses["c"], poses["g"])
+            if self.surgeon_view and moved:  # both OpenCV: +z forward, +y down
                 self.camera_pin.hold(poses["c"][:3, 3], quat_wxyz(poses["c"][:3, :3]))
 
 

@@ -1,7 +1,7 @@
 """The 3D scene: the operating room, the arm from the URDF, and the live markers of the controller.
 
-Static nodes are added once; :meth:`SceneView.update` moves the dynamic ones from a teleoperation
-report, inside one ``server.atomic()`` batch.
+Static nodes are added once, for every browser. The moving ones (app.arm_view) are in each browser's
+own scene, at its own rate (:meth:`SceneView.arm_view`, :meth:`SceneView.frame`), or shared by all.
 """
 
 from __future__ import annotations
@@ -15,10 +15,7 @@ import viser
 from numpy.typing import NDArray
 
 from app import meshes
-from app.instrument_view import InstrumentView
-from app.meshes import set_pose
-from app.port_view import PortView
-from hisar.follow import Instrument
+from app.arm_view import ArmFrame, ArmView, arm_frame
 from hisar.geometry import Geometry
 from hisar.robot import Robot
 from hisar.teleop import TeleopReport
@@ -30,7 +27,6 @@ FLOOR = -1.95  # m in {b}
 CAVITY_FLOOR = -0.995  # m, the posterior abdominal wall inside the insufflated abdomen
 
 PORT_COLOR = (40, 190, 90)
-FULCRUM_COLOR = (250, 140, 20)
 GAZE_COLOR = (60, 140, 255)
 SINGULARITY_COLOR = (220, 50, 50)
 
@@ -46,19 +42,23 @@ def cavity(port: NDArray[np.float64]) -> list[tuple[str, trimesh.Trimesh, meshes
 class SceneView:
     """Owns the scene nodes; only the publisher thread calls :meth:`update`."""
 
-    def __init__(self, server: viser.ViserServer, geometry: Geometry, port: NDArray[np.float64]) -> None:
+    def __init__(
+        self, server: viser.ViserServer, geometry: Geometry, port: NDArray[np.float64], shared_arm: bool = True
+    ) -> None:
         self.server = server
         # The publisher's own model: pinocchio data must not be shared with the control loop.
         self.robot = Robot(geometry)
         self.geometry = geometry
         self.port = np.asarray(port, dtype=float)
-        self._link_frames: dict[str, tuple[int, viser.FrameHandle]] = {}
-        self._last_state: tuple[bytes, float, Instrument | None] | None = None
+        self.link_meshes = meshes.link_meshes(self.robot.model, self.robot.urdf)
+        self._link_ids = {link: self.robot.model.getFrameId(link) for link in self.link_meshes}
+        self._frame: ArmFrame | None = None
         with server.atomic():
             self._add_room()
             self._add_patient()
-            self._add_arm()
             self._add_markers()
+        # The arm for every browser at once; or none, and each browser has its own (app.panel).
+        self.arm = self.arm_view(server) if shared_arm else None
 
     # -- static scene -----------------------------------------------------------------------
 
@@ -158,65 +158,27 @@ class SceneView:
         hits = [hit for _, mesh in self._tissue if (hit := meshes.ray_hit(mesh, origin, direction)) is not None]
         return min(hits, key=lambda hit: float(np.linalg.norm(hit - origin)), default=None)
 
-    def _add_arm(self) -> None:
-        model = self.robot.model
-        for link, mesh in meshes.link_meshes(model, self.robot.urdf).items():
-            frame = self.server.scene.add_frame(f"/robot/{link}", show_axes=False)
-            self.server.scene.add_mesh_trimesh(f"/robot/{link}/mesh", mesh)
-            self._link_frames[link] = (model.getFrameId(link), frame)
-
     def _add_markers(self) -> None:
-        scene = self.server.scene
-        g = self.geometry
-        scene.add_icosphere("/markers/port", radius=0.006, color=PORT_COLOR, position=self.port)
-        self.fulcrum = scene.add_icosphere("/markers/fulcrum", radius=0.0045, color=FULCRUM_COLOR)
-        self.fulcrum_label = scene.add_label(
-            "/markers/port_label", "", position=self.port + np.array([0.03, 0.0, 0.05]), font_screen_scale=0.8
-        )
-        self.port_view = PortView(self.server)  # the moving pivot, the wall's push, the estimators
-        self.instrument_view = InstrumentView(self.server)  # the second instrument (Follow mode)
-        self.axis_line = scene.add_line_segments(
-            "/markers/instrument_axis", np.zeros((1, 2, 3)), colors=(250, 200, 60), thickness=0.0015
-        )
-        # The trocar: a cannula through the abdominal wall and its valve housing, along the scope.
-        self.trocar = scene.add_frame("/trocar", show_axes=False)
-        scene.add_cylinder(
-            "/trocar/cannula", radius=0.0075, height=0.10, color=(170, 175, 185), position=(0, 0, 0.02), opacity=0.85
-        )
-        scene.add_cylinder("/trocar/housing", radius=0.016, height=0.035, color=(60, 65, 75), position=(0, 0, 0.085))
-        # Camera at the 30° tip: the lens, the view cone, the light, the gaze point and frame.
-        self.camera = scene.add_frame("/camera", show_axes=False)
-        scene.add_cylinder("/camera/lens", radius=g.scope_radius * 0.8, height=0.0015, color=(30, 60, 120))
-        scene.add_light_point("/camera/light", color=(255, 245, 230), intensity=0.25, distance=0.4, decay=1.5)
-        # The view cone, optical axis and gaze frame are per browser (app.panel.ViewDecorations),
-        # so that a browser looking through the scope can hide them.
+        self.server.scene.add_icosphere("/markers/port", radius=0.006, color=PORT_COLOR, position=self.port)
 
-    # -- live update ------------------------------------------------------------------------
+    # -- the moving part --------------------------------------------------------------------
+
+    def arm_view(self, target: viser.ViserServer | viser.ClientHandle) -> ArmView:
+        """The arm and the live markers in ``target``'s scene (one browser's, or every browser's)."""
+        return ArmView(target, self.link_meshes, self.geometry, self.port)
+
+    def frame(self, report: TeleopReport) -> ArmFrame:
+        """What the moving nodes show for this report (computed once per state, for every view)."""
+        cycle = report.cycle_report
+        state = (cycle.q.tobytes(), cycle.estimator.lambda_hat, report.instrument)  # (the instrument moves alone)
+        if self._frame is None or self._frame.state != state:
+            model, data = self.robot.model, self.robot.data
+            pin.framesForwardKinematics(model, data, cycle.q)
+            links = {link: data.oMf[frame_id].homogeneous.copy() for link, frame_id in self._link_ids.items()}
+            self._frame = arm_frame(cycle, report.instrument, links, self.geometry, self.port)
+        return self._frame
 
     def update(self, report: TeleopReport) -> None:
-        cycle = report.cycle_report
-        q = cycle.q
-        state = (q.tobytes(), cycle.estimator.lambda_hat, report.instrument)  # (the instrument moves alone)
-        if state == self._last_state:
-            return  # at rest: nothing to send (and no GIL time taken from the control loop)
-        self._last_state = state
-        model, data = self.robot.model, self.robot.data
-        pin.framesForwardKinematics(model, data, q)
-        poses = cycle.kinematics_after.poses
-        lambda_hat = cycle.estimator.lambda_hat
-        r = poses["r"]
-        axis = r[:3, 2]
-        fulcrum = cycle.kinematics_after.fulcrum_pose(lambda_hat)[:3, 3]
-        pivot = self.port if cycle.plant.pivot is None else cycle.plant.pivot  # the true port, moved or not
-        distance = float(np.linalg.norm(fulcrum - pivot))
-        with self.server.atomic():
-            for frame_id, handle in self._link_frames.values():
-                set_pose(handle, data.oMf[frame_id].homogeneous)
-            self.fulcrum.position = fulcrum
-            self.fulcrum_label.text = f"port ● ↔ fulcrum estimate ● {distance * 1e3:.2f} mm"
-            tip = r[:3, 3] - (self.geometry.scope_length - 0.01) * axis  # stops short of the lens
-            self.axis_line.points = np.array([[r[:3, 3] + 0.12 * axis, tip]])
-            set_pose(self.trocar, meshes.pose_along(axis, pivot))
-            self.port_view.update(cycle)
-            self.instrument_view.update(report.instrument)
-            set_pose(self.camera, poses["c"])
+        """Move the shared arm (a scene without browsers of their own: the exporter's)."""
+        if self.arm is not None:
+            self.arm.show(self.frame(report))

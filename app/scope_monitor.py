@@ -50,8 +50,8 @@ from hisar.transforms import Mat, quat_wxyz
 log = logging.getLogger("hisar.demo")
 
 WIDTH, HEIGHT = 320, 240  # px: the 4:3 of the view cone; small enough for software rendering
-MAX_HZ = 10.0  # images per second at most (the issue's rate while the arm moves): a page that renders in
-# software spends its main thread on every one, and at 15 its clicks' releases came late enough to move 3 steps
+MAX_HZ = 12.0  # images per second at most while the arm moves: the issue's 10 with a margin (at 10, the
+# feed's own timing sent 9.0-10.0 a second); a page without a GPU shows them with a light overview
 RENDER_TIMEOUT_S = 10.0  # s without a frame (a hidden tab, software WebGL under load): ask again later
 JPEG_QUALITY = 80
 CLICK_PATH = "/monitor-click/"  # + the monitor's token, ?x,y: a click on its picture (app.gate routes it)

@@ -171,7 +171,8 @@ class DemoServer:
         self.server.initial_camera.position = (0.15, 1.55, -0.3)
         self.server.initial_camera.look_at = (-0.22, 0.3, -0.66)
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
-        self.scene = SceneView(self.server, self.loop.geometry, self.loop.port)
+        # The static scene is every browser's; the arm moves in each browser's own, at its own rate.
+        self.scene = SceneView(self.server, self.loop.geometry, self.loop.port, shared_arm=False)
         if self.config.monitor_render == "server":  # one image through the scope for every browser's monitor
             self.scope_feed = ScopeFeed(self.scene.cavity, self.loop.geometry, MODE_LABELS.__getitem__)
         # A click on tissue centres it in the image (a driver's click; the seam refuses a watcher's).
@@ -211,7 +212,15 @@ class DemoServer:
                 self._left_early.discard(client_id)
                 return
             self.ownership.connected(client_id)  # first: by the time its controls show, who drives is decided
-            controls = ClientControls(client, self.loop, self.seam, self.gate, self._mode_changed, self.scope_feed)
+            controls = ClientControls(
+                client,
+                self.loop,
+                self.seam,
+                self.gate,
+                self._mode_changed,
+                self.scope_feed,
+                arm=self.scene.arm_view(client),
+            )
             if self.devices is not None:
                 controls.add_device_readout()
             self.clients[client_id] = controls
@@ -282,14 +291,14 @@ class DemoServer:
                 q = report.cycle_report.q.tobytes()
                 if q != last_q or report.motion != "idle":
                     last_motion, last_q = time.perf_counter(), q
-                self.scene.update(report)
+                frame = self.scene.frame(report)
                 if self.scope_feed is not None:
                     c = report.cycle_report.kinematics_after.poses["c"]
                     self.scope_feed.show(c, self.mode, q, report.instrument)
                 with self._clients_lock:
                     clients = list(self.clients.values())
                 for controls in clients:
-                    controls.update(report, self.loop.geometry)
+                    controls.update(report, self.loop.geometry, frame)
                 # Send the frame now rather than after viser's 1/60 s batching window: the gizmo-to-scene
                 # latency p95 falls from 55 to 28 ms (bench/).
                 self.server.flush()

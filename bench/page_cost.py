@@ -17,7 +17,8 @@ for ``--settle`` seconds before its first case. ``--monitor-render browser`` mea
 the pages render themselves (client.get_render), as before the server rendered it.
 
 Cases: idle and moving (the driver's pan jog, back and forth), scope monitor on and off, shadows
-off (the default) and on. Issue 12.7's targets: an idle page <= 0.3 core, a moving one <= 1 core.
+off (the default) and on; ``--light``: every page with a light overview (its arm moves once a second).
+Issue 12.7's targets: an idle page <= 0.3 core, a moving one <= 1 core.
 """
 
 from __future__ import annotations
@@ -131,9 +132,10 @@ def jogging(demo, driver: int) -> Iterator[None]:  # type: ignore[no-untyped-def
         thread.join()
 
 
-def measure(demo, pages, case: Case, seconds: float) -> Figures:  # type: ignore[no-untyped-def]
+def measure(demo, pages, case: Case, seconds: float, light: bool = False) -> Figures:  # type: ignore[no-untyped-def]
     controls = list(demo.clients.values())
     for c in controls:
+        c.arm.light = light
         c.monitor.turn(case.monitor)
         c.client.scene.configure_default_lights(enabled=True, cast_shadow=case.shadows)
     time.sleep(2.0 if case.moving else REST_S)
@@ -191,6 +193,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--browser", choices=tuple(BROWSER_FLAGS), default="fallback", help="how Chromium renders")
     parser.add_argument("--query", default="", help="the page's URL query, e.g. fixedDpr=0.5 (viser's pixel ratio)")
     parser.add_argument("--one-page", action="store_true", help="skip the three-page cases")
+    parser.add_argument("--light", action="store_true", help="every page with a light overview (Camera folder)")
     args = parser.parse_args(argv)
 
     from playwright.sync_api import sync_playwright
@@ -218,7 +221,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             cases = [Case(1, moving, monitor) for monitor in (False, True) for moving in (False, True)]
             cases += [Case(1, moving, True, shadows=True) for moving in (False, True)]
             for case in cases:
-                rows.append((case, measure(demo, pages, case, args.seconds)))
+                rows.append((case, measure(demo, pages, case, args.seconds, args.light)))
                 print_row(*rows[-1], args)
             if not args.one_page:
                 open_page()
@@ -227,7 +230,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 for monitor in (False, True):
                     for moving in (False, True):
                         case = Case(3, moving, monitor)
-                        rows.append((case, measure(demo, pages, case, args.seconds)))
+                        rows.append((case, measure(demo, pages, case, args.seconds, args.light)))
                         print_row(*rows[-1], args)
             browser.close()
     finally:
@@ -239,7 +242,8 @@ def print_row(case: Case, f: Figures, args: argparse.Namespace) -> None:
     target = MOVING_CORES if case.moving else IDLE_CORES
     verdict = "meets" if f.cores <= target else "MISSES"
     print(
-        f"{args.browser} {args.width}x{args.height} {case.pages} page(s) {'moving' if case.moving else 'idle  '} "
+        f"{args.browser}{' light' if args.light else ''} {args.width}x{args.height} {case.pages} page(s) "
+        f"{'moving' if case.moving else 'idle  '} "
         f"monitor {'on ' if case.monitor else 'off'} shadows {'on ' if case.shadows else 'off'}: "
         f"{f.cores:.2f} core/page ({verdict} {target}), {f.fps:.1f} frames/s, monitor {f.monitor_hz:.1f} Hz sent "
         f"({args.monitor_render}{f', {f.render_ms:.1f} ms/image' if f.render_ms == f.render_ms else ''}), "

@@ -39,6 +39,7 @@ import numpy as np
 
 from app import loop as app_loop
 from app import panel
+from app.arm_view import ArmFrame, ArmView
 from app.control_process import ControlProcess
 from app.loop import ControlLoop, RingBuffer
 from app.server import DemoConfig, DemoServer
@@ -183,17 +184,21 @@ class Instruments:
 
     def after_start(self, flush: bool = False) -> None:
         self.flushed = flush
+        # Each browser's arm is its own (app.arm_view): its updates are wrapped on the class, for this
+        # process's one server.
         if flush:  # experiment: send each scene frame now instead of after viser's 1/60 s window
-            scene_update, server = self.demo.scene.update, self.demo.server
+            show, server = ArmView.show, self.demo.server
             assert server is not None
 
-            def update_and_flush(*args: Any) -> None:
-                scene_update(*args)
+            def show_and_flush(view: ArmView, frame: ArmFrame) -> bool:
+                shown = show(view, frame)
                 server.flush()
+                return shown
 
-            self.demo.scene.update = update_and_flush  # type: ignore[method-assign]
+            ArmView.show = show_and_flush  # type: ignore[method-assign]
         if self.detail:
-            wrap(self.demo.scene, "update", self.busy["scene"])
+            wrap(self.demo.scene, "frame", self.busy["scene"])  # the arm's kinematics, once per state
+            wrap(ArmView, "show", self.busy["scene"])  # and each browser's nodes
             wrap(self.demo.status, "update_text", self.busy["status"])
         self._sampler.start()
 

@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import contextlib
+import threading
 import time
-from collections.abc import Coroutine, Sequence
+from collections.abc import Coroutine, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
@@ -35,7 +37,7 @@ from hisar.transforms import rotation_from_quat_wxyz
 T = TypeVar("T")
 SUBPROTOCOL = Subprotocol(f"viser-v{viser.__version__}")
 GIZMO = "/gizmo"  # app.panel.ClientControls's per-browser transform controls
-MOVING_PREFIXES = ("/robot/", "/camera")  # nodes app.scene.SceneView moves with the arm
+MOVING_PREFIXES = ("/robot/", "/camera")  # nodes app.arm_view.ArmView moves with the arm
 POSE_TYPES = ("SetPositionMessage", "SetOrientationMessage")
 
 
@@ -247,3 +249,42 @@ def run(coroutine: Coroutine[Any, Any, T]) -> T:
     sync API keeps one while a browser is open) forbids ``asyncio.run`` here."""
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
         return pool.submit(asyncio.run, coroutine).result()
+
+
+@contextlib.contextmanager
+def browser_in_background(url: str, name: str = "browser", ready: str = "Stop") -> Iterator[RawClient]:
+    """A raw client connected and reading on a thread of its own, from its panel's ``ready`` element on
+    to the end of the ``with`` block: a browser for a server whose scene is drawn per browser."""
+    client = RawClient(url, name)
+    connected, stop = threading.Event(), threading.Event()
+    failure: list[BaseException] = []
+
+    async def session() -> None:
+        await client.connect()
+        receiver = asyncio.create_task(client.receive())
+        try:
+            await client.wait_for_element(ready, timeout=30.0)
+            connected.set()
+            while not stop.is_set():
+                await asyncio.sleep(0.05)
+        finally:
+            receiver.cancel()
+            await client.close()
+
+    def main() -> None:
+        try:
+            asyncio.run(session())
+        except BaseException as error:  # (raised in the caller's thread)
+            failure.append(error)
+            connected.set()
+
+    thread = threading.Thread(target=main, name=f"raw-{name}", daemon=True)
+    thread.start()
+    connected.wait(40.0)
+    if failure:
+        raise failure[0]
+    try:
+        yield client
+    finally:
+        stop.set()
+        thread.join(10.0)

@@ -266,32 +266,36 @@ def test_the_demo_draws_the_instrument_and_offers_the_follow_mode() -> None:
     from app.control_process import LoopRecipe
     from app.panel import MODE_LABELS
     from app.server import DemoConfig, DemoServer, serve_loop
+    from bench.wsclient import browser_in_background
 
     config = DemoConfig(port=0, control_process=False, record_dir=None)
     demo = DemoServer(config, loop=serve_loop(LoopRecipe(rate_hz=RATE, script=str(SCRIPT)), config))
     assert MODE_LABELS[by_script_name("follow")] == FOLLOW.name and len(MODE_LABELS) == 5
     demo.start()
     try:
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline:
-            report = demo.loop.latest
-            drawn = demo.scene.instrument_view._sent is not None and demo.scene.instrument_view.frame.visible
-            if report is not None and report.motion == "follow" and drawn:
-                break
-            time.sleep(0.05)
-        else:
-            raise AssertionError("the instrument was never drawn while following")
-        view = demo.scene.instrument_view
-        for _ in range(100):  # the publisher thread moves it: read one update's values, unchanged around them
-            instrument = view._sent
-            position, wxyz = np.array(view.frame.position), np.array(view.frame.wxyz)
-            if view._sent is instrument:
-                break
-            time.sleep(0.01)
-        assert instrument is not None and instrument.port == shipped_instrument().port
-        np.testing.assert_allclose(position, instrument.tip)
-        R = rotation_from_quat_wxyz(wxyz)
-        np.testing.assert_allclose(R[:, 2], -instrument.direction, atol=1e-9)  # back along the shaft
+        with browser_in_background(f"ws://127.0.0.1:{demo.port}"):  # (the arm is drawn per browser)
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline:
+                report = demo.loop.latest
+                controls = next(iter(demo.clients.values()), None)  # (its panel shows before it is listed)
+                view = controls.arm.instrument_view if controls is not None else None
+                drawn = view is not None and view._sent is not None and view.frame.visible
+                if report is not None and report.motion == "follow" and drawn:
+                    break
+                time.sleep(0.05)
+            else:
+                raise AssertionError("the instrument was never drawn while following")
+            assert view is not None
+            for _ in range(100):  # the publisher thread moves it: read one update's values, unchanged around them
+                instrument = view._sent
+                position, wxyz = np.array(view.frame.position), np.array(view.frame.wxyz)
+                if view._sent is instrument:
+                    break
+                time.sleep(0.01)
+            assert instrument is not None and instrument.port == shipped_instrument().port
+            np.testing.assert_allclose(position, instrument.tip)
+            R = rotation_from_quat_wxyz(wxyz)
+            np.testing.assert_allclose(R[:, 2], -instrument.direction, atol=1e-9)  # back along the shaft
     finally:
         demo.stop()
 

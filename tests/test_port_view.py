@@ -9,6 +9,7 @@ import numpy as np
 
 from app.cli import parse_args
 from app.server import DemoConfig, DemoServer
+from bench.wsclient import browser_in_background
 from hisar import commands as cmd
 from hisar.estimator import ESTIMATORS
 from hisar.port import PortOptions
@@ -28,36 +29,42 @@ def test_the_scene_and_the_panel_show_the_moving_pivot_its_push_and_both_estimat
     demo = DemoServer(DemoConfig(port=0, control_process=False, simulation=options, record_dir=tmp_path))
     demo.start()
     try:
-        loop = demo.loop
-        loop.submit(cmd.SetMode(Mode.TRANSLATE_GAZE))
-        end = time.monotonic() + 1.5
-        while time.monotonic() < end:  # pan right, as the GUI's held button does
-            loop.submit(cmd.Jog((1.0, 0.0), "hold"))
-            time.sleep(0.1)
-        loop.submit(cmd.Jog((1.0, 0.0), "release"))
-        time.sleep(0.5)
-        report = loop.latest
-        cycle = report.cycle_report
-        assert cycle.plant.port_model == "compliant"
-        assert np.linalg.norm(cycle.plant.pivot - loop.port) > 1e-4  # the wall gave
-        assert {u.name for u in (cycle.estimator, *(u for _, u in cycle.watched))} == set(ESTIMATORS)
-        # The publisher has drawn it: the pivot, a force arrow from it, a point and axes per estimator.
-        deadline = time.monotonic() + 2.0
-        view = demo.scene.port_view
-        while time.monotonic() < deadline and not np.allclose(
-            view.pivot.position, loop.latest.cycle_report.plant.pivot
-        ):
-            time.sleep(0.05)
-        np.testing.assert_allclose(view.pivot.position, loop.latest.cycle_report.plant.pivot, atol=1e-6)
-        arrow = np.asarray(view.force.points)
-        assert np.linalg.norm(arrow[0, 1] - arrow[0, 0]) > 0  # a force of the wall, drawn
-        for name in ESTIMATORS:
-            assert view.points[name].visible and view.axes[name].visible
-        assert "port (compliant)" in demo.status.text.content and "λ̂ errors" in demo.status.text.content
-        # A session file cannot hold this state: recording is refused (the server shows why).
-        loop.record(tmp_path / "s.jsonl")
-        time.sleep(0.2)
-        assert loop.recording is None and not (tmp_path / "s.jsonl").exists()
+        with browser_in_background(
+            f"ws://127.0.0.1:{demo.port}"
+        ):  # a browser: the arm is drawn in each browser's own scene
+            loop = demo.loop
+            loop.submit(cmd.SetMode(Mode.TRANSLATE_GAZE))
+            end = time.monotonic() + 1.5
+            while time.monotonic() < end:  # pan right, as the GUI's held button does
+                loop.submit(cmd.Jog((1.0, 0.0), "hold"))
+                time.sleep(0.1)
+            loop.submit(cmd.Jog((1.0, 0.0), "release"))
+            time.sleep(0.5)
+            report = loop.latest
+            cycle = report.cycle_report
+            assert cycle.plant.port_model == "compliant"
+            assert np.linalg.norm(cycle.plant.pivot - loop.port) > 1e-4  # the wall gave
+            assert {u.name for u in (cycle.estimator, *(u for _, u in cycle.watched))} == set(ESTIMATORS)
+            # The publisher has drawn it: the pivot, a force arrow from it, a point and axes per estimator.
+            deadline = time.monotonic() + 2.0
+            while not demo.clients:  # (a browser's panel shows before it is listed)
+                assert time.monotonic() < deadline, "the browser was never listed"
+                time.sleep(0.05)
+            view = next(iter(demo.clients.values())).arm.port_view  # (each browser's scene has its own)
+            while time.monotonic() < deadline and not np.allclose(
+                view.pivot.position, loop.latest.cycle_report.plant.pivot
+            ):
+                time.sleep(0.05)
+            np.testing.assert_allclose(view.pivot.position, loop.latest.cycle_report.plant.pivot, atol=1e-6)
+            arrow = np.asarray(view.force.points)
+            assert np.linalg.norm(arrow[0, 1] - arrow[0, 0]) > 0  # a force of the wall, drawn
+            for name in ESTIMATORS:
+                assert view.points[name].visible and view.axes[name].visible
+            assert "port (compliant)" in demo.status.text.content and "λ̂ errors" in demo.status.text.content
+            # A session file cannot hold this state: recording is refused (the server shows why).
+            loop.record(tmp_path / "s.jsonl")
+            time.sleep(0.2)
+            assert loop.recording is None and not (tmp_path / "s.jsonl").exists()
     finally:
         demo.stop()
 

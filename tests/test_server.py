@@ -358,3 +358,59 @@ def test_a_dead_control_process_stops_the_server_with_the_reason() -> None:
         assert "died" in str(server.loop.error) and "-9" in str(server.loop.error)
     finally:
         server.stop()
+
+
+def test_a_light_overview_moves_the_arm_once_a_second_and_shows_where_it_stopped() -> None:
+    """Two browsers over the protocol; one ticks Light overview (a page without a GPU): while the arm
+    moves it receives the arm's poses about once a second, the other at the publisher's rate, and
+    both end on the state the arm stopped in."""
+    import asyncio
+
+    from app.arm_view import LIGHT_OVERVIEW_HZ
+    from bench.wsclient import RawClient, run
+
+    server = DemoServer(DemoConfig(port=0))
+    server.start()
+    url = f"ws://127.0.0.1:{server.port}"
+
+    async def session() -> tuple[int, int, float]:
+        clients, receivers = [RawClient(url, "live"), RawClient(url, "light")], []
+        for client in clients:
+            await client.connect()
+            receivers.append(asyncio.create_task(client.receive()))
+            await client.wait_for_element("Light overview", timeout=30.0)
+        light = clients[1]
+        while len(server.clients) < 2:
+            await asyncio.sleep(0.05)
+        await light.set_value("Light overview", True)
+        mine, theirs = server.clients.values()
+        while not theirs.arm.light:
+            await asyncio.sleep(0.02)
+        driver = mine.client.client_id
+        assert server.ownership.may_drive(driver)
+        await asyncio.sleep(1.5)
+        start = time.perf_counter()
+        while time.perf_counter() - start < 3.0:  # a held pan button, right
+            server.seam.submit(driver, cmd.Jog((1.0, 0.0), "hold"))
+            await asyncio.sleep(0.1)
+        server.seam.submit(driver, cmd.Jog((0.0, 0.0), "release"))
+        end = time.perf_counter()
+        counts = [sum(start + 0.2 < t < end for t in client.motion) for client in clients]
+        await asyncio.sleep(2.0 / LIGHT_OVERVIEW_HZ)  # at rest: the light one's last update comes
+        final = server.scene.frame(server.loop.latest).state
+        assert mine.arm._shown == final and theirs.arm._shown == final, "a browser does not show where it stopped"
+        last = light.motion[-1] - end
+        for receiver in receivers:
+            receiver.cancel()
+        for client in clients:
+            await client.close()
+        return counts[0], counts[1], last
+
+    try:
+        live_updates, light_updates, last = run(session())
+    finally:
+        server.stop()
+    print(f"\nin 2.8 s of motion: {live_updates} pose updates live, {light_updates} light")
+    assert live_updates > 30, f"the live overview had {live_updates} pose updates in 2.8 s of motion"
+    assert 1 <= light_updates <= 2.8 * LIGHT_OVERVIEW_HZ + 1, f"the light one had {light_updates}"
+    assert last > 0, "the light overview's last update came before the arm stopped"
