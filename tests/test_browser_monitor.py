@@ -189,6 +189,20 @@ def test_swap_puts_the_scope_in_the_main_view_and_the_overview_in_the_monitor(pa
     assert not ctl.surgeon_view
 
 
+def clicked_to_rest(page, demo: DemoServer, x: float, y: float) -> bool:  # type: ignore[no-untyped-def]
+    """Click at page pixel (x, y), which must move the arm; once it rests, whether it got there with
+    no protective stop of the watchdog in between (a loaded machine's: the caller clicks again)."""
+    stops = len(WATCHDOG_STOPS)
+    start = demo.loop.latest.cycle_report.q.copy()
+    page.mouse.click(x, y)
+    deadline = time.monotonic() + CHANGE_S
+    while np.array_equal(demo.loop.latest.cycle_report.q, start):
+        assert time.monotonic() < deadline, f"the click at ({x:.0f}, {y:.0f}) moved nothing"
+        time.sleep(0.05)
+    wait_idle(demo, page)
+    return len(WATCHDOG_STOPS) == stops
+
+
 def test_a_click_on_the_gallbladder_brings_it_to_the_image_centre(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
     ctl = controls(demo)
     frames = ctl.monitor.frames
@@ -217,15 +231,7 @@ def test_a_click_on_the_gallbladder_brings_it_to_the_image_centre(page, demo: De
     hit = meshes.ray_hit(gallbladder, c[:3, 3], ray / np.linalg.norm(ray))
     assert hit is not None
     for _ in range(3):  # a protective stop of the watchdog (a loaded machine) cuts a motion short: click again
-        stops = len(WATCHDOG_STOPS)
-        start = demo.loop.latest.cycle_report.q.copy()
-        page.mouse.click(x, y)
-        deadline = time.monotonic() + CHANGE_S
-        while np.array_equal(demo.loop.latest.cycle_report.q, start):
-            assert time.monotonic() < deadline, "the click moved nothing"
-            time.sleep(0.05)
-        wait_idle(demo, page)
-        if len(WATCHDOG_STOPS) == stops:
+        if clicked_to_rest(page, demo, x, y):
             break
         c = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
         in_c = c[:3, :3].T @ (hit - c[:3, 3])  # the same point, where it is in the image now
@@ -278,15 +284,7 @@ def test_a_click_on_the_gallbladder_in_the_monitor_brings_it_to_the_image_centre
     assert away > 10, f"the gallbladder starts {away:.1f} mm off the image centre"
     box = monitor_box(page)
     for _ in range(3):  # a protective stop of the watchdog (a loaded machine) cuts a motion short: click again
-        stops = len(WATCHDOG_STOPS)
-        start = demo.loop.latest.cycle_report.q.copy()
-        page.mouse.click(box["x"] + x, box["y"] + y)
-        deadline = time.monotonic() + CHANGE_S
-        while np.array_equal(demo.loop.latest.cycle_report.q, start):
-            assert time.monotonic() < deadline, "the click on the monitor moved nothing"
-            time.sleep(0.05)
-        wait_idle(demo, page)
-        if len(WATCHDOG_STOPS) == stops:
+        if clicked_to_rest(page, demo, box["x"] + x, box["y"] + y):
             break
         # The same point, where the monitor shows it now.
         rest = demo.loop.latest.cycle_report.q.tobytes()
