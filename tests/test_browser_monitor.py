@@ -34,10 +34,14 @@ def controls(demo: DemoServer):  # type: ignore[no-untyped-def]
 def monitor_box(page) -> dict[str, float]:  # type: ignore[no-untyped-def]
     """Where the monitor's picture is in the page (the <img> of its image map, replaced at each picture)."""
     image = page.locator("img[ismap]")
-    image.wait_for(timeout=CHANGE_MS)
-    box = image.bounding_box()
-    assert box is not None and round(box["width"]) == WIDTH, f"the monitor's picture is {box}"
-    return box
+    deadline = time.monotonic() + CHANGE_S
+    while True:
+        image.wait_for(timeout=CHANGE_MS)
+        box = image.bounding_box()  # (None if that <img> was replaced meanwhile: the next one is looked at)
+        if box is not None:
+            assert round(box["width"]) == WIDTH, f"the monitor's picture is {box}"
+            return box
+        assert time.monotonic() < deadline, "no monitor picture stays in the page"
 
 
 def monitor_picture(page) -> np.ndarray:  # type: ignore[no-untyped-def]
