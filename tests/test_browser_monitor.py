@@ -134,10 +134,8 @@ COUNT_PICTURES = """() => {
 }"""
 
 
-@pytest.mark.usefixtures("server_gl")  # (a monitor the page renders itself shows about one picture in 2 s)
-def test_the_monitors_picture_changes_while_the_arm_moves_not_only_when_it_stops(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
-    monitor = controls(demo).monitor
-    wait_frames(monitor, 0)
+def pictures_during_holds(page, demo: DemoServer) -> int:  # type: ignore[no-untyped-def]
+    """The new pictures the page showed while a person held Left, then Right, 1.6 s each (its clock)."""
     wait_idle(demo, page)
     page.evaluate(COUNT_PICTURES)
     during: set[str] = set()
@@ -147,11 +145,43 @@ def test_the_monitors_picture_changes_while_the_arm_moves_not_only_when_it_stops
         end = page.evaluate("performance.now()")
         wait_idle(demo, page)
         during |= {src for t, src in page.evaluate("window.__pictures") if start + 300 < t < end}
-    # The server renders the scope's image at up to 10 Hz for every page; a page rendering WebGL in
+    return len(during)
+
+
+@pytest.mark.usefixtures("server_gl")  # (a monitor the page renders itself shows about one picture in 2 s)
+def test_the_monitors_picture_changes_while_the_arm_moves_not_only_when_it_stops(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
+    wait_frames(controls(demo).monitor, 0)
+    shown = pictures_during_holds(page, demo)
+    # The server renders the scope's image at up to 12 Hz for every page; a page rendering WebGL in
     # software shows about one a frame of its own, 2-6 a second here (bench/page_cost.py). A monitor
     # that waited for the arm to stop, or that the page rendered itself (0.5 a second), shows one a hold.
-    print(f"\nthe monitor showed {len(during)} pictures in 2 x 1.3 s of motion")
-    assert len(during) >= 3, f"the page showed {len(during)} pictures through the scope in 2 x 1.3 s of motion"
+    print(f"\nthe monitor showed {shown} pictures in 2 x 1.3 s of motion")
+    assert shown >= 3, f"the page showed {shown} pictures through the scope in 2 x 1.3 s of motion"
+
+
+@pytest.mark.usefixtures("server_gl")
+def test_a_light_overview_lets_a_software_page_show_the_monitor_more_often(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
+    ctl = controls(demo)
+    wait_frames(ctl.monitor, 0)
+    live = pictures_during_holds(page, demo)
+    page.get_by_role("checkbox", name="Light overview").check()
+    deadline = time.monotonic() + CHANGE_S
+    while not ctl.arm.light:
+        assert time.monotonic() < deadline, "the tick did not reach the server"
+        time.sleep(0.05)
+    try:
+        light = pictures_during_holds(page, demo)
+    finally:
+        page.get_by_role("checkbox", name="Light overview").uncheck()
+    # This page renders WebGL in software: with the arm live in its overview it draws without a pause
+    # and shows the monitor only with its own frames; with the arm once a second it shows them as sent.
+    print(f"\nthe monitor showed {live} pictures live, {light} with a light overview, in 2 x 1.3 s of motion")
+    assert light >= 1.5 * live and light >= 8, f"{light} pictures with a light overview, {live} live"
+    rest = demo.loop.latest.cycle_report.q.tobytes()
+    deadline = time.monotonic() + CHANGE_S
+    while ctl.arm._shown is None or ctl.arm._shown[0] != rest:
+        assert time.monotonic() < deadline, "the light overview never showed the arm where it stopped"
+        time.sleep(0.05)
 
 
 def gallbladder_x(picture: np.ndarray) -> float:
