@@ -212,11 +212,11 @@ class ClientControls:
         seam: InputSeam,
         gate: MessageGate | None,
         on_mode: Callable[[Mode], None],
+        arm: ArmView,
         scope_feed: ScopeFeed | None = None,
-        arm: ArmView | None = None,
     ) -> None:
         self.client = client
-        self.arm = arm  # this browser's own arm and live markers (None: the scene's shared ones)
+        self.arm = arm  # this browser's own arm and live markers (app.arm_view)
         self.loop = loop
         self.seam = seam
         self.ownership = seam.ownership
@@ -303,7 +303,6 @@ class ClientControls:
                 initial_value=False,
                 hint="The arm moves once a second in the overview (at rest, where it stopped): a browser without "
                 "a GPU then has the time to show the scope monitor's pictures as they come",
-                disabled=arm is None,
             )
             self.light_overview.on_update(self._light_overview_toggled)
             gui.add_markdown(RESOLUTION_LINKS)
@@ -490,8 +489,7 @@ class ClientControls:
             self._set_surgeon_view(bool(self.surgeon.value))
 
     def _light_overview_toggled(self, event: viser.GuiEvent) -> None:
-        if self.arm is not None:
-            self.arm.light = bool(self.light_overview.value)
+        self.arm.light = bool(self.light_overview.value)
 
     def _shadows_toggled(self, event: viser.GuiEvent) -> None:
         self.client.scene.configure_default_lights(enabled=True, cast_shadow=bool(self.shadows.value))
@@ -551,7 +549,7 @@ class ClientControls:
             return View(look_at_pose(saved.position, saved.look_at, saved.up), saved.fov, scope=False)
         return View(c, geometry.angle_of_view, scope=True)
 
-    def update(self, report: TeleopReport, geometry: Geometry, frame: ArmFrame | None = None) -> None:
+    def update(self, report: TeleopReport, geometry: Geometry, frame: ArmFrame) -> None:
         """Show ``report`` in this browser (publisher thread); ``frame``: its arm's poses (app.arm_view)."""
         poses = report.cycle_report.kinematics_after.poses
         q = report.cycle_report.q.tobytes()
@@ -568,7 +566,7 @@ class ClientControls:
             self.weights.in_force(self.loop.settings())  # another driver's, a replay's: every browser sees them
             # The overview: the arm, the view cone and the gizmo, at this browser's rate (a light one's is
             # slow); the surgeon's view follows the scope at every state.
-            shown = self.arm.show(frame) if self.arm is not None and frame is not None else moved
+            shown = self.arm.show(frame)
             if self._snap_gizmo or (shown and not self.dragging):
                 set_pose(self.gizmo, poses["g"])
                 self._snap_gizmo = False

@@ -76,17 +76,20 @@ def image_ray(view: View, x: float, y: float) -> tuple[NDArray[np.float64], NDAr
     return view.pose[:3, 3].copy(), d / np.linalg.norm(d)
 
 
-def picture_html(image: NDArray[np.uint8], token: str) -> str:
-    """The monitor's picture as an image map: a click on it loads CLICK_PATH + token + ?x,y, hidden."""
+def jpeg_base64(image: NDArray[np.uint8]) -> str:
+    """A WIDTH x HEIGHT picture as base64 JPEG (made once a picture, whatever the number of monitors)."""
     jpeg = io.BytesIO()
     Image.fromarray(image).save(jpeg, format="JPEG", quality=JPEG_QUALITY)
-    data = base64.b64encode(jpeg.getvalue()).decode("ascii")
-    height, width = image.shape[:2]
+    return base64.b64encode(jpeg.getvalue()).decode("ascii")
+
+
+def picture_html(jpeg: str, token: str) -> str:
+    """The monitor's picture as an image map: a click on it loads CLICK_PATH + token + ?x,y, hidden."""
     return (
         f'<a href="{CLICK_PATH}{token}" target="{CLICK_FRAME}" draggable="false" style="cursor:crosshair">'
-        f'<img ismap src="data:image/jpeg;base64,{data}" width="{width}" height="{height}" draggable="false"'
+        f'<img ismap src="data:image/jpeg;base64,{jpeg}" width="{WIDTH}" height="{HEIGHT}" draggable="false"'
         ' alt="the image through the scope; click on tissue to centre it"'
-        f' style="display:block;width:{width}px;height:{height}px;margin:0 auto"></a>'
+        f' style="display:block;width:{WIDTH}px;height:{HEIGHT}px;margin:0 auto"></a>'
     )
 
 
@@ -146,7 +149,7 @@ class ScopeFeed:
         self._monitors: list[ScopeMonitor] = []
         self._lock = threading.Lock()
         self._wanted: tuple[FeedKey, Mat] | None = None  # the state's key, and the scope's pose c
-        self._latest: tuple[FeedKey, NDArray[np.uint8]] | None = None
+        self._latest: tuple[FeedKey, str] | None = None  # the state's key, its picture as base64 JPEG
         self._wake = threading.Event()
         self._closed = threading.Event()
         self._thread = threading.Thread(target=self._run, name="hisar-scope-feed", daemon=True)
@@ -208,7 +211,7 @@ class ScopeFeed:
                         self._fail(f"the render process stopped ({error!r})")
                         return
                     image = overlaid(image, view, key[1], self.geometry, self.mode_label)
-                    latest = self._latest = (key, image)
+                    latest = self._latest = (key, jpeg_base64(image))
                     self.renders += 1
                     self.render_seconds += time.monotonic() - started
                 for monitor in wanting:
@@ -249,7 +252,8 @@ class ScopeMonitor:
         self.token = secrets.token_urlsafe(16)  # names this monitor in its clicks (sent to this page only)
         self.picture_view: View | None = None  # the camera of the picture shown: where a click on it points
         with self.panel.add_tab("Scope monitor", viser.Icon.CAMERA):
-            self.image = gui.add_html(picture_html(np.full((HEIGHT, WIDTH, 3), 24, dtype=np.uint8), self.token))
+            blank = jpeg_base64(np.full((HEIGHT, WIDTH, 3), 24, dtype=np.uint8))
+            self.image = gui.add_html(picture_html(blank, self.token))
             gui.add_html(f'<iframe name="{CLICK_FRAME}" title="monitor clicks" style="display:none"></iframe>')
             self.caption = gui.add_markdown("Through the scope (70°)")
             self.swap = gui.add_button("Swap: scope in the main view", icon=viser.Icon.ARROWS_EXCHANGE)
@@ -301,19 +305,19 @@ class ScopeMonitor:
         wanted = self._wanted
         return self.panel.visible and wanted is not None and wanted[0].scope and not self._closed.is_set()
 
-    def offer(self, key: FeedKey, image: NDArray[np.uint8]) -> None:
-        """The feed's image of the state ``key`` (the feed's thread); shown unless it already is."""
+    def offer(self, key: FeedKey, jpeg: str) -> None:
+        """The feed's picture (base64 JPEG) of the state ``key`` (the feed's thread); shown unless it is."""
         if key == self._fed or not self.wants_scope():
             return
         pose = np.frombuffer(key[0]).reshape(4, 4)
-        self._picture(image, View(pose, self.geometry.angle_of_view, scope=True))
+        self._picture(jpeg, View(pose, self.geometry.angle_of_view, scope=True))
         self._fed = key
         pose, mode, scene, _ = key
         self._shown = (pose, True, mode, scene)
         self.frames += 1
 
-    def _picture(self, image: NDArray[np.uint8], view: View) -> None:
-        self.image.content = picture_html(image, self.token)
+    def _picture(self, jpeg: str, view: View) -> None:
+        self.image.content = picture_html(jpeg, self.token)
         self.picture_view = view
 
     def ray_at(self, x: float, y: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
@@ -391,7 +395,7 @@ class ScopeMonitor:
         )
         if image.size == 0:
             raise RuntimeError("the page sent an empty render")
-        self._picture(overlaid(image, view, mode, self.geometry, self.mode_label), view)
+        self._picture(jpeg_base64(overlaid(image, view, mode, self.geometry, self.mode_label)), view)
         self._shown = self._key(view, mode, scene)
         self._fed = None
         self.frames += 1

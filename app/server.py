@@ -218,8 +218,8 @@ class DemoServer:
                 self.seam,
                 self.gate,
                 self._mode_changed,
+                self.scene.arm_view(client),
                 self.scope_feed,
-                arm=self.scene.arm_view(client),
             )
             if self.devices is not None:
                 controls.add_device_readout()
