@@ -7,12 +7,15 @@ the scene's own organs where the kinematics put them.
 
 from __future__ import annotations
 
+import base64
+import io
 import threading
 import time
 
 import numpy as np
 import pytest
 import trimesh
+from PIL import Image
 
 from app.scene import cavity
 from app.scope_monitor import HEIGHT, WIDTH, ScopeFeed
@@ -127,7 +130,8 @@ class Shown:
     def wants_scope(self) -> bool:
         return self.wants
 
-    def offer(self, key: tuple, image: np.ndarray) -> None:
+    def offer(self, key: tuple, jpeg: str) -> None:
+        image = np.asarray(Image.open(io.BytesIO(base64.b64decode(jpeg))))  # the picture as the page gets it
         assert image.shape == (HEIGHT, WIDTH, 3)
         if not self.keys or self.keys[-1] != key:
             self.keys.append(key)
