@@ -39,6 +39,9 @@ def cavity(port: NDArray[np.float64]) -> list[tuple[str, trimesh.Trimesh, meshes
     return [("cavity_floor", disc.apply_translation(floor_center), None), *meshes.organs(floor_center)]
 
 
+Point = tuple[float, float, float]  # in {b}, m: what a click centres (hisar.commands.CentreOn)
+
+
 class SceneView:
     """Owns the scene nodes; only the publisher thread calls :meth:`update`."""
 
@@ -142,21 +145,24 @@ class SceneView:
                 )
             self._tissue.append((handle, mesh))
 
-    def on_tissue_click(self, callback: Callable[[int, tuple[float, float, float]], None]) -> None:
+    def on_tissue_click(self, callback: Callable[[int, Point], None]) -> None:
         """Call ``callback(client id, point in {b})`` where a click's ray first meets the tissue."""
-        for handle, mesh in self._tissue:
 
-            def clicked(event: viser.SceneNodePointerEvent, mesh: trimesh.Trimesh = mesh) -> None:
-                point = meshes.ray_hit(mesh, event.ray_origin, event.ray_direction)
-                if point is not None:
-                    callback(event.client_id, (float(point[0]), float(point[1]), float(point[2])))
+        def clicked(event: viser.SceneNodePointerEvent) -> None:
+            point = self.tissue_hit(np.asarray(event.ray_origin), np.asarray(event.ray_direction))
+            if point is not None:
+                callback(event.client_id, point)
 
+        for handle, _ in self._tissue:
             handle.on_click(clicked)
 
-    def tissue_hit(self, origin: NDArray[np.float64], direction: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    def tissue_hit(self, origin: NDArray[np.float64], direction: NDArray[np.float64]) -> Point | None:
         """Where a ray first meets the tissue (the cavity's floor and organs), or None."""
         hits = [hit for _, mesh in self._tissue if (hit := meshes.ray_hit(mesh, origin, direction)) is not None]
-        return min(hits, key=lambda hit: float(np.linalg.norm(hit - origin)), default=None)
+        if not hits:
+            return None
+        x, y, z = min(hits, key=lambda hit: float(np.linalg.norm(hit - origin)))
+        return float(x), float(y), float(z)
 
     def _add_markers(self) -> None:
         self.server.scene.add_icosphere("/markers/port", radius=0.006, color=PORT_COLOR, position=self.port)

@@ -360,7 +360,7 @@ class DemoServer:
         if point is None:
             self.seam.notify(client_id, "Nothing to centre", "There is no tissue at that point of the image.")
         else:
-            self.seam.submit(client_id, cmd.CentreOn((float(point[0]), float(point[1]), float(point[2]))))
+            self.seam.submit(client_id, cmd.CentreOn(point))
         return 204
 
     def _show_devices(self, clients: list[ClientControls]) -> None:
