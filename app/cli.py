@@ -13,7 +13,9 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from app import evdev, runs
+from app import runs
+from app.edge.watchdog import STOP_AFTER_S
+from app.input import evdev
 from app.server import (
     DEFAULT_HOST,
     DEFAULT_PORT,
@@ -25,7 +27,6 @@ from app.server import (
     print_ready,
     serve_loop,
 )
-from app.watchdog import STOP_AFTER_S
 from hisar.arm import ARMS, DEFAULT_ARM
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.estimator import ESTIMATORS

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import viser
 
-from app.scene import SceneView
+from app.scene.overview import SceneView
 from hisar.teleop import Teleoperator, TeleopReport
 from hisar.transforms import make_pose, rotation_from_vector, rotation_vector
 

@@ -9,8 +9,8 @@ from typing import Any
 
 from tqdm import tqdm
 
-from app.control_process import LoopRecipe
-from app.loop import ControlLoop
+from app.loop.control_loop import ControlLoop
+from app.loop.control_process import LoopRecipe
 from app.server import DemoConfig
 from hisar.estimator import ESTIMATORS
 from hisar.geometry import Geometry

@@ -23,17 +23,17 @@ from typing import Any
 
 import viser
 
-from app.control_process import ControlProcess, LoopRecipe
-from app.gamepad import DeviceSource, readout_markdown
-from app.gate import MessageGate, allowed_hosts, install_hooks
-from app.loop import ServedLoop
-from app.ownership import ControlOwnership
-from app.panel import MODE_LABELS, ClientControls, RecordingPanel, StatusPanel
-from app.plots import plot_data
-from app.scene import SceneView
-from app.scope_monitor import CLICK_PATH, ScopeFeed
-from app.seam import InputSeam
-from app.watchdog import STOP_AFTER_S, LoopWatchdog
+from app.edge.gate import MessageGate, allowed_hosts, install_hooks
+from app.edge.ownership import ControlOwnership
+from app.edge.watchdog import STOP_AFTER_S, LoopWatchdog
+from app.input.gamepad import DeviceSource, readout_markdown
+from app.input.seam import InputSeam
+from app.loop.control_loop import ServedLoop
+from app.loop.control_process import ControlProcess, LoopRecipe
+from app.monitor.scope_monitor import CLICK_PATH, ScopeFeed
+from app.panel.controls import MODE_LABELS, ClientControls, RecordingPanel, StatusPanel
+from app.panel.plots import plot_data
+from app.scene.overview import SceneView
 from hisar import commands as cmd
 from hisar.arm import DEFAULT_ARM
 from hisar.control.controller import DEFAULT_SOLVER

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.loop import ControlLoop
+from app.loop.control_loop import ControlLoop
 from hisar import commands as cmd
 from hisar.monitor import InvariantMonitor
 from hisar.simulation import Simulation

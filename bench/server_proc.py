@@ -37,11 +37,11 @@ from typing import Any
 
 import numpy as np
 
-from app import loop as app_loop
-from app import panel
-from app.arm_view import ArmFrame, ArmView
-from app.control_process import ControlProcess
-from app.loop import ControlLoop, RingBuffer
+from app.loop import control_loop as app_loop
+from app.loop.control_loop import ControlLoop, RingBuffer
+from app.loop.control_process import ControlProcess
+from app.panel import controls as panel
+from app.scene.arm_view import ArmFrame, ArmView
 from app.server import DemoConfig, DemoServer
 from hisar import commands as cmd
 

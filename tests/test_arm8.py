@@ -172,15 +172,15 @@ def test_the_plant_solves_the_passive_wrist_of_the_8_axis_arm():
 def test_the_scene_draws_the_8_axis_urdf_visuals_in_place(rng):
     from test_meshes import test_link_meshes_are_the_urdf_visuals_in_place
 
-    from app.meshes import link_meshes
+    from app.scene.meshes import link_meshes
 
     assert "upper_arm_distal" in link_meshes(ROBOT8.model, ROBOT8.urdf)  # the link behind the roll bearing
     test_link_meshes_are_the_urdf_visuals_in_place(ROBOT8, rng)
 
 
 def test_the_status_panel_lists_the_arms_joints():
-    from app.loop import LoopStats
-    from app.panel import status_markdown
+    from app.loop.control_loop import LoopStats
+    from app.panel.controls import status_markdown
     from hisar.simulation import Simulation
     from hisar.teleop import Teleoperator
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, SURGEON, demo, gaze, open_page, press
 
-from app.camera_pin import ANGLE_TOLERANCE_RAD, POSITION_TOLERANCE_M, CameraPin, rotation_angle
+from app.scene.camera_pin import ANGLE_TOLERANCE_RAD, POSITION_TOLERANCE_M, CameraPin, rotation_angle
 from app.server import DemoServer
 from hisar import commands as cmd
 from hisar.modes import Mode
@@ -189,7 +189,7 @@ MODES = [
 # click ramps up until it has gone a click step and down as fast: under two steps.
 @pytest.mark.parametrize(("label", "mode"), MODES, ids=[m[0] for m in MODES])
 def test_every_jog_click_steps_and_every_hold_moves_without_a_warning(page, demo: DemoServer, label, mode) -> None:  # type: ignore[no-untyped-def]
-    from app.panel import JOG_BUTTONS
+    from app.panel.controls import JOG_BUTTONS
 
     choose_mode(page, demo, label, mode)
     close_notifications(page)

@@ -263,8 +263,8 @@ def test_an_instrument_axis_through_its_port_and_the_horizon_angle():
 def test_the_demo_draws_the_instrument_and_offers_the_follow_mode() -> None:
     """The server with the follow script (its control loop on a thread): the mode list comes from the
     registry, and the scene's shaft ends at the tip the loop reports, pointing back through its port."""
-    from app.control_process import LoopRecipe
-    from app.panel import MODE_LABELS
+    from app.loop.control_process import LoopRecipe
+    from app.panel.controls import MODE_LABELS
     from app.server import DemoConfig, DemoServer, serve_loop
     from bench.wsclient import browser_in_background
 
@@ -322,7 +322,7 @@ def test_the_follow_experiment_prints_both_runs_and_plots(tmp_path: Path, capsys
 def test_a_follow_session_replays_bit_for_bit_in_a_registry_without_follow(tmp_path: Path):
     """Recorded mid-run (Follow on, the instrument placed before the header), replayed after the mode
     was unregistered, as in a fresh process: the header and the commands bring it back."""
-    from app.loop import ControlLoop
+    from app.loop.control_loop import ControlLoop
     from hisar.modes import unregister
     from hisar.replay import replay_headless
     from hisar.session import read_session
@@ -348,8 +348,8 @@ def test_the_driver_drags_the_instrument_tip_over_the_websocket_and_the_camera_f
     import asyncio
     import concurrent.futures
 
-    from app.control_process import LoopRecipe
-    from app.instrument_gizmo import GIZMO_NAME
+    from app.input.instrument_gizmo import GIZMO_NAME
+    from app.loop.control_process import LoopRecipe
     from app.server import DemoConfig, DemoServer, serve_loop
     from bench.wsclient import RawClient
 

@@ -13,8 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app import evdev
-from app.gamepad import (
+from app.edge.ownership import ControlOwnership
+from app.input import evdev
+from app.input.gamepad import (
     DEAD_ZONE,
     HOLD_HZ,
     REL_STALE_S,
@@ -25,9 +26,8 @@ from app.gamepad import (
     stick_command,
     with_dead_zone,
 )
-from app.loop import ControlLoop
-from app.ownership import ControlOwnership
-from app.seam import InputSeam
+from app.input.seam import InputSeam
+from app.loop.control_loop import ControlLoop
 from hisar import commands as cmd
 from hisar.modes import Mode, mode_spec
 from hisar.simulation import Simulation

@@ -18,7 +18,7 @@ import pytest
 from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, FIRST_CONTENT_MS, PAGE_TEST_WATCHDOG_S, gaze, open_page
 from test_browser_console import WATCHDOG_STOPS, protective_stop, wait_idle
 
-from app import evdev
+from app.input import evdev
 from app.server import DemoConfig, DemoServer
 from hisar import commands as cmd
 from hisar.modes import Mode

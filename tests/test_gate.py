@@ -7,8 +7,8 @@ import inspect
 import viser
 from viser.infra import _infra
 
-from app import gate
-from app.gate import MessageGate, _host_name, allowed_hosts, value_refusal
+from app.edge import gate
+from app.edge.gate import MessageGate, _host_name, allowed_hosts, value_refusal
 
 
 def test_the_viser_internals_the_gate_wraps_are_still_there() -> None:

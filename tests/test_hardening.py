@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 import websockets
 
-from app.control_process import ControlProcess
+from app.loop.control_process import ControlProcess
 from app.server import TRIM_INTERVAL_S, DemoConfig, DemoServer
 from bench.wsclient import RawClient, run
 from hisar.tasks import Mode
@@ -414,7 +414,7 @@ def test_a_click_on_a_jog_button_moves_one_step_and_warns_nothing(demo: DemoServ
 def test_a_replay_belongs_to_its_driver_and_takes_only_its_speeds(tmp_path: Path) -> None:
     import argparse
 
-    from app.control_process import LoopRecipe
+    from app.loop.control_process import LoopRecipe
     from app.runs import recipe_for
     from app.server import serve_loop
 

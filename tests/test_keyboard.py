@@ -10,7 +10,7 @@ import time
 import pytest
 from test_hardening import connected, demo, eventually
 
-from app.keyboard import KEY_UP_S, REPEAT_DELAY_S
+from app.input.keyboard import KEY_UP_S, REPEAT_DELAY_S
 from app.server import DemoServer
 from bench.wsclient import run
 from hisar.modes import Mode

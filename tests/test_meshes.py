@@ -8,7 +8,7 @@ import numpy as np
 import pinocchio as pin
 import trimesh
 
-from app.meshes import link_meshes
+from app.scene.meshes import link_meshes
 
 
 def _urdf_visuals(urdf: str) -> dict[str, list[tuple[np.ndarray, trimesh.Trimesh, np.ndarray]]]:
@@ -69,7 +69,7 @@ def test_link_meshes_follow_a_non_default_geometry():
 def test_a_ray_meets_a_sphere_where_the_geometry_says() -> None:
     import trimesh
 
-    from app.meshes import ray_hit
+    from app.scene.meshes import ray_hit
 
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
     hit = ray_hit(sphere, (0.01, 0.0, 1.0), (0.0, 0.0, -1.0))

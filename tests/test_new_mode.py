@@ -116,7 +116,7 @@ def test_it_is_recorded_by_name(x_pan: Mode) -> None:
 
 
 def test_the_panel_builds_its_controls_without_labels_for_it(x_pan: Mode) -> None:
-    from app.panel import GIZMO_AXES, JOG_BUTTONS, MODE_HELP, MODE_LABELS
+    from app.panel.controls import GIZMO_AXES, JOG_BUTTONS, MODE_HELP, MODE_LABELS
 
     assert MODE_LABELS[x_pan] == "x-pan" and x_pan in MODE_LABELS and len(MODE_LABELS) == 5
     assert dict(MODE_LABELS.items())[Mode.ZOOM_GAZE] == "Zoom"

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.loop import ControlLoop
+from app.loop.control_loop import ControlLoop
 from hisar import commands as cmd
 from hisar.monitor import InvariantMonitor
 from hisar.port import WALL_NORMAL, CompliantPort, IdealPort, PortOptions

@@ -15,8 +15,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from app.loop import MAX_COMMANDS_PER_CYCLE, ControlLoop
-from app.ownership import ControlOwnership
+from app.edge.ownership import ControlOwnership
+from app.loop.control_loop import MAX_COMMANDS_PER_CYCLE, ControlLoop
 from hisar import commands as cmd
 from hisar.control.constraints import SingularityDamper
 from hisar.control.controller import QPResult

@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.scope_monitor import look_at_pose
-from app.scope_overlay import HORIZON, draw_overlay, horizon_direction, mode_glyphs
+from app.monitor.overlay import HORIZON, draw_overlay, horizon_direction, mode_glyphs
+from app.monitor.scope_monitor import look_at_pose
 from hisar.modes import Mode, mode_spec
 from hisar.transforms import rot
 

@@ -17,9 +17,9 @@ import pytest
 import trimesh
 from PIL import Image
 
-from app.scene import cavity
-from app.scope_monitor import HEIGHT, WIDTH, ScopeFeed
-from app.scope_render import CavityRenderer
+from app.monitor.render import CavityRenderer
+from app.monitor.scope_monitor import HEIGHT, WIDTH, ScopeFeed
+from app.scene.overview import cavity
 from hisar.follow import Instrument
 from hisar.geometry import Geometry
 from hisar.modes import Mode
@@ -171,7 +171,7 @@ def test_the_feed_renders_once_per_new_state_for_every_monitor_and_nothing_at_re
 
 def test_the_render_process_draws_what_the_renderer_draws_here(camera: np.ndarray) -> None:
     """The server renders in a process of its own (GL holds the GIL): the same pixels, and a clean close."""
-    from app.scope_render import RenderProcess
+    from app.monitor.render import RenderProcess
 
     scene = [ball(camera[:3, 3] + 0.08 * camera[:3, 2], 0.01, WHITE)]
     here = CavityRenderer(scene, WIDTH, HEIGHT)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.loop import ControlLoop
-from app.ownership import ControlOwnership
-from app.seam import InputSeam
+from app.edge.ownership import ControlOwnership
+from app.input.seam import InputSeam
+from app.loop.control_loop import ControlLoop
 from hisar import commands as cmd
 from hisar.simulation import Simulation
 from hisar.tasks import Mode

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.control_process import ControlProcess
-from app.loop import ServedLoop
+from app.loop.control_loop import ServedLoop
+from app.loop.control_process import ControlProcess
 from app.server import LOST_GRACE_S, DemoConfig, DemoServer
 from hisar import commands as cmd
 from hisar.tasks import Mode
@@ -208,7 +208,7 @@ def test_the_status_panel_gives_overruns_as_a_share_of_all_cycles(demo: DemoServ
 def test_the_control_process_runs_at_the_priority_the_status_panel_shows(demo: DemoServer) -> None:
     import os
 
-    from app.control_process import CONTROL_NICENESS
+    from app.loop.control_process import CONTROL_NICENESS
 
     assert isinstance(demo.loop, ControlProcess) and demo.loop.pid is not None
     assert os.sched_getscheduler(demo.loop.pid) == os.SCHED_OTHER
@@ -331,7 +331,7 @@ def _state(pid: int) -> str:
 
 
 def test_a_control_process_that_cannot_start_says_why(tmp_path: Path) -> None:
-    from app.control_process import ControlProcess, LoopRecipe
+    from app.loop.control_process import ControlProcess, LoopRecipe
 
     broken = tmp_path / "broken.script"
     broken.write_text("mode pan\njog sideways 1\n")
@@ -366,7 +366,7 @@ def test_a_light_overview_moves_the_arm_once_a_second_and_shows_where_it_stopped
     both end on the state the arm stopped in."""
     import asyncio
 
-    from app.arm_view import LIGHT_OVERVIEW_HZ
+    from app.scene.arm_view import LIGHT_OVERVIEW_HZ
     from bench.wsclient import RawClient, run
 
     server = DemoServer(DemoConfig(port=0))

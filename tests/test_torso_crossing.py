@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from app import cli
-from app.loop import ControlLoop
+from app.loop.control_loop import ControlLoop
 from hisar.control.constraints import FULCRUM_EPSILON, SingularityDamper
 from hisar.control.context import ControlContext
 from hisar.control.objectives import TorsoAxisClearance

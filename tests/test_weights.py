@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.loop import ControlLoop
+from app.loop.control_loop import ControlLoop
 from hisar import commands as cmd
 from hisar.control.constraints import FULCRUM_EPSILON
 from hisar.experiments.fig4 import CAPTION_INCREMENTS, SWEEP_COLUMNS

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from test_hardening import demo
 
-from app.plots import plot_data
+from app.panel.plots import plot_data
 from app.server import DemoServer
 from bench.wsclient import RawClient, run
 from hisar.weights import PAPER_WEIGHTS, Weights

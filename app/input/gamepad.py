@@ -31,8 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from app import evdev
-from app.seam import InputSeam
+from app.input import evdev
+from app.input.seam import InputSeam
 from hisar import commands as cmd
 from hisar.modes import Mode, ModeSpec, gaze_in_camera, mode_spec
 

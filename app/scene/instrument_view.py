@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import viser
 
-from app import meshes
-from app.meshes import set_pose
+from app.scene import meshes
+from app.scene.meshes import set_pose
 from hisar.follow import Instrument
 
 SHAFT_LENGTH = 0.36  # m, drawn back from the tip (the tip stays well within this of its port)

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from app.loop import ControlLoop, LoopRings, LoopSignals, LoopStats, timing_stats
+from app.loop.control_loop import ControlLoop, LoopRings, LoopSignals, LoopStats, timing_stats
 from hisar import commands as cmd
 from hisar.arm import DEFAULT_ARM
 from hisar.control.controller import DEFAULT_SOLVER

@@ -40,8 +40,8 @@ import viser
 from numpy.typing import NDArray
 from PIL import Image
 
-from app.meshes import Color
-from app.scope_overlay import draw_overlay, mode_glyphs
+from app.monitor.overlay import draw_overlay, mode_glyphs
+from app.scene.meshes import Color
 from hisar.follow import Instrument
 from hisar.geometry import Geometry
 from hisar.modes import Mode
@@ -182,7 +182,7 @@ class ScopeFeed:
         self._wake.set()
 
     def _run(self) -> None:
-        from app.scope_render import RenderProcess
+        from app.monitor.render import RenderProcess
 
         try:
             renderer = RenderProcess(self._cavity, WIDTH, HEIGHT)

@@ -21,10 +21,10 @@ import trimesh
 import viser
 from numpy.typing import NDArray
 
-from app import meshes
-from app.instrument_view import InstrumentView
-from app.meshes import set_pose
-from app.port_view import PortView
+from app.scene import meshes
+from app.scene.instrument_view import InstrumentView
+from app.scene.meshes import set_pose
+from app.scene.port_view import PortView
 from hisar.follow import Instrument
 from hisar.geometry import Geometry
 from hisar.simulation import CycleReport

@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from app.ownership import ControlOwnership
+from app.edge.ownership import ControlOwnership
 from hisar import commands as cmd
 
 WATCH_NOTICE_INTERVAL_S = 2.0

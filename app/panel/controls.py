@@ -15,19 +15,19 @@ from typing import Any, TypeVar
 import numpy as np
 import viser
 
-from app import port_view
-from app.arm_view import ArmFrame, ArmView
-from app.camera_pin import CameraPin
-from app.gate import MessageGate
-from app.instrument_gizmo import InstrumentGizmo
-from app.keyboard import KeyboardControls, key_table
-from app.loop import LoopStats, ServedLoop
-from app.meshes import set_pose
-from app.ownership import ControlOwnership
-from app.plots import ClientPlots, plot_data
-from app.scope_monitor import ScopeFeed, ScopeMonitor, View, look_at_pose
-from app.seam import InputSeam
-from app.weights_panel import WeightControls
+from app.edge.gate import MessageGate
+from app.edge.ownership import ControlOwnership
+from app.input.instrument_gizmo import InstrumentGizmo
+from app.input.keyboard import KeyboardControls, key_table
+from app.input.seam import InputSeam
+from app.loop.control_loop import LoopStats, ServedLoop
+from app.monitor.scope_monitor import ScopeFeed, ScopeMonitor, View, look_at_pose
+from app.panel.plots import ClientPlots, plot_data
+from app.panel.weights import WeightControls
+from app.scene import port_view
+from app.scene.arm_view import ArmFrame, ArmView
+from app.scene.camera_pin import CameraPin
+from app.scene.meshes import set_pose
 from hisar import commands as cmd
 from hisar.geometry import Geometry
 from hisar.modes import DOF_NAMES, Mode, ModeSpec, mode_spec

@@ -14,8 +14,8 @@ import trimesh
 import viser
 from numpy.typing import NDArray
 
-from app import meshes
-from app.arm_view import ArmFrame, ArmView, arm_frame
+from app.scene import meshes
+from app.scene.arm_view import ArmFrame, ArmView, arm_frame
 from hisar.geometry import Geometry
 from hisar.robot import Robot
 from hisar.teleop import TeleopReport

@@ -24,8 +24,8 @@ import numpy as np
 import trimesh
 from numpy.typing import NDArray
 
-from app.instrument_view import SHAFT_COLOR, SHAFT_LENGTH, SHAFT_RADIUS, TIP_COLOR
-from app.meshes import Color, pose_along
+from app.scene.instrument_view import SHAFT_COLOR, SHAFT_LENGTH, SHAFT_RADIUS, TIP_COLOR
+from app.scene.meshes import Color, pose_along
 from hisar.follow import Instrument
 from hisar.transforms import Mat, inverse
 

@@ -28,8 +28,8 @@ from typing import Any
 import viser
 from viser._messages import HotkeyKey, KeyModifier
 
-from app.gate import MessageGate
-from app.seam import InputSeam
+from app.edge.gate import MessageGate
+from app.input.seam import InputSeam
 from hisar import commands as cmd
 from hisar.modes import Mode, mode_spec
 
