@@ -37,6 +37,7 @@ from app.scene.overview import SceneView
 from hisar import commands as cmd
 from hisar.arm import DEFAULT_ARM
 from hisar.control.controller import DEFAULT_SOLVER
+from hisar.hold import HOLD_ECHO_S, LOST_GRACE_S
 from hisar.simulation import SimulationOptions
 from hisar.tasks import Mode
 from hisar.teleop import DRAG_LOST, HOLD_LOST
@@ -60,8 +61,6 @@ DEVICE_HZ = 8.0  # the gamepad / 3D mouse readout: its axes live, at rest too
 PLOT_TAIL_S = 3.0  # after the arm comes to rest, the plots go on this long (the traces come to zero)
 REFUSAL_SHOWN_S = 6.0  # how long the last refusal stays in the status panel
 NOTICE_REPEAT_S = 3.0  # the same notification is not shown again within this time
-LOST_GRACE_S = 1.0  # a lost hold is told only if the page sends no hold or release for this long after
-HOLD_ECHO_S = 0.1  # the dead-man's word reaches the publisher at most this late (a frame, the pipe)
 
 
 MONITOR_RENDERS = ("server", "browser")

@@ -37,13 +37,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hisar import commands as cmd
+from hisar import hold
 from hisar.follow import Instrument, follow_mode
 from hisar.geometry import Geometry
 from hisar.modes import Mode, by_script_name
 from hisar.transforms import make_pose, quat_wxyz, rotation_from_vector
 
-HOLD_PERIOD = 0.1  # s, as the browser's hold-to-move messages
-GIZMO_PERIOD = 1 / 30  # s, as the browser's drag updates
+HOLD_PERIOD = 1 / hold.BUTTON_HOLD_HZ  # s, as the browser's hold-to-move messages
+GIZMO_PERIOD = 1 / hold.DRAG_UPDATE_HZ  # s, as the browser's drag updates
 ARRIVAL_TIMEOUT = 20.0  # s, for home and goto
 SETUP_VERBS = ("port", "start", "instrument")
 

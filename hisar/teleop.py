@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hisar import commands as cmd
+from hisar import hold
 from hisar.control.constraints import SingularityDamper
 from hisar.follow import FOLLOW, FollowLaw, Instrument, TipInImage, follow_mode, follow_task, tip_in_image
 from hisar.modes import Mode, ModeSpec
@@ -38,8 +39,8 @@ class TeleopLimits:
     """
 
     ramp_time: float = 0.15  # s from rest to the jog speed
-    hold_timeout: float = 0.4  # s without a hold message before a jog stops (dead-man)
-    drag_timeout: float = 0.6  # s without a gizmo update before a drag stops (dead-man)
+    hold_timeout: float = hold.HOLD_TIMEOUT_S  # s without a hold message before a jog stops (dead-man)
+    drag_timeout: float = hold.DRAG_TIMEOUT_S  # s without a gizmo update before a drag stops (dead-man)
     gizmo_speed_factor: float = 2.0  # the gizmo may drive this much faster than a jog
     gizmo_reach: float = 0.10  # m, a drag target further than this from the drag start is clamped
     gizmo_turn: float = 60 * DEG  # rad, likewise for rotations

@@ -17,7 +17,6 @@ from app.edge.ownership import ControlOwnership
 from app.input import evdev
 from app.input.gamepad import (
     DEAD_ZONE,
-    HOLD_HZ,
     REL_STALE_S,
     STICK_DIRECTIONS,
     DeviceSource,
@@ -29,6 +28,7 @@ from app.input.gamepad import (
 from app.input.seam import InputSeam
 from app.loop.control_loop import ControlLoop
 from hisar import commands as cmd
+from hisar.hold import DEVICE_HOLD_HZ as HOLD_HZ
 from hisar.modes import Mode, mode_spec
 from hisar.simulation import Simulation
 from hisar.teleop import HOLD_LOST, Teleoperator

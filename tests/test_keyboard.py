@@ -10,9 +10,9 @@ import time
 import pytest
 from test_hardening import connected, demo, eventually
 
-from app.input.keyboard import KEY_UP_S, REPEAT_DELAY_S
 from app.server import DemoServer
 from bench.wsclient import run
+from hisar.hold import KEY_REPEAT_DELAY_S, KEY_UP_S
 from hisar.modes import Mode
 from hisar.teleop import HOLD_LOST
 from hisar.transforms import pose_displacement
@@ -43,7 +43,7 @@ def test_a_key_tap_steps_a_held_key_moves_and_its_release_stops_without_a_warnin
         before = gaze(demo)
         await client.key("Jog: →")  # a tap: one keydown, no repeat
         await eventually(lambda: Mode(demo.loop.settings()["mode"]) is Mode.TRANSLATE_GAZE, 5.0)  # arrows pan
-        await asyncio.sleep(REPEAT_DELAY_S + 0.1)
+        await asyncio.sleep(KEY_REPEAT_DELAY_S + 0.1)
         await eventually(lambda: idle(demo), 5.0)
         tap = float(pose_displacement(before, gaze(demo))[0])
         before = gaze(demo)

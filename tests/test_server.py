@@ -18,13 +18,14 @@ import pytest
 
 from app.loop.control_loop import ServedLoop
 from app.loop.control_process import ControlProcess
-from app.server import LOST_GRACE_S, DemoConfig, DemoServer
+from app.server import DemoConfig, DemoServer
 from hisar import commands as cmd
+from hisar.hold import BUTTON_HOLD_HZ, LOST_GRACE_S
 from hisar.tasks import Mode
 from hisar.teleop import HOLD_LOST, TeleopReport
 from hisar.transforms import pose_displacement
 
-HOLD_PERIOD = 0.1  # s, as the browser's on_hold at app.panel.HOLD_HZ
+HOLD_PERIOD = 1 / BUTTON_HOLD_HZ  # s, as the browser's on_hold
 
 
 @pytest.fixture(scope="module")

@@ -1,9 +1,10 @@
 """A gamepad or a 3D mouse (SpaceMouse) as an input source: analog axes -> the analog jog, a button -> Stop.
 
-Read on the server's machine from Linux evdev (app/evdev.py: the page cannot run our JavaScript).
-One thread reads every device given (``--input-device``) and, ``HOLD_HZ`` times a second, turns the
-deflection into a velocity in the current mode's DOF (``ModeSpec.dofs``): a ``Jog(direction, "hold")``
-whose length is the fraction of the jog speed (hisar.commands.Jog), times the speed slider in the loop.
+Read on the server's machine from Linux evdev (app/input/evdev.py: the page cannot run our JavaScript).
+One thread reads every device given (``--input-device``) and, ``DEVICE_HOLD_HZ`` times a second
+(hisar/hold.py), turns the deflection into a velocity in the current mode's DOF (``ModeSpec.dofs``):
+a ``Jog(direction, "hold")`` whose length is the fraction of the jog speed (hisar.commands.Jog),
+times the speed slider in the loop.
 
 * A held stick sends no kernel events, so the hold is re-asserted every cycle while the device is open
   and deflected; back inside the dead zone it is a ``"release"``. A device that disappears (a read
@@ -34,9 +35,9 @@ from numpy.typing import NDArray
 from app.input import evdev
 from app.input.seam import InputSeam
 from hisar import commands as cmd
+from hisar.hold import DEVICE_HOLD_HZ
 from hisar.modes import Mode, ModeSpec, gaze_in_camera, mode_spec
 
-HOLD_HZ = 20.0  # hold messages per second while deflected (the loop's dead-man is 0.4 s)
 DEAD_ZONE = 0.10  # |axis| below this is zero: a stick's rest drift, a 3D mouse's cross-talk
 REL_STALE_S = 0.1  # an EV_REL axis not reported for this long is back at 0 (the kernel drops zeros)
 RETRY_S = 1.0  # a missing or lost device is reopened this often
@@ -302,7 +303,7 @@ class DeviceSource:
             if pressed:
                 self._stopped_by(device, pressed[0])
         if now >= self._next_hold:
-            self._next_hold = now + 1.0 / HOLD_HZ
+            self._next_hold = now + 1.0 / DEVICE_HOLD_HZ
             self._hold(now)
         self._readouts = tuple(self._readout(d, now) for d in self.devices)
 

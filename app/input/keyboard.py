@@ -6,7 +6,7 @@ key's messages are read like a button's:
 
 * its first keydown is a click: one small step (``Jog`` hold then release), as a jog button's click;
 * its auto-repeats (after the system's repeat delay, then 25-33 Hz) are the hold signal;
-* no repeat for ``KEY_UP_S`` is the release: a key let go, or a window that lost focus (which ends
+* no repeat for ``KEY_UP_S`` (hisar/hold.py) is the release: a key let go, or a window that lost focus (which ends
   the repeats too), stops the jog well inside the loop's dead-man, without its lost-hold warning.
 
 viser's camera has its own keys (W A S D Q E move it, the arrows orbit it: client
@@ -31,10 +31,8 @@ from viser._messages import HotkeyKey, KeyModifier
 from app.edge.gate import MessageGate
 from app.input.seam import InputSeam
 from hisar import commands as cmd
+from hisar.hold import KEY_REPEAT_DELAY_S, KEY_UP_S
 from hisar.modes import Mode, mode_spec
-
-KEY_UP_S = 0.2  # s without a repeat: the key is up (repeats come every 30-40 ms; the dead-man is 0.4 s)
-REPEAT_DELAY_S = 0.7  # s a first keydown waits for its first repeat (systems default to 250-660 ms)
 
 
 @dataclass(frozen=True)
@@ -142,7 +140,7 @@ class KeyboardControls:
             self._on_hold(True)
         else:
             self._repeating = True
-        self._arm(KEY_UP_S if self._repeating else REPEAT_DELAY_S)
+        self._arm(KEY_UP_S if self._repeating else KEY_REPEAT_DELAY_S)
 
     def _arm(self, delay: float) -> None:
         if self._key_up is not None:

@@ -30,6 +30,7 @@ from app.scene.camera_pin import CameraPin
 from app.scene.meshes import set_pose
 from hisar import commands as cmd
 from hisar.geometry import Geometry
+from hisar.hold import BUTTON_CLICK_REPEATS, BUTTON_HOLD_HZ, BUTTON_PRESS_GAP_S
 from hisar.modes import DOF_NAMES, Mode, ModeSpec, mode_spec
 from hisar.monitor import InvariantMonitor
 from hisar.port import PORT_MODELS
@@ -104,9 +105,6 @@ JOG_BUTTONS: Mapping[Mode, tuple[tuple[str, tuple[float, ...]], ...]] = _PerMode
 # Which handles of the gizmo each mode offers: (translation axes, rotations enabled).
 GIZMO_AXES: Mapping[Mode, tuple[tuple[bool, bool, bool], bool]] = _PerMode({}, _gizmo_handles)
 SPEED_MIN = 10  # %
-HOLD_HZ = 10.0  # hold-to-move messages per second (the browser caps GUI messages at ~20 Hz)
-CLICK_REPEATS = 2  # a press moves on only from this repeat of its hold (200 ms pressed, in the page's time)
-PRESS_GAP_S = 0.4  # holds this far apart belong to two presses (the first one's release never came)
 
 
 # viser draws its canvas at the screen's pixel ratio (stepping down to 0.75 of it when slow) unless
@@ -129,7 +127,7 @@ class _Press:
 
     def hold(self, now: float) -> int:
         """A hold message arrived at ``now`` (s, monotonic); return how many this press has had."""
-        self.count = 1 if now - self.last > PRESS_GAP_S else self.count + 1
+        self.count = 1 if now - self.last > BUTTON_PRESS_GAP_S else self.count + 1
         self.last = now
         return self.count
 
@@ -256,7 +254,7 @@ class ClientControls:
                         label, visible=mode is self.mode, hint="Hold to move; click for a small step"
                     )
                     hold, release = self._press(direction)
-                    button.on_hold(hold, callback_hz=HOLD_HZ)
+                    button.on_hold(hold, callback_hz=BUTTON_HOLD_HZ)
                     button.on_click(release)
                     self.jog[mode].append(button)
             self.speed = gui.add_slider(
@@ -421,7 +419,7 @@ class ClientControls:
     # awaits on its event loop, in message order. These only hand a command to the seam.
     #
     # A press is a click until it is held: its first hold message is a step (a hold and a release at
-    # once, as a key's first keydown), and motion goes on only from the CLICK_REPEATS-th repeat. The
+    # once, as a key's first keydown), and motion goes on only from the BUTTON_CLICK_REPEATS-th repeat. The
     # page sends that first hold at once on pointer-down, but the release (viser's click) waits at
     # least its 50 ms GUI throttle, longer on a page busy rendering: a Rotate click released late
     # moved 3.5 click steps. The repeats are counted in the page's time, so a late release no longer
@@ -440,7 +438,7 @@ class ClientControls:
             if count == 1:
                 if self._submit(cmd.Jog(direction, "hold")):
                     self._submit(cmd.Jog(direction, "release"))
-            elif count > CLICK_REPEATS:
+            elif count > BUTTON_CLICK_REPEATS:
                 self._submit(cmd.Jog(direction, "hold"))
 
         async def release(_: viser.GuiEvent) -> None:
