@@ -116,13 +116,14 @@ def test_it_is_recorded_by_name(x_pan: Mode) -> None:
 
 
 def test_the_panel_builds_its_controls_without_labels_for_it(x_pan: Mode) -> None:
-    from app.panel.controls import GIZMO_AXES, JOG_BUTTONS, MODE_HELP, MODE_LABELS
+    from app.input.gizmo import gizmo_handles
+    from app.panel.controls import JOG_BUTTONS, MODE_HELP, MODE_LABELS
 
     assert MODE_LABELS[x_pan] == "x-pan" and x_pan in MODE_LABELS and len(MODE_LABELS) == 5
     assert dict(MODE_LABELS.items())[Mode.ZOOM_GAZE] == "Zoom"
     assert [d for _, d in JOG_BUTTONS[x_pan]] == [(-1,), (1,)]
     assert len({label for label, _ in JOG_BUTTONS[x_pan]}) == 2
-    assert GIZMO_AXES[x_pan] == ((True, False, False), False)
+    assert gizmo_handles(x_pan) == ((True, False, False), False)
     assert "x-pan" in MODE_HELP[x_pan]
 
 

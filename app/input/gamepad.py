@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.input import evdev
+from app.input.held import HeldControl
 from app.input.seam import InputSeam
 from hisar import commands as cmd
 from hisar.hold import DEVICE_HOLD_HZ
@@ -231,6 +232,25 @@ def button_name(code: int) -> str:
     return f"button {code - base + 1}"
 
 
+class AxesHold(HeldControl):
+    """The devices' deflection as a held jog (no click: a stick moves at once), for the driver.
+
+    ``direction`` is what the axes ask now; the release ends the current mode's jog.
+    """
+
+    def __init__(self, submit: Callable[[cmd.Command], bool], current_mode: Callable[[], Mode]) -> None:
+        super().__init__(submit)
+        self.direction: tuple[float, ...] = ()
+        self._current_mode = current_mode
+
+    def hold_command(self) -> cmd.Command:
+        return cmd.Jog(self.direction, "hold")
+
+    def release_command(self) -> cmd.Command:
+        # Any direction of the current mode ends its jog (a mode change may have come between).
+        return cmd.Jog(next(iter(mode_spec(self._current_mode()).jog.values())), "release")
+
+
 class DeviceSource:
     """Every ``--input-device``, read on one thread, handed to the input seam for the driving browser.
 
@@ -250,7 +270,8 @@ class DeviceSource:
         self.current_mode = current_mode
         self.clock = clock
         self.holds = 0  # hold messages the seam passed
-        self._holding = False
+        # For the driver the axes last acted for (the handover check reads it first, every tick).
+        self._axes = AxesHold(lambda command: self.seam.submit(self._driver or 0, command), current_mode)
         self._armed = False  # the axes came back to centre since the last Stop, handover, mode change or open
         self._driver: int | None = None
         self._mode: Mode | None = None
@@ -323,7 +344,7 @@ class DeviceSource:
             # A handover stops the robot, a mode change ends the jog and gives the axes another
             # meaning: either way the axes start again from centre.
             self._driver, self._mode = driver, mode
-            self._holding = False  # (the loop ended that jog itself)
+            self._axes.forget()  # (the loop ended that jog itself)
             self._disarm()
         latest = self.seam.loop.latest
         stopped = latest is not None and latest.motion == "stopped"
@@ -338,18 +359,15 @@ class DeviceSource:
             self._release()
             self._disarm()
             self._doing = "stopped: Resume, then centre the axes" if stopped else "centre the axes to move"
-        elif self.seam.submit(driver, cmd.Jog(tuple(float(x) for x in direction), "hold")):
-            self._holding = True
+        else:
+            self._axes.direction = tuple(float(x) for x in direction)
+            if not self._axes.hold():
+                return
             self.holds += 1
             self._doing = f"{mode.value} at {100 * min(1.0, float(np.linalg.norm(direction))):.0f} % of its jog speed"
 
     def _release(self) -> None:
-        if not self._holding:
-            return
-        self._holding = False
-        spec = mode_spec(self.current_mode())
-        # Any direction of the current mode ends its jog (a mode change may have come between).
-        self.seam.submit(self.seam.ownership.driver or 0, cmd.Jog(next(iter(spec.jog.values())), "release"))
+        self._axes.release()
 
     def _disarm(self) -> None:
         self._armed = False

@@ -2,12 +2,13 @@
 
 viser's command hotkeys (``gui.add_command(hotkey=, modifier=)``) fire on keydown, and again on
 every auto-repeat while a key stays down; nothing tells the server that a key went up. So a jog
-key's messages are read like a button's:
+key is a held control (app/input/held.py) read like a button:
 
 * its first keydown is a click: one small step (``Jog`` hold then release), as a jog button's click;
 * its auto-repeats (after the system's repeat delay, then 25-33 Hz) are the hold signal;
-* no repeat for ``KEY_UP_S`` (hisar/hold.py) is the release: a key let go, or a window that lost focus (which ends
-  the repeats too), stops the jog well inside the loop's dead-man, without its lost-hold warning.
+* no repeat for ``KEY_UP_S`` (hisar/hold.py) is the release: a key let go, or a window that lost
+  focus (which ends the repeats too), stops the jog well inside the loop's dead-man, without its
+  lost-hold warning.
 
 viser's camera has its own keys (W A S D Q E move it, the arrows orbit it: client
 ``CameraControls.tsx``), which the client cannot be told to ignore. Ours are the arrows, Page Up /
@@ -29,9 +30,10 @@ import viser
 from viser._messages import HotkeyKey, KeyModifier
 
 from app.edge.gate import MessageGate
+from app.input.held import HeldControl
 from app.input.seam import InputSeam
 from hisar import commands as cmd
-from hisar.hold import KEY_REPEAT_DELAY_S, KEY_UP_S
+from hisar.hold import KEY_CLICK_REPEATS, KEY_REPEAT_DELAY_S, KEY_UP_S
 from hisar.modes import Mode, mode_spec
 
 
@@ -77,6 +79,24 @@ def key_table(mode_labels: Callable[[Mode], str]) -> str:
     return "\n".join(rows)
 
 
+class KeyPress(HeldControl):
+    """One jog key: its keydowns hold the jog in its mode's direction; the key's silence releases it."""
+
+    click_repeats = KEY_CLICK_REPEATS
+
+    def __init__(self, key: JogKey, submit: Callable[[cmd.Command], bool]) -> None:
+        super().__init__(submit)
+        self.key = key
+        self.mode = Mode(key.mode)
+        self.direction = mode_spec(key.mode).jog[key.direction]
+
+    def hold_command(self) -> cmd.Command:
+        return cmd.Jog(self.direction, "hold")
+
+    def release_command(self) -> cmd.Command:
+        return cmd.Jog(self.direction, "release")
+
+
 class KeyboardControls:
     """One browser's keys. ``current_mode()`` is the mode its panel shows; ``on_mode(mode)`` shows a
     mode chosen here in every browser; ``on_hold(held)`` is told when a jog key goes down and up."""
@@ -95,8 +115,8 @@ class KeyboardControls:
         self._current_mode = current_mode
         self._on_mode = on_mode
         self._on_hold = on_hold
-        self._held: JogKey | None = None  # the jog key down now
-        self._repeating = False  # its repeats have begun: the jog is held, not a click's step
+        self._presses = {key: KeyPress(key, self._submit) for key in JOG_KEYS}
+        self._held: KeyPress | None = None  # the jog key down now
         self._key_up: asyncio.TimerHandle | None = None
         gui = client.gui
         for key in JOG_KEYS:
@@ -116,6 +136,9 @@ class KeyboardControls:
     def source(self) -> int:
         return self.client.client_id
 
+    def _submit(self, command: cmd.Command) -> bool:
+        return self.seam.submit(self.source, command)
+
     def _jog_key(self, key: JogKey) -> Callable[[viser.CommandEvent], Coroutine[Any, Any, None]]:
         async def pressed(_: viser.CommandEvent) -> None:
             self._pressed(key)
@@ -123,24 +146,22 @@ class KeyboardControls:
         return pressed
 
     def _pressed(self, key: JogKey) -> None:
-        direction = mode_spec(key.mode).jog[key.direction]
-        mode = Mode(key.mode)
-        if self._held is not None and self._held != key:
+        press = self._presses[key]
+        if self._held is not None and self._held is not press:
             self._up()  # another key: the first one's repeats ended
         first = self._held is None
-        if first and mode is not self._current_mode():
-            if not self.seam.submit(self.source, cmd.SetMode(mode)):
+        if first and press.mode is not self._current_mode():
+            if not self._submit(cmd.SetMode(press.mode)):
                 return
-            self._on_mode(mode)
-        if not self.seam.submit(self.source, cmd.Jog(direction, "hold")):
+            self._on_mode(press.mode)
+        if not press.hold():  # (a first keydown is a click: the step and its release)
+            if first:
+                press.forget()  # refused: the next keydown is a first one again
             return
         if first:
-            self.seam.submit(self.source, cmd.Jog(direction, "release"))  # a keydown alone is a click
-            self._held, self._repeating = key, False
+            self._held = press
             self._on_hold(True)
-        else:
-            self._repeating = True
-        self._arm(KEY_UP_S if self._repeating else KEY_REPEAT_DELAY_S)
+        self._arm(KEY_UP_S if press.holding else KEY_REPEAT_DELAY_S)
 
     def _arm(self, delay: float) -> None:
         if self._key_up is not None:
@@ -149,15 +170,14 @@ class KeyboardControls:
 
     def _up(self) -> None:
         """The held key went up (its repeats stopped): release its jog."""
-        key, repeating = self._held, self._repeating
+        press = self._held
         if self._key_up is not None:
             self._key_up.cancel()
             self._key_up = None
-        self._held, self._repeating = None, False
-        if key is None:
+        self._held = None
+        if press is None:
             return
-        if repeating:
-            self.seam.submit(self.source, cmd.Jog(mode_spec(key.mode).jog[key.direction], "release"))
+        press.release()  # (a click's step released itself)
         self._on_hold(False)
 
     async def _stop(self, _: viser.CommandEvent) -> None:
@@ -165,11 +185,11 @@ class KeyboardControls:
         self.seam.stop(self.source, f"Stop (Space) pressed in browser #{self.source}")
 
     async def _home(self, _: viser.CommandEvent) -> None:
-        self.seam.submit(self.source, cmd.Home())
+        self._submit(cmd.Home())
 
     def _mode_key(self, mode: Mode) -> Callable[[viser.CommandEvent], Coroutine[Any, Any, None]]:
         async def pressed(_: viser.CommandEvent) -> None:
-            if mode is not self._current_mode() and self.seam.submit(self.source, cmd.SetMode(mode)):
+            if mode is not self._current_mode() and self._submit(cmd.SetMode(mode)):
                 self._on_mode(mode)
 
         return pressed

@@ -6,8 +6,7 @@ Every control only submits a command to the loop's queue; nothing here touches r
 from __future__ import annotations
 
 import threading
-import time
-from collections.abc import Callable, Coroutine, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
@@ -17,6 +16,8 @@ import viser
 
 from app.edge.gate import MessageGate
 from app.edge.ownership import ControlOwnership
+from app.input.buttons import JogButton
+from app.input.gizmo import GazeGizmo
 from app.input.instrument_gizmo import InstrumentGizmo
 from app.input.keyboard import KeyboardControls, key_table
 from app.input.seam import InputSeam
@@ -30,7 +31,6 @@ from app.scene.camera_pin import CameraPin
 from app.scene.meshes import set_pose
 from hisar import commands as cmd
 from hisar.geometry import Geometry
-from hisar.hold import BUTTON_CLICK_REPEATS, BUTTON_HOLD_HZ, BUTTON_PRESS_GAP_S
 from hisar.modes import DOF_NAMES, Mode, ModeSpec, mode_spec
 from hisar.monitor import InvariantMonitor
 from hisar.port import PORT_MODELS
@@ -90,20 +90,12 @@ def _jog_buttons(spec: ModeSpec) -> tuple[tuple[str, tuple[float, ...]], ...]:
     return tuple((labels.get(name, f"{MODE_LABELS[spec.name]} {name}"), d) for name, d in spec.jog.items())
 
 
-def _gizmo_handles(spec: ModeSpec) -> tuple[tuple[bool, bool, bool], bool]:
-    """The gizmo's handles for a mode: the axes of its DOF, and rotation rings if it turns."""
-    axes = {d % 3 for d in spec.dofs}
-    return (0 in axes, 1 in axes, 2 in axes), not spec.linear
-
-
 MODE_LABELS: Mapping[Mode, str] = _PerMode(_LABELS, lambda spec: spec.name)
 MODE_HELP: Mapping[Mode, str] = _PerMode(
     _HELP, lambda spec: f"{spec.name}: moves {', '.join(DOF_NAMES[d] for d in spec.dofs)} of the {spec.frame} frame."
 )
 # Jog buttons per mode: label and direction.
 JOG_BUTTONS: Mapping[Mode, tuple[tuple[str, tuple[float, ...]], ...]] = _PerMode({}, _jog_buttons)
-# Which handles of the gizmo each mode offers: (translation axes, rotations enabled).
-GIZMO_AXES: Mapping[Mode, tuple[tuple[bool, bool, bool], bool]] = _PerMode({}, _gizmo_handles)
 SPEED_MIN = 10  # %
 
 
@@ -116,23 +108,6 @@ RESOLUTION_LINKS = (
     "**Resolution:** [full](./) · [half](./?fixedDpr=0.5), for a browser that draws 3D without a GPU "
     "(a VM, a remote desktop): smoother, and the monitor's picture comes more often."
 )
-
-
-class _Press:
-    """Counts one button's hold messages in the current press (see ClientControls._press)."""
-
-    def __init__(self) -> None:
-        self.count = 0
-        self.last = -1e9
-
-    def hold(self, now: float) -> int:
-        """A hold message arrived at ``now`` (s, monotonic); return how many this press has had."""
-        self.count = 1 if now - self.last > BUTTON_PRESS_GAP_S else self.count + 1
-        self.last = now
-        return self.count
-
-    def release(self) -> None:
-        self.count, self.last = 0, -1e9
 
 
 MASK = "•"  # what the token field shows for each character typed
@@ -220,14 +195,12 @@ class ClientControls:
         self.ownership = seam.ownership
         self._on_mode = on_mode
         self._token = ""  # what was typed in the masked token field
-        self.dragging = False
         self.surgeon_view = False
         self._saved_camera: SavedCamera | None = None
         self._lock = threading.Lock()
         self._shown_driving: bool | None = None
         self._shown_stopped: bool | None = None
         self._last_q: bytes | None = None
-        self._snap_gizmo = True  # put the gizmo back on the gaze frame at the next publish
         self.camera_pin = CameraPin(client)  # the surgeon's view: viser's own camera moves are undone
         gui = client.gui
         settings = loop.settings()
@@ -253,9 +226,7 @@ class ClientControls:
                     button = gui.add_button(
                         label, visible=mode is self.mode, hint="Hold to move; click for a small step"
                     )
-                    hold, release = self._press(direction)
-                    button.on_hold(hold, callback_hz=BUTTON_HOLD_HZ)
-                    button.on_click(release)
+                    JogButton(button, direction, self._submit)
                     self.jog[mode].append(button)
             self.speed = gui.add_slider(
                 "Speed (%)", min=SPEED_MIN, max=100, step=5, initial_value=round(settings["speed_fraction"] * 100)
@@ -313,18 +284,7 @@ class ClientControls:
         self.keyboard = KeyboardControls(client, seam, gate, lambda: self.mode, on_mode, self._key_held)
         self.decorations = ViewDecorations(client, loop.geometry)
         self.monitor = ScopeMonitor(client, loop.geometry, self._swap, MODE_LABELS.__getitem__, scope_feed)
-        axes, rotations = GIZMO_AXES[self.mode]
-        self.gizmo = client.scene.add_transform_controls(
-            "/gizmo",
-            scale=0.05,
-            line_width=2.0,
-            active_axes=axes,
-            disable_rotations=not rotations,
-            disable_sliders=True,
-            depth_test=False,
-            visible=False,
-        )
-        self.gizmo.on_update(self._gizmo_moved)
+        self.gizmo = GazeGizmo(client, self._submit, self.mode)
         self.instrument_gizmo = InstrumentGizmo(client, self._submit)  # the second instrument's tip
 
     @staticmethod
@@ -379,9 +339,7 @@ class ClientControls:
             for m, buttons in self.jog.items():
                 for button in buttons:
                     button.visible = m is mode
-            axes, rotations = GIZMO_AXES[mode]
-            self.gizmo.active_axes = axes
-            self.gizmo.disable_rotations = not rotations
+            self.gizmo.show_mode(mode)
 
     def show_control(self, driver: int | None) -> None:
         """Who drives, and this browser's controls enabled or read-only (called for every browser)."""
@@ -408,44 +366,9 @@ class ClientControls:
             self.horizon.disabled = not robot
             self.port_switch.enable(robot)
             self.weights.enable(robot)
-            self.gizmo.visible = robot and not self.surgeon_view
+            self.gizmo.handle.visible = robot and not self.surgeon_view
             self.instrument_gizmo.show(robot and not self.surgeon_view)
             self._shown_driving = driving
-
-    # A button's holds and its click (the release), and the gizmo's start, updates and end, must reach
-    # the loop in the order the browser sent them. viser runs a plain callback on its thread pool,
-    # where a release could overtake the hold before it (the jog then started after its release and
-    # ran into the dead-man: "the hold signal stopped arriving" after every click); a coroutine it
-    # awaits on its event loop, in message order. These only hand a command to the seam.
-    #
-    # A press is a click until it is held: its first hold message is a step (a hold and a release at
-    # once, as a key's first keydown), and motion goes on only from the BUTTON_CLICK_REPEATS-th repeat. The
-    # page sends that first hold at once on pointer-down, but the release (viser's click) waits at
-    # least its 50 ms GUI throttle, longer on a page busy rendering: a Rotate click released late
-    # moved 3.5 click steps. The repeats are counted in the page's time, so a late release no longer
-    # moves the arm.
-
-    def _press(
-        self, direction: tuple[float, ...]
-    ) -> tuple[
-        Callable[[viser.GuiEvent], Coroutine[Any, Any, None]], Callable[[viser.GuiEvent], Coroutine[Any, Any, None]]
-    ]:
-        """One jog button's hold and release (its click) handlers."""
-        press = _Press()
-
-        async def hold(_: viser.GuiEvent) -> None:
-            count = press.hold(time.monotonic())
-            if count == 1:
-                if self._submit(cmd.Jog(direction, "hold")):
-                    self._submit(cmd.Jog(direction, "release"))
-            elif count > BUTTON_CLICK_REPEATS:
-                self._submit(cmd.Jog(direction, "hold"))
-
-        async def release(_: viser.GuiEvent) -> None:
-            press.release()
-            self._submit(cmd.Jog(direction, "release"))
-
-        return hold, release
 
     def _key_held(self, held: bool) -> None:
         """A jog key went down or up: viser's camera keys overlap ours, so the camera stays put meanwhile."""
@@ -475,12 +398,6 @@ class ClientControls:
             return
         if not self._submit(cmd.SetHorizon(bool(self.horizon.value))):
             self.horizon.value = self.loop.settings()["horizon"]
-
-    async def _gizmo_moved(self, event: viser.TransformControlsEvent) -> None:
-        self.dragging = event.phase != "end"
-        if not self.dragging:
-            self._snap_gizmo = True  # released: back to the actual gaze pose, moved or not
-        self._submit(cmd.GizmoTarget(tuple(self.gizmo.position), tuple(self.gizmo.wxyz), event.phase))
 
     def _surgeon_toggled(self, event: viser.GuiEvent) -> None:
         if event.client is not None:
@@ -515,7 +432,7 @@ class ClientControls:
                 )
                 self.surgeon_view = True
                 self.decorations.visible = False
-                self.gizmo.visible = False
+                self.gizmo.handle.visible = False
                 self.instrument_gizmo.show(False)
                 camera.near = 0.002  # the default near plane would clip tissue close to the lens
                 camera.fov = self.loop.geometry.angle_of_view
@@ -527,7 +444,7 @@ class ClientControls:
                 self.surgeon_view = False
                 self.camera_pin.release()
                 self.decorations.visible = True
-                self.gizmo.visible = self.driving and not self.seam.replay
+                self.gizmo.handle.visible = self.driving and not self.seam.replay
                 self.instrument_gizmo.show(self.driving and not self.seam.replay)
                 saved = self._saved_camera
                 if saved is not None:
@@ -553,7 +470,7 @@ class ClientControls:
         q = report.cycle_report.q.tobytes()
         self.instrument_gizmo.update(report.instrument)  # (it moves while the arm rests)
         with self._lock:
-            moved = q != self._last_q or self.dragging
+            moved = q != self._last_q or self.gizmo.dragging
             self._last_q = q
             self.port_switch.show(report.cycle_report)
             stopped = report.motion == "stopped"
@@ -565,9 +482,9 @@ class ClientControls:
             # The overview: the arm, the view cone and the gizmo, at this browser's rate (a light one's is
             # slow); the surgeon's view follows the scope at every state.
             shown = self.arm.show(frame)
-            if self._snap_gizmo or (shown and not self.dragging):
-                set_pose(self.gizmo, poses["g"])
-                self._snap_gizmo = False
+            if self.gizmo.snap or (shown and not self.gizmo.dragging):
+                set_pose(self.gizmo.handle, poses["g"])
+                self.gizmo.snap = False
             if shown:
                 self.decorations.update(poses["c"], poses["g"])
             if self.surgeon_view and moved:  # both OpenCV: +z forward, +y down
