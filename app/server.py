@@ -31,8 +31,11 @@ from app.input.seam import InputSeam
 from app.loop.control_loop import ServedLoop
 from app.loop.control_process import ControlProcess, LoopRecipe
 from app.monitor.scope_monitor import CLICK_PATH, ScopeFeed
-from app.panel.controls import MODE_LABELS, ClientControls, RecordingPanel, StatusPanel
+from app.panel.controls import ClientControls
+from app.panel.labels import MODE_LABELS
 from app.panel.plots import plot_data
+from app.panel.session import RecordingPanel
+from app.panel.status import StatusPanel
 from app.scene.overview import SceneView
 from hisar import commands as cmd
 from hisar.arm import DEFAULT_ARM
@@ -297,7 +300,7 @@ class DemoServer:
                 with self._clients_lock:
                     clients = list(self.clients.values())
                 for controls in clients:
-                    controls.update(report, self.loop.geometry, frame)
+                    controls.update(report, frame)
                 # Send the frame now rather than after viser's 1/60 s batching window: the gizmo-to-scene
                 # latency p95 falls from 55 to 28 ms (bench/).
                 self.server.flush()

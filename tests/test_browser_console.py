@@ -189,7 +189,7 @@ MODES = [
 # click ramps up until it has gone a click step and down as fast: under two steps.
 @pytest.mark.parametrize(("label", "mode"), MODES, ids=[m[0] for m in MODES])
 def test_every_jog_click_steps_and_every_hold_moves_without_a_warning(page, demo: DemoServer, label, mode) -> None:  # type: ignore[no-untyped-def]
-    from app.panel.controls import JOG_BUTTONS
+    from app.panel.labels import JOG_BUTTONS
 
     choose_mode(page, demo, label, mode)
     close_notifications(page)

@@ -264,7 +264,7 @@ def test_the_demo_draws_the_instrument_and_offers_the_follow_mode() -> None:
     """The server with the follow script (its control loop on a thread): the mode list comes from the
     registry, and the scene's shaft ends at the tip the loop reports, pointing back through its port."""
     from app.loop.control_process import LoopRecipe
-    from app.panel.controls import MODE_LABELS
+    from app.panel.labels import MODE_LABELS
     from app.server import DemoConfig, DemoServer, serve_loop
     from bench.wsclient import browser_in_background
 

@@ -117,7 +117,7 @@ def test_it_is_recorded_by_name(x_pan: Mode) -> None:
 
 def test_the_panel_builds_its_controls_without_labels_for_it(x_pan: Mode) -> None:
     from app.input.gizmo import gizmo_handles
-    from app.panel.controls import JOG_BUTTONS, MODE_HELP, MODE_LABELS
+    from app.panel.labels import JOG_BUTTONS, MODE_HELP, MODE_LABELS
 
     assert MODE_LABELS[x_pan] == "x-pan" and x_pan in MODE_LABELS and len(MODE_LABELS) == 5
     assert dict(MODE_LABELS.items())[Mode.ZOOM_GAZE] == "Zoom"

@@ -27,7 +27,6 @@ FLOOR = -1.95  # m in {b}
 CAVITY_FLOOR = -0.995  # m, the posterior abdominal wall inside the insufflated abdomen
 
 PORT_COLOR = (40, 190, 90)
-GAZE_COLOR = (60, 140, 255)
 SINGULARITY_COLOR = (220, 50, 50)
 
 
