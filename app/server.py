@@ -1,49 +1,43 @@
 """The demo server: the control loop, the viser scene and GUI, and the publisher that links them.
 
-Threads: the control loop (fixed rate, single writer of robot state), the publisher (scene at
+Threads: the control loop (fixed rate, single writer of robot state; by default in a process of
+its own, app/loop/control_process.py), the publisher (app/panel/publisher.py: the scene at
 ``scene_hz``, readouts slower), viser's own event loop and callback pool (GUI events, which only
-enqueue commands).
+enqueue commands), the watchdog (app/edge/watchdog.py) and any input devices' reader.
 """
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
 import gc
 import logging
-import queue
 import secrets
 import sys
 import threading
-import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import viser
 
 from app.edge.gate import MessageGate, allowed_hosts, install_hooks
 from app.edge.ownership import ControlOwnership
 from app.edge.watchdog import STOP_AFTER_S, LoopWatchdog
-from app.input.gamepad import DeviceSource, readout_markdown
+from app.input.gamepad import DeviceSource
 from app.input.seam import InputSeam
 from app.loop.control_loop import ServedLoop
 from app.loop.control_process import ControlProcess, LoopRecipe
 from app.monitor.scope_monitor import CLICK_PATH, ScopeFeed
 from app.panel.controls import ClientControls
 from app.panel.labels import MODE_LABELS
-from app.panel.plots import plot_data
+from app.panel.notices import RefusalNotices
+from app.panel.publisher import Publisher
 from app.panel.session import RecordingPanel
 from app.panel.status import StatusPanel
 from app.scene.overview import SceneView
 from hisar import commands as cmd
 from hisar.arm import DEFAULT_ARM
 from hisar.control.controller import DEFAULT_SOLVER
-from hisar.hold import HOLD_ECHO_S, LOST_GRACE_S
 from hisar.simulation import SimulationOptions
 from hisar.tasks import Mode
-from hisar.teleop import DRAG_LOST, HOLD_LOST
 
 log = logging.getLogger("hisar.demo")
 
@@ -51,20 +45,6 @@ DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8080
 DEFAULT_RATE_HZ = 500.0
 DEFAULT_SCENE_HZ = 30.0
-# Readouts cost the page more than the scene at rest: each is a React re-render and a re-layout of the
-# panel, and with software WebGL an idle page spent ~0.3 core on them at 8 Hz (status) and 4 Hz (plots).
-# So they run at these rates while the arm moves, at a slow rate at rest (its figures, the loop's
-# timings, change little then: at 1 Hz they still cost a SwiftShader page 0.1 of its 0.45 core idle),
-# and at once when a setting, the recording or the pause changes. The plots stop once the motion has
-# scrolled out of them (their traces are flat at rest).
-STATUS_HZ = 4.0
-STATUS_AT_REST_HZ = 0.2
-PLOT_HZ = 4.0
-DEVICE_HZ = 8.0  # the gamepad / 3D mouse readout: its axes live, at rest too
-PLOT_TAIL_S = 3.0  # after the arm comes to rest, the plots go on this long (the traces come to zero)
-REFUSAL_SHOWN_S = 6.0  # how long the last refusal stays in the status panel
-NOTICE_REPEAT_S = 3.0  # the same notification is not shown again within this time
-
 
 MONITOR_RENDERS = ("server", "browser")
 
@@ -119,14 +99,9 @@ class DemoServer:
         # take this lock, and a disconnect that comes first leaves a mark so its connect is ignored.
         self._clients_lock = threading.RLock()
         self._left_early: set[int] = set()
-        self._clients_left = False  # since the publisher last returned freed memory
         self._stop = threading.Event()
-        self._publisher = threading.Thread(target=self._publish, name="hisar-scene-publisher", daemon=True)
         self.server: viser.ViserServer | None = None
-        self.published_frames = 0
-        self._refusal_shown_at = 0.0
-        self._recent_notices: dict[str, float] = {}
-        self._lost_holds: list[tuple[float, str]] = []  # (when read, text): lost holds not told yet
+        self.publisher: Publisher | None = None  # (made in start, with the scene and the panels)
         self.replay = replay  # a replay's driver controls its timeline; the seam lets no command in
         if replay:  # the first browser sees the session from its beginning: it starts paused
             self.loop.prepare_replay()  # (before the loop starts: still one writer)
@@ -145,6 +120,10 @@ class DemoServer:
     def port(self) -> int:
         assert self.server is not None
         return self.server.get_port()
+
+    @property
+    def published_frames(self) -> int:
+        return self.publisher.published_frames if self.publisher is not None else 0
 
     def start(self) -> None:
         if self.config.host not in ("127.0.0.1", "localhost", "::1"):
@@ -182,9 +161,22 @@ class DemoServer:
         self.gate.add_route(CLICK_PATH, self._monitor_clicked)  # and a click on the monitor's picture
         self.status = StatusPanel(self.server, self.loop, self.loop.geometry)
         self.recording_panel = RecordingPanel(self.server, self.loop, self.ownership, self.config.record_dir)
+        notices = RefusalNotices(self.server, self.loop, self.seam, self.status)
+        self.publisher = Publisher(
+            self.server,
+            self.loop,
+            self.scene,
+            self._clients_now,
+            lambda: self.mode,
+            (self.status, self.recording_panel, notices),
+            self.scope_feed,
+            self.devices,
+            self.config.scene_hz,
+            self._stop,
+        )
         self.server.on_client_connect(self._client_connected)
         self.server.on_client_disconnect(self._client_disconnected)
-        self._publisher.start()
+        self.publisher.start()
         self.watchdog.start()
         if self.devices is not None:
             self.devices.start()
@@ -198,8 +190,8 @@ class DemoServer:
         if self.gate is not None:
             self.gate.uninstall()
         self.loop.stop()
-        if self._publisher.is_alive():
-            self._publisher.join(2.0)
+        if self.publisher is not None:
+            self.publisher.join(2.0)
         if self.scope_feed is not None:
             self.scope_feed.close()
         if self.server is not None:
@@ -237,10 +229,15 @@ class DemoServer:
             else:
                 controls.close()
             self.ownership.disconnected(client_id)
-        self._clients_left = True
+        if self.publisher is not None:
+            self.publisher.clients_left = True
         self.seam.forget(client_id)
         if self.gate is not None:
             self.gate.forget(client_id)
+
+    def _clients_now(self) -> list[ClientControls]:
+        with self._clients_lock:
+            return list(self.clients.values())
 
     def notify(self, client_id: int, title: str, text: str, color: str = "orange") -> None:
         """A notification in one browser (if it is still there)."""
@@ -265,85 +262,14 @@ class DemoServer:
         if previous is not None:
             why = "the driving browser left" if new is None else f"browser #{new} took control"
             self.loop.submit(cmd.Stop(why))
-        with self._clients_lock:
-            clients = list(self.clients.values())
-        for controls in clients:
+        for controls in self._clients_now():
             controls.show_control(new)
         log.info("control: %s -> %s", previous, new)
 
     def _mode_changed(self, mode: Mode) -> None:
         self.mode = mode
-        with self._clients_lock:
-            clients = list(self.clients.values())
-        for controls in clients:
+        for controls in self._clients_now():
             controls.show_mode(mode)
-
-    # -- publisher --------------------------------------------------------------------------
-
-    def _publish(self) -> None:
-        period = 1.0 / self.config.scene_hz
-        next_frame = time.perf_counter()
-        last_status = last_plot = last_trim = last_motion = last_devices = 0.0
-        last_q: bytes | None = None
-        last_state: tuple[Any, ...] | None = None
-        while not self._stop.is_set():
-            self.loop.refresh()
-            report = self.loop.latest
-            if report is not None:
-                q = report.cycle_report.q.tobytes()
-                if q != last_q or report.motion != "idle":
-                    last_motion, last_q = time.perf_counter(), q
-                frame = self.scene.frame(report)
-                if self.scope_feed is not None:
-                    c = report.cycle_report.kinematics_after.poses["c"]
-                    self.scope_feed.show(c, self.mode, q, report.instrument)
-                with self._clients_lock:
-                    clients = list(self.clients.values())
-                for controls in clients:
-                    controls.update(report, frame)
-                # Send the frame now rather than after viser's 1/60 s batching window: the gizmo-to-scene
-                # latency p95 falls from 55 to 28 ms (bench/).
-                self.server.flush()
-                now = time.perf_counter()
-                # What a person changes (a setting, the port model, the recording, the pause):
-                state = (
-                    self.loop.settings(),
-                    report.cycle_report.plant.port_model,
-                    self.loop.recording,
-                    self.loop.paused,
-                )
-                if state != last_state:
-                    last_state, last_status = state, 0.0  # shown at once, at rest too
-                resting = now - last_motion > 1.0 / STATUS_HZ
-                if now - last_status >= 1.0 / (STATUS_AT_REST_HZ if resting else STATUS_HZ):
-                    self.status.update_text(report)
-                    self.recording_panel.update(report)
-                    last_status = now
-                if now - last_devices >= 1.0 / DEVICE_HZ:
-                    self._show_devices(clients)  # (sent only when it changes)
-                    last_devices = now
-                self._show_refusals()  # at once, at rest too: a refusal answers what the person just did
-                if now - last_plot >= 1.0 / PLOT_HZ and now - last_motion <= PLOT_TAIL_S:
-                    showing = [controls.plots for controls in clients if controls.plots.showing]
-                    if showing:  # (made only for the browsers that show them)
-                        data = plot_data(self.loop.rings, self.loop.rate_hz)
-                        for plots in showing:
-                            plots.show(data)
-                    last_plot = now
-                if self._clients_left and now - last_trim >= TRIM_INTERVAL_S:
-                    self._clients_left = False
-                    return_freed_memory()
-                    last_trim = now
-                self.published_frames += 1
-            if not self.loop.running and self.loop.error is not None:
-                log.error("control loop stopped: %r", self.loop.error)
-                self._stop.set()
-            next_frame += period
-            delay = next_frame - time.perf_counter()
-            if delay > 0:
-                self._stop.wait(delay)
-            else:
-                next_frame = time.perf_counter()
 
     def _monitor_clicked(self, token: str, query: str) -> int:
         """A click on a monitor's picture (the image map's ``?x,y``; on viser's event loop): the tissue
@@ -365,57 +291,6 @@ class DemoServer:
             self.seam.submit(client_id, cmd.CentreOn(point))
         return 204
 
-    def _show_devices(self, clients: list[ClientControls]) -> None:
-        if self.devices is None:
-            return
-        readouts, driver = self.devices.readouts(), self.ownership.driver
-        for controls in clients:
-            controls.show_devices(readout_markdown(readouts, controls.client.client_id, driver))
-
-    def _show_refusals(self) -> None:
-        """Notify every browser of each new refusal; keep the last one in the status for a while.
-
-        A lost hold (the dead-man stopped a jog or a drag) is told only if the page stays silent for
-        LOST_GRACE_S more: a page that renders in software can stall a second between two hold
-        messages, and its next hold or its release says it is there. The arm stopped at the dead-man
-        either way; only the warning waits for the signal to be really lost.
-        """
-        now = time.monotonic()
-        while True:
-            try:
-                _, text = self.loop.refusals.get_nowait()
-            except queue.Empty:
-                break
-            if text in (HOLD_LOST, DRAG_LOST):
-                self._lost_holds.append((now, text))
-            else:
-                self._show_refusal(text)
-        still_lost = []
-        for at, text in self._lost_holds:
-            if self.seam.held_at > at - HOLD_ECHO_S:
-                continue  # the page's hold or release came after all: it was late, not gone
-            if now - at < LOST_GRACE_S:
-                still_lost.append((at, text))
-            else:
-                self._show_refusal(text)
-        self._lost_holds = still_lost
-        if self._refusal_shown_at and time.perf_counter() - self._refusal_shown_at > REFUSAL_SHOWN_S:
-            self.status.show_refusal("")
-            self._refusal_shown_at = 0.0
-
-    def _show_refusal(self, text: str) -> None:
-        assert self.server is not None
-        now = time.perf_counter()
-        if now - self._recent_notices.get(text, -1e9) < NOTICE_REPEAT_S:
-            return  # the same message again: the status panel already shows it
-        self._recent_notices = {t: at for t, at in self._recent_notices.items() if now - at < NOTICE_REPEAT_S}
-        self._recent_notices[text] = now
-        title = "Motion stopped" if text in (HOLD_LOST, DRAG_LOST) else "Motion refused"  # a lost hold
-        for client in list(self.server.get_clients().values()):
-            client.add_notification(title, text, auto_close_seconds=4.0, color="orange")
-        self.status.show_refusal(text)
-        self._refusal_shown_at = time.perf_counter()
-
     @property
     def replaying(self) -> bool:
         """A replay in the browser stays up after its last cycle (the loop may have stopped)."""
@@ -425,25 +300,6 @@ class DemoServer:
         """Block until stopped (by :meth:`stop`, a signal handler, or a dead control loop)."""
         while not self._stop.wait(0.2):
             pass
-
-
-def _malloc_trim() -> Callable[[], None]:
-    """glibc's malloc_trim(0), or nothing elsewhere.
-
-    A browser's connection allocates a few megabytes (its GUI, its buffers, two zstd contexts) on
-    viser's threads; freed, glibc keeps them in per-thread arenas: 100 quick connects left the RSS
-    60 MB up, with no Python object left behind (tracemalloc). Trimming returns it to the system.
-    """
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        trim = libc.malloc_trim
-    except (OSError, AttributeError):
-        return lambda: None
-    return lambda: trim(0)
-
-
-return_freed_memory = _malloc_trim()
-TRIM_INTERVAL_S = 2.0  # after browsers leave, freed memory is returned at most this often
 
 
 def print_ready(url: str) -> None:

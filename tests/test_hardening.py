@@ -22,7 +22,8 @@ import pytest
 import websockets
 
 from app.loop.control_process import ControlProcess
-from app.server import TRIM_INTERVAL_S, DemoConfig, DemoServer
+from app.panel.publisher import TRIM_INTERVAL_S
+from app.server import DemoConfig, DemoServer
 from bench.wsclient import RawClient, run
 from hisar.tasks import Mode
 
