@@ -10,7 +10,7 @@ from typing import Any
 from tqdm import tqdm
 
 from app.loop.control_loop import ControlLoop
-from app.loop.control_process import LoopRecipe
+from app.loop.recipe import LoopRecipe
 from app.server import DemoConfig
 from hisar.estimator import ESTIMATORS
 from hisar.geometry import Geometry

@@ -23,8 +23,9 @@ from app.edge.ownership import ControlOwnership
 from app.edge.watchdog import STOP_AFTER_S, LoopWatchdog
 from app.input.gamepad import DeviceSource
 from app.input.seam import InputSeam
-from app.loop.control_loop import ServedLoop
-from app.loop.control_process import ControlProcess, LoopRecipe
+from app.loop.control_process import ControlProcess
+from app.loop.recipe import LoopRecipe
+from app.loop.served import ServedLoop
 from app.monitor.scope_monitor import CLICK_PATH, ScopeFeed
 from app.panel.controls import ClientControls
 from app.panel.labels import MODE_LABELS

@@ -37,9 +37,10 @@ from typing import Any
 
 import numpy as np
 
-from app.loop import control_loop as app_loop
-from app.loop.control_loop import ControlLoop, RingBuffer
+from app.loop import metronome as loop_timing
+from app.loop.control_loop import ControlLoop
 from app.loop.control_process import ControlProcess
+from app.loop.rings import RingBuffer
 from app.panel import controls as panel
 from app.scene.arm_view import ArmFrame, ArmView
 from app.server import DemoConfig, DemoServer
@@ -84,7 +85,7 @@ class RingReader:
 
 
 class SpinningTime:
-    """Stands in for ``app.loop``'s ``time`` module so that the loop busy-waits (an experiment).
+    """Stands in for ``app.loop.metronome``'s ``time`` module so that the loop busy-waits (an experiment).
 
     On this VM an idle vCPU halts (cpuidle haltpoll, no guest polling); the cycle after a real sleep
     runs on cold caches and takes about twice as long. Spinning keeps the core awake, at the price of
@@ -243,7 +244,7 @@ class Instruments:
             "busy": self.busy,
             "switch_interval": sys.getswitchinterval(),
             "flush": self.flushed,
-            "spin": app_loop.time is SpinningTime,
+            "spin": loop_timing.time is SpinningTime,
             "loop_kind": "process" if self.control_pid else "thread",
         }
 
@@ -277,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.switch_interval is not None:
         sys.setswitchinterval(args.switch_interval)
     if args.spin:
-        app_loop.time = SpinningTime  # type: ignore[assignment]
+        loop_timing.time = SpinningTime  # type: ignore[assignment]
     qos_fd = None
     if args.cpu_qos:  # the kernel keeps the constraint while the file stays open
         qos_fd = os.open("/dev/cpu_dma_latency", os.O_WRONLY)

@@ -179,7 +179,7 @@ def test_the_scene_draws_the_8_axis_urdf_visuals_in_place(rng):
 
 
 def test_the_status_panel_lists_the_arms_joints():
-    from app.loop.control_loop import LoopStats
+    from app.loop.rings import LoopStats
     from app.panel.status import status_markdown
     from hisar.simulation import Simulation
     from hisar.teleop import Teleoperator

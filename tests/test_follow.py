@@ -263,7 +263,7 @@ def test_an_instrument_axis_through_its_port_and_the_horizon_angle():
 def test_the_demo_draws_the_instrument_and_offers_the_follow_mode() -> None:
     """The server with the follow script (its control loop on a thread): the mode list comes from the
     registry, and the scene's shaft ends at the tip the loop reports, pointing back through its port."""
-    from app.loop.control_process import LoopRecipe
+    from app.loop.recipe import LoopRecipe
     from app.panel.labels import MODE_LABELS
     from app.server import DemoConfig, DemoServer, serve_loop
     from bench.wsclient import browser_in_background
@@ -349,7 +349,7 @@ def test_the_driver_drags_the_instrument_tip_over_the_websocket_and_the_camera_f
     import concurrent.futures
 
     from app.input.instrument_gizmo import GIZMO_NAME
-    from app.loop.control_process import LoopRecipe
+    from app.loop.recipe import LoopRecipe
     from app.server import DemoConfig, DemoServer, serve_loop
     from bench.wsclient import RawClient
 

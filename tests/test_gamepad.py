@@ -15,16 +15,8 @@ import pytest
 
 from app.edge.ownership import ControlOwnership
 from app.input import evdev
-from app.input.gamepad import (
-    DEAD_ZONE,
-    REL_STALE_S,
-    STICK_DIRECTIONS,
-    DeviceSource,
-    readout_markdown,
-    six_axis_command,
-    stick_command,
-    with_dead_zone,
-)
+from app.input.axes import DEAD_ZONE, STICK_DIRECTIONS, six_axis_command, stick_command, with_dead_zone
+from app.input.gamepad import REL_STALE_S, DeviceSource, readout_markdown
 from app.input.seam import InputSeam
 from app.loop.control_loop import ControlLoop
 from hisar import commands as cmd

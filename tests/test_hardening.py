@@ -415,7 +415,7 @@ def test_a_click_on_a_jog_button_moves_one_step_and_warns_nothing(demo: DemoServ
 def test_a_replay_belongs_to_its_driver_and_takes_only_its_speeds(tmp_path: Path) -> None:
     import argparse
 
-    from app.loop.control_process import LoopRecipe
+    from app.loop.recipe import LoopRecipe
     from app.runs import recipe_for
     from app.server import serve_loop
 

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.loop.control_loop import ServedLoop
 from app.loop.control_process import ControlProcess
+from app.loop.served import ServedLoop
 from app.server import DemoConfig, DemoServer
 from hisar import commands as cmd
 from hisar.hold import BUTTON_HOLD_HZ, LOST_GRACE_S
@@ -209,7 +209,7 @@ def test_the_status_panel_gives_overruns_as_a_share_of_all_cycles(demo: DemoServ
 def test_the_control_process_runs_at_the_priority_the_status_panel_shows(demo: DemoServer) -> None:
     import os
 
-    from app.loop.control_process import CONTROL_NICENESS
+    from app.loop.child import CONTROL_NICENESS
 
     assert isinstance(demo.loop, ControlProcess) and demo.loop.pid is not None
     assert os.sched_getscheduler(demo.loop.pid) == os.SCHED_OTHER
@@ -332,7 +332,8 @@ def _state(pid: int) -> str:
 
 
 def test_a_control_process_that_cannot_start_says_why(tmp_path: Path) -> None:
-    from app.loop.control_process import ControlProcess, LoopRecipe
+    from app.loop.control_process import ControlProcess
+    from app.loop.recipe import LoopRecipe
 
     broken = tmp_path / "broken.script"
     broken.write_text("mode pan\njog sideways 1\n")

@@ -286,7 +286,8 @@ def test_recording_to_an_unwritable_place_is_refused_and_the_loop_goes_on(tmp_pa
 
 
 def test_a_control_process_replays_at_the_recording_s_rate(tmp_path: Path) -> None:
-    from app.loop.control_process import ControlProcess, LoopRecipe
+    from app.loop.control_process import ControlProcess
+    from app.loop.recipe import LoopRecipe
 
     path = tmp_path / "slow.jsonl"
     loop = ControlLoop(Teleoperator(Simulation(dt=1 / 250.0)), 250.0)

@@ -33,65 +33,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.input import evdev
+from app.input.axes import DEVICE_TO_GAZE, six_axis_command, stick_command, with_dead_zone
 from app.input.held import HeldControl
 from app.input.seam import InputSeam
 from hisar import commands as cmd
 from hisar.hold import DEVICE_HOLD_HZ
-from hisar.modes import Mode, ModeSpec, gaze_in_camera, mode_spec
+from hisar.modes import Mode, ModeSpec, mode_spec
 
-DEAD_ZONE = 0.10  # |axis| below this is zero: a stick's rest drift, a 3D mouse's cross-talk
 REL_STALE_S = 0.1  # an EV_REL axis not reported for this long is back at 0 (the kernel drops zeros)
 RETRY_S = 1.0  # a missing or lost device is reopened this often
 READ_BYTES = 64 * evdev.EVENT_SIZE
-
-# The gamepad's stick, as (right, up) in [-1, 1]^2, for the jog directions a mode names (ModeSpec.jog).
-STICK_DIRECTIONS: dict[str, tuple[float, float]] = {
-    "right": (1.0, 0.0),
-    "left": (-1.0, 0.0),
-    "up": (0.0, 1.0),
-    "down": (0.0, -1.0),
-    "in": (0.0, 1.0),  # push forward: in
-    "out": (0.0, -1.0),
-}
-# A 3D mouse's evdev axes (3Dconnexion's: x right, y towards the user, z down; rotations about them)
-# into the gaze frame's (x right, y up, z towards the viewer): a proper rotation, for both halves.
-_DEVICE_TO_GAZE = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-_G_TO_C = gaze_in_camera(1.0)[:3, :3]  # the rotation of {g} in {c}
-
-
-def stick_command(spec: ModeSpec, right: float, up: float) -> NDArray[np.float64]:
-    """The jog direction a stick deflection asks of ``spec``'s DOF, as its jog keys in proportion."""
-    stick = np.array([right, up])
-    out = np.zeros(len(spec.dofs))
-    named = [
-        (np.asarray(v, dtype=float), np.array(STICK_DIRECTIONS[n]))
-        for n, v in spec.jog.items()
-        if n in STICK_DIRECTIONS
-    ]
-    if not named:  # a mode with other direction names: the stick's axes in the order of its DOF
-        out[: min(2, len(out))] = stick[: len(out)]
-        return out
-    for direction, physical in named:
-        out += direction * max(0.0, float(physical @ stick))
-    return out
-
-
-def six_axis_command(spec: ModeSpec, twist_g: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The mode's part of a 3D mouse's (vx, vy, vz, ωx, ωy, ωz), given in the gaze frame's axes."""
-    twist = np.asarray(twist_g, dtype=float)
-    if spec.frame == "c":
-        twist = np.concatenate([_G_TO_C @ twist[:3], _G_TO_C @ twist[3:]])
-    return twist[list(spec.dofs)]
-
-
-def with_dead_zone(direction: NDArray[np.float64]) -> NDArray[np.float64] | None:
-    """Entries inside the dead zone are zero; None if all are. Above it the value is kept as it is,
-    so that the speed is proportional to the deflection (the step at the edge is 10 % of the speed)."""
-    out = np.where(np.abs(direction) < DEAD_ZONE, 0.0, np.clip(direction, -1.0, 1.0))
-    if not np.any(out):
-        return None
-    length = float(np.linalg.norm(out))
-    return out / length if length > 1.0 else out  # a square stick's corner is full speed, not 141 %
 
 
 class DeviceGoneError(Exception):
@@ -216,7 +167,7 @@ class Device:
             return None
         if self.six_axis:
             raw = np.array([self.axis(code, now) for code in range(6)])
-            twist = np.concatenate([_DEVICE_TO_GAZE @ raw[:3], _DEVICE_TO_GAZE @ raw[3:]])
+            twist = np.concatenate([DEVICE_TO_GAZE @ raw[:3], DEVICE_TO_GAZE @ raw[3:]])
             return with_dead_zone(six_axis_command(spec, twist))
         # evdev's y axes grow downwards: a stick pushed up reads negative
         return with_dead_zone(stick_command(spec, self.axis(evdev.ABS_X, now), -self.axis(evdev.ABS_Y, now)))

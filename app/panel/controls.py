@@ -18,7 +18,7 @@ from app.input.gizmo import GazeGizmo
 from app.input.instrument_gizmo import InstrumentGizmo
 from app.input.keyboard import KeyboardControls, key_table
 from app.input.seam import InputSeam
-from app.loop.control_loop import ServedLoop
+from app.loop.served import ServedLoop
 from app.monitor.scope_monitor import ScopeFeed, ScopeMonitor
 from app.panel.camera import CameraFolder, SurgeonView
 from app.panel.driving import DrivingFolder

@@ -14,7 +14,7 @@ import time
 import viser
 
 from app.input.seam import InputSeam
-from app.loop.control_loop import ServedLoop
+from app.loop.served import ServedLoop
 from app.panel.status import StatusPanel
 from hisar.hold import HOLD_ECHO_S, LOST_GRACE_S
 from hisar.teleop import DRAG_LOST, HOLD_LOST

@@ -20,7 +20,7 @@ import numpy as np
 import viser
 from numpy.typing import NDArray
 
-from app.loop.control_loop import LoopRings
+from app.loop.rings import LoopRings
 
 AXIS_COLORS = ("#d33", "#2a2", "#36f")  # x, y, z
 POINTS = 150  # per trace: the last seconds thinned to this many (bandwidth: bench/)

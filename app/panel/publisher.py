@@ -23,7 +23,7 @@ from typing import Any
 import viser
 
 from app.input.gamepad import DeviceSource, readout_markdown
-from app.loop.control_loop import ServedLoop
+from app.loop.served import ServedLoop
 from app.monitor.scope_monitor import ScopeFeed
 from app.panel.controls import ClientControls
 from app.panel.notices import RefusalNotices

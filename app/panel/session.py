@@ -9,7 +9,7 @@ from pathlib import Path
 import viser
 
 from app.edge.ownership import ControlOwnership
-from app.loop.control_loop import ServedLoop
+from app.loop.served import ServedLoop
 from hisar.session import default_recording_path
 from hisar.teleop import TeleopReport
 

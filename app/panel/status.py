@@ -7,7 +7,8 @@ from __future__ import annotations
 import numpy as np
 import viser
 
-from app.loop.control_loop import LoopStats, ServedLoop
+from app.loop.rings import LoopStats
+from app.loop.served import ServedLoop
 from app.panel.labels import MODE_LABELS
 from app.scene import port_view
 from hisar.geometry import Geometry
