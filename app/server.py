@@ -26,7 +26,8 @@ from app.input.seam import InputSeam
 from app.loop.control_process import ControlProcess
 from app.loop.recipe import LoopRecipe
 from app.loop.served import ServedLoop
-from app.monitor.scope_monitor import CLICK_PATH, ScopeFeed
+from app.monitor.feed import ScopeFeed
+from app.monitor.picture import CLICK_PATH
 from app.panel.controls import ClientControls
 from app.panel.labels import MODE_LABELS
 from app.panel.notices import RefusalNotices

@@ -15,7 +15,7 @@ from PIL import Image
 from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, demo, press
 from test_browser_console import WATCHDOG_STOPS, page, wait_camera_on, wait_idle
 
-from app.monitor.scope_monitor import HEIGHT, WIDTH, image_ray
+from app.monitor.picture import HEIGHT, WIDTH, image_ray
 from app.scene import meshes
 from app.server import DemoServer
 from hisar.transforms import quat_wxyz

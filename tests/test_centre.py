@@ -113,7 +113,7 @@ def test_a_click_on_the_monitors_picture_centres_the_driver_s_point_and_nobody_e
     import urllib.error
     import urllib.request
 
-    from app.monitor.scope_monitor import CLICK_PATH, HEIGHT, WIDTH
+    from app.monitor.picture import CLICK_PATH, HEIGHT, WIDTH
     from app.server import DemoConfig, DemoServer
     from bench.wsclient import RawClient, run
 

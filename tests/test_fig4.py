@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from hisar.experiments.columns import COLUMNS, read_csv
-from hisar.experiments.fig4 import run_task, view_task
+from hisar.experiments.fig4_runs import run_task, view_task
 from hisar.experiments.section4 import check_section4
 from hisar.tasks import L, Mode
 

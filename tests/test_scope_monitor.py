@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from app.monitor.overlay import HORIZON, draw_overlay, horizon_direction, mode_glyphs
-from app.monitor.scope_monitor import look_at_pose
+from app.monitor.picture import look_at_pose
 from hisar.modes import Mode, mode_spec
 from hisar.transforms import rot
 

@@ -17,8 +17,9 @@ import pytest
 import trimesh
 from PIL import Image
 
+from app.monitor.feed import ScopeFeed
+from app.monitor.picture import HEIGHT, WIDTH
 from app.monitor.render import CavityRenderer
-from app.monitor.scope_monitor import HEIGHT, WIDTH, ScopeFeed
 from app.scene.overview import cavity
 from hisar.follow import Instrument
 from hisar.geometry import Geometry

@@ -16,8 +16,9 @@ import pytest
 from app.loop.control_loop import ControlLoop
 from hisar import commands as cmd
 from hisar.control.constraints import FULCRUM_EPSILON
-from hisar.experiments.fig4 import CAPTION_INCREMENTS, SWEEP_COLUMNS
 from hisar.experiments.fig4 import main as fig4_main
+from hisar.experiments.fig4_runs import CAPTION_INCREMENTS
+from hisar.experiments.fig4_sweep import SWEEP_COLUMNS
 from hisar.replay import replay_headless
 from hisar.session import read_session
 from hisar.simulation import Simulation

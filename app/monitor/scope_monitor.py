@@ -1,9 +1,9 @@
 """The scope monitor: a movable panel in every browser that always shows the image through the laparoscope.
 
-The image through the scope is rendered on the server (app.scope_render), once for every browser,
-by :class:`ScopeFeed`: a page that renders WebGL in software could not draw it 10 times a second
+The image through the scope is rendered on the server (app/monitor/render.py), once for every
+browser, by the feed (app/monitor/feed.py): a page that renders WebGL in software could not draw it 10 times a second
 (client.get_render renders inside one of the page's own frames; 0.5 images/s there). The feed draws
-the crosshair, horizon and the mode's directions over it (app.scope_overlay) and hands it to each
+the crosshair, horizon and the mode's directions over it (app/monitor/overlay.py) and hands it to each
 :class:`ScopeMonitor`, which shows it in its panel; so a monitor costs its page one small JPEG per
 image, and the control loop (its own process) nothing.
 
@@ -17,217 +17,32 @@ blocks anything else.
 A click on the monitor's picture centres the tissue under it (issue 12.6). viser's GUI image takes no
 clicks and the page runs no script of ours, so the picture is plain HTML: a server-side image map
 (``<img ismap>`` in a link), whose click the browser itself sends as ``?x,y`` in the picture's
-pixels to ``/monitor-click/<token>`` in a hidden frame; the gate answers it (app.gate: same host,
-same origin) and the token, this browser's own and sent only to it, says whose monitor was clicked.
+pixels to ``/monitor-click/<token>`` in a hidden frame; the gate answers it (app/edge/gate.py: same
+host, same origin) and the token, this browser's own and sent only to it, says whose monitor was clicked.
 The pixel maps back through the camera of the picture shown: the scope's, or the overview's swapped.
 """
 
 from __future__ import annotations
 
-import base64
-import io
 import logging
-import math
 import secrets
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
-import trimesh
 import viser
 from numpy.typing import NDArray
-from PIL import Image
 
-from app.monitor.overlay import draw_overlay, mode_glyphs
-from app.scene.meshes import Color
-from hisar.follow import Instrument
+from app.monitor.feed import MAX_HZ, FeedKey, ScopeFeed
+from app.monitor.picture import CLICK_FRAME, HEIGHT, WIDTH, View, image_ray, jpeg_base64, overlaid, picture_html
 from hisar.geometry import Geometry
 from hisar.modes import Mode
-from hisar.transforms import Mat, quat_wxyz
+from hisar.transforms import quat_wxyz
 
 log = logging.getLogger("hisar.demo")
 
-WIDTH, HEIGHT = 320, 240  # px: the 4:3 of the view cone; small enough for software rendering
-MAX_HZ = 12.0  # images per second at most while the arm moves: the issue's 10 with a margin (at 10, the
-# feed's own timing sent 9.0-10.0 a second); a page without a GPU shows them with a light overview
 RENDER_TIMEOUT_S = 10.0  # s without a frame (a hidden tab, software WebGL under load): ask again later
-JPEG_QUALITY = 80
-CLICK_PATH = "/monitor-click/"  # + the monitor's token, ?x,y: a click on its picture (app.gate routes it)
-CLICK_FRAME = "hisar-monitor-clicks"  # the hidden frame the image map's clicks load in (answered 204)
-
-
-@dataclass(frozen=True)
-class View:
-    """What the monitor shows: a camera pose in {b} (4x4, OpenCV axes), its vertical field of view,
-    and whether it is the scope's (with the overlay) or the overview."""
-
-    pose: Mat
-    fov: float
-    scope: bool
-
-
-def image_ray(view: View, x: float, y: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The ray through pixel (x, y) of a WIDTH x HEIGHT picture of ``view``: its origin and unit direction
-    in {b}. A pinhole with the view's vertical angle, OpenCV axes (+x right, +y down), as rendered."""
-    f = (HEIGHT / 2) / math.tan(view.fov / 2)
-    d = view.pose[:3, :3] @ np.array([(x + 0.5 - WIDTH / 2) / f, (y + 0.5 - HEIGHT / 2) / f, 1.0])
-    return view.pose[:3, 3].copy(), d / np.linalg.norm(d)
-
-
-def jpeg_base64(image: NDArray[np.uint8]) -> str:
-    """A WIDTH x HEIGHT picture as base64 JPEG (made once a picture, whatever the number of monitors)."""
-    jpeg = io.BytesIO()
-    Image.fromarray(image).save(jpeg, format="JPEG", quality=JPEG_QUALITY)
-    return base64.b64encode(jpeg.getvalue()).decode("ascii")
-
-
-def picture_html(jpeg: str, token: str) -> str:
-    """The monitor's picture as an image map: a click on it loads CLICK_PATH + token + ?x,y, hidden."""
-    return (
-        f'<a href="{CLICK_PATH}{token}" target="{CLICK_FRAME}" draggable="false" style="cursor:crosshair">'
-        f'<img ismap src="data:image/jpeg;base64,{jpeg}" width="{WIDTH}" height="{HEIGHT}" draggable="false"'
-        ' alt="the image through the scope; click on tissue to centre it"'
-        f' style="display:block;width:{WIDTH}px;height:{HEIGHT}px;margin:0 auto"></a>'
-    )
-
-
-def look_at_pose(position: NDArray[np.float64], look_at: NDArray[np.float64], up: NDArray[np.float64]) -> Mat:
-    """The OpenCV-convention camera pose (+z forward, +y down) at ``position`` looking at ``look_at``."""
-    z = look_at - position
-    z = z / np.linalg.norm(z)
-    down = -(up - (up @ z) * z)
-    norm = np.linalg.norm(down)
-    if norm < 1e-9:  # up along the line of sight: any square axis will do
-        down = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
-        norm = np.linalg.norm(down)
-    y = down / norm
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([np.cross(y, z), y, z])
-    T[:3, 3] = position
-    return T
-
-
-def overlaid(
-    image: NDArray[np.uint8], view: View, mode: Mode, geometry: Geometry, mode_label: Callable[[Mode], str]
-) -> NDArray[np.uint8]:
-    """The monitor's picture: the scope's image with its crosshair, horizon and the mode's directions."""
-    if view.scope:
-        glyphs = mode_glyphs(mode.spec, geometry.gaze_distance)
-        return draw_overlay(image, view.pose[:3, :3], glyphs, caption=f"{mode_label(mode)} mode")
-    return draw_overlay(image, None, [], caption="overview")
-
-
-FeedKey = tuple[bytes, Mode, bytes, "Instrument | None"]  # the scope's pose, the mode, the joints, the instrument
-
-
-class ScopeFeed:
-    """The image through the scope, rendered on the server once for every browser's monitor.
-
-    The publisher calls :meth:`show` with each state; the feed's thread renders it when it changed
-    and some monitor shows the scope, at most ``max_hz``, and offers it to those monitors. The
-    rendering is done in a process of its own (app.scope_render.RenderProcess), started by that
-    thread; if it cannot render (no EGL, no OpenGL 3.3) or stops, ``failed`` is set and the monitors
-    ask their own pages instead.
-    """
-
-    def __init__(
-        self,
-        cavity: list[tuple[str, trimesh.Trimesh, Color | None]],
-        geometry: Geometry,
-        mode_label: Callable[[Mode], str],
-        max_hz: float = MAX_HZ,
-    ) -> None:
-        self.geometry = geometry
-        self.mode_label = mode_label
-        self.max_hz = max_hz
-        self.failed = False
-        self.renders = 0
-        self.render_seconds = 0.0  # spent rendering and drawing the overlay (the benchmark's figure)
-        self._cavity = cavity
-        self._monitors: list[ScopeMonitor] = []
-        self._lock = threading.Lock()
-        self._wanted: tuple[FeedKey, Mat] | None = None  # the state's key, and the scope's pose c
-        self._latest: tuple[FeedKey, str] | None = None  # the state's key, its picture as base64 JPEG
-        self._wake = threading.Event()
-        self._closed = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="hisar-scope-feed", daemon=True)
-        self._thread.start()
-
-    def attach(self, monitor: ScopeMonitor) -> None:
-        with self._lock:
-            self._monitors.append(monitor)
-        self._wake.set()
-
-    def detach(self, monitor: ScopeMonitor) -> None:
-        with self._lock:
-            if monitor in self._monitors:
-                self._monitors.remove(monitor)
-
-    def show(self, c: Mat, mode: Mode, scene: bytes, instrument: Instrument | None) -> None:
-        """The state to show (publisher thread): the scope camera's pose c, the mode, the joint angles."""
-        key: FeedKey = (c.tobytes(), mode, scene, instrument)
-        wanted = self._wanted
-        if wanted is None or wanted[0] != key:
-            self._wanted = (key, c.copy())
-            self._wake.set()
-
-    def wake(self) -> None:
-        """A monitor wants the current image (it was turned on, or swapped back to the scope)."""
-        self._wake.set()
-
-    def close(self) -> None:
-        self._closed.set()
-        self._wake.set()
-
-    def _run(self) -> None:
-        from app.monitor.render import RenderProcess
-
-        try:
-            renderer = RenderProcess(self._cavity, WIDTH, HEIGHT)
-        except Exception as error:  # any failure of the driver: the pages render instead
-            self._fail(f"no OpenGL on the server ({error})")
-            return
-        log.info("scope monitor: rendered on the server (%s)", renderer.renderer)
-        period = 1.0 / self.max_hz
-        try:
-            while not self._closed.is_set():
-                self._wake.wait()
-                self._wake.clear()
-                wanted = self._wanted
-                with self._lock:
-                    wanting = [m for m in self._monitors if m.wants_scope()]
-                if self._closed.is_set() or wanted is None or not wanting:
-                    continue
-                key, c = wanted
-                latest = self._latest
-                started = time.monotonic()
-                if latest is None or latest[0] != key:
-                    view = View(c, self.geometry.angle_of_view, scope=True)
-                    try:
-                        image = renderer.render(c, view.fov, key[3])
-                    except (EOFError, OSError) as error:
-                        self._fail(f"the render process stopped ({error!r})")
-                        return
-                    image = overlaid(image, view, key[1], self.geometry, self.mode_label)
-                    latest = self._latest = (key, jpeg_base64(image))
-                    self.renders += 1
-                    self.render_seconds += time.monotonic() - started
-                for monitor in wanting:
-                    monitor.offer(*latest)
-                self._closed.wait(max(0.0, period - (time.monotonic() - started)))
-        finally:
-            renderer.close()
-
-    def _fail(self, reason: str) -> None:
-        """From now on each browser renders its own monitor."""
-        log.warning("scope monitor: %s; each browser renders its own", reason)
-        self.failed = True
-        with self._lock:
-            monitors = list(self._monitors)
-        for monitor in monitors:
-            monitor.wake()
 
 
 class ScopeMonitor:

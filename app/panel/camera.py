@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import viser
 
-from app.monitor.scope_monitor import View, look_at_pose
+from app.monitor.picture import View, look_at_pose
 from app.scene.camera_pin import CameraPin
 from hisar.geometry import Geometry
 from hisar.teleop import TeleopReport

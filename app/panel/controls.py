@@ -19,14 +19,15 @@ from app.input.instrument_gizmo import InstrumentGizmo
 from app.input.keyboard import KeyboardControls, key_table
 from app.input.seam import InputSeam
 from app.loop.served import ServedLoop
-from app.monitor.scope_monitor import ScopeFeed, ScopeMonitor
+from app.monitor.feed import ScopeFeed
+from app.monitor.scope_monitor import ScopeMonitor
 from app.panel.camera import CameraFolder, SurgeonView
 from app.panel.driving import DrivingFolder
 from app.panel.labels import MODE_LABELS
 from app.panel.motion import MotionFolders
 from app.panel.plots import ClientPlots, plot_data
+from app.panel.port_switch import PortSwitch
 from app.panel.weights import WeightControls
-from app.scene import port_view
 from app.scene.arm_view import ArmFrame, ArmView
 from app.scene.camera_pin import CameraPin
 from app.scene.decorations import ViewDecorations
@@ -75,7 +76,7 @@ class ClientControls:
         )
         with gui.add_folder("Simulation", order=1.5):
             model = loop.latest.cycle_report.plant.port_model if loop.latest is not None else PORT_MODELS[0]
-            self.port_switch = port_view.PortSwitch(gui, self._submit, model)
+            self.port_switch = PortSwitch(gui, self._submit, model)
         with gui.add_folder("Weights", order=1.6, expand_by_default=False):
             self.weights = WeightControls(
                 gui,

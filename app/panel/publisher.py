@@ -24,7 +24,7 @@ import viser
 
 from app.input.gamepad import DeviceSource, readout_markdown
 from app.loop.served import ServedLoop
-from app.monitor.scope_monitor import ScopeFeed
+from app.monitor.feed import ScopeFeed
 from app.panel.controls import ClientControls
 from app.panel.notices import RefusalNotices
 from app.panel.plots import plot_data

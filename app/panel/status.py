@@ -10,9 +10,10 @@ import viser
 from app.loop.rings import LoopStats
 from app.loop.served import ServedLoop
 from app.panel.labels import MODE_LABELS
-from app.scene import port_view
+from app.scene.port_view import estimates
 from hisar.geometry import Geometry
 from hisar.monitor import InvariantMonitor
+from hisar.simulation import CycleReport
 from hisar.teleop import TeleopReport
 from hisar.weights import Weights
 
@@ -42,6 +43,16 @@ def _invariants(monitor: InvariantMonitor | None) -> str:
     return f"all held, {monitor.steps} cycles checked"
 
 
+def port_rows(cycle: CycleReport) -> list[str]:
+    """The status panel's rows: the port model and its push, each estimator's error against the true λ."""
+    plant = cycle.plant
+    force = float(np.linalg.norm(plant.wall_force)) if plant.wall_force is not None else 0.0
+    port = "a fixed point" if plant.port_model == "ideal" else f"pushed with {force:.2f} N"
+    lam = plant.lambda_true
+    errors = " · ".join(f"{u.name} {abs(u.lambda_hat - lam) * 1e3:.2f} mm" for u in estimates(cycle))
+    return [f"| port ({plant.port_model}) | {port} |", f"| λ̂ errors | {errors} |"]
+
+
 def status_markdown(
     report: TeleopReport,
     stats: LoopStats,
@@ -66,7 +77,7 @@ def status_markdown(
         *([f"| weights | {weights.describe()} |"] if weights is not None else []),
         f"| port ↔ axis | {cycle.plant.port_distance * 1e9:.2f} nm |",
         f"| λ̂ / λ | {lam_hat * 1e3:.1f} / {lam_true * 1e3:.1f} mm (error {abs(lam_hat - lam_true) * 1e3:.2f} mm) |",
-        *port_view.status_rows(cycle),
+        *port_rows(cycle),
         f"| singularity | wrist {report.singularity_distance * 1e3:.0f} mm from the torso axis |",
         f"| invariants | {_invariants(monitor)} |",
         "",

@@ -1,20 +1,16 @@
-"""The port and the fulcrum estimators in the scene and the status panel (issue 13, items 1 and 2).
+"""The port and the fulcrum estimators in the scene (issue 13, items 1 and 2).
 
 The true pivot (it moves, with a compliant wall), the instrument's push on the wall as an arrow, each
-estimator's fulcrum point and the recent axes it is made of; their rows of the status panel; and the
-driver's switch between the port models.
+estimator's fulcrum point and the recent axes it is made of. Their rows of the status panel are
+app/panel/status.py's, the driver's switch between the port models app/panel/port_switch.py.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 import viser
 
-from hisar import commands as cmd
 from hisar.estimator import EstimatorUpdate
-from hisar.port import PORT_MODELS
 from hisar.simulation import CycleReport
 
 PIVOT_COLOR = (40, 190, 90)  # the true port's green
@@ -25,7 +21,7 @@ ESTIMATOR_COLORS = {"two-line": (250, 140, 20), "least-squares": (150, 60, 230),
 AXIS_HALF_LENGTH = 0.06  # m of each recent axis drawn either side of the estimate
 
 
-def _estimates(cycle: CycleReport) -> list[EstimatorUpdate]:
+def estimates(cycle: CycleReport) -> list[EstimatorUpdate]:
     """The estimate the controller reads, then those of the estimators watched alongside."""
     return [cycle.estimator, *(update for _, update in cycle.watched)]
 
@@ -71,7 +67,7 @@ class PortView:
         ):
             self.pivot.position = plant.pivot
             self.force.points = _arrow(plant.pivot, ARROW_M_PER_N * plant.wall_force)
-        for update in _estimates(cycle):
+        for update in estimates(cycle):
             name, point = update.name, update.point
             if name not in self.points or point is None:
                 continue
@@ -102,51 +98,3 @@ def _arrow(start: np.ndarray, vector: np.ndarray) -> np.ndarray:
     side = side / np.linalg.norm(side) if np.linalg.norm(side) > 1e-9 else np.array([1.0, 0.0, 0.0])
     barb = 0.25 * length
     return np.array([[start, end], [end, end - barb * (u + 0.5 * side)], [end, end - barb * (u - 0.5 * side)]])
-
-
-def status_rows(cycle: CycleReport) -> list[str]:
-    """The status panel's rows: the port model and its push, each estimator's error against the true λ."""
-    plant = cycle.plant
-    force = float(np.linalg.norm(plant.wall_force)) if plant.wall_force is not None else 0.0
-    port = "a fixed point" if plant.port_model == "ideal" else f"pushed with {force:.2f} N"
-    lam = plant.lambda_true
-    errors = " · ".join(f"{u.name} {abs(u.lambda_hat - lam) * 1e3:.2f} mm" for u in _estimates(cycle))
-    return [f"| port ({plant.port_model}) | {port} |", f"| λ̂ errors | {errors} |"]
-
-
-PORT_HINT = (
-    "The simulated patient's port, which the controller never reads: ideal, a fixed point (the paper's "
-    "model); compliant, an abdominal wall the instrument drags. The new port starts where the pivot is, at rest."
-)
-
-
-class PortSwitch:
-    """One browser's "Port: ideal | compliant" dropdown: the driver's, sent as a :class:`SetPortModel`.
-
-    ``submit`` hands a command to the input seam and says whether it passed (only the driver's do).
-    The dropdown follows the model in force, as the cycle reports give it (another browser may switch).
-    """
-
-    def __init__(self, gui: viser.GuiApi, submit: Callable[[cmd.Command], bool], model: str) -> None:
-        self._submit = submit
-        self._in_force = model  # as last reported
-        self.dropdown = gui.add_dropdown("Port", PORT_MODELS, initial_value=model, hint=PORT_HINT)
-        self.dropdown.on_update(self._chosen)
-
-    def _chosen(self, event: viser.GuiEvent) -> None:
-        if event.client is None:
-            return  # our own update (following the model in force)
-        model = self.dropdown.value
-        if model == self._in_force or self._submit(cmd.SetPortModel(model)):
-            return
-        self.dropdown.value = self._in_force  # refused: show what is in force
-
-    def enable(self, driving: bool) -> None:
-        self.dropdown.disabled = not driving
-
-    def show(self, cycle: CycleReport) -> None:
-        """Follow a change of the model in force (only a change: a choice on its way is not undone)."""
-        model = cycle.plant.port_model
-        if model != self._in_force:
-            self._in_force = model
-            self.dropdown.value = model

@@ -23,115 +23,18 @@ from __future__ import annotations
 
 import argparse
 import csv
-import math
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
 
 from hisar.experiments.columns import COLUMNS, DOF, Columns, errors_from_columns, read_csv
+from hisar.experiments.fig4_runs import CAPTION_INCREMENTS, DEFAULT_DT, DEFAULT_STEPS, MM, TaskRun, run_task
+from hisar.experiments.fig4_sweep import PORT_TOLERANCE, plot_sweep, sweep_low_weight, sweep_table, write_sweep_csv
 from hisar.experiments.section4 import check_section4, gaze_equivalent_error, lambda_convergence
-from hisar.simulation import Simulation, fulcrum_point_motion
-from hisar.tasks import GAZE_DISTANCE, L, Mode, ViewTask, build_task
-from hisar.transforms import make_pose, pose_displacement, rotation_from_vector
-from hisar.weights import PAPER_WEIGHTS, WEIGHT_MAX, WEIGHT_MIN, Weights, task_row_errors
-
-MM, RAD = 1e-3, 1.0
-# The caption's Δx_d per step (SI), in each mode's frame (ModeSpec.frame: the camera's for zoom-gaze).
-CAPTION_INCREMENTS: dict[Mode, NDArray[np.float64]] = {
-    Mode.TRANSLATE_GAZE: np.array([MM, MM, 0, 0, 0, 0]),
-    Mode.ZOOM_GAZE: np.array([0, 0, MM, 0, 0, 0]),
-    Mode.ROTATE_VIEW: np.array([0, 0, 0, 0, 0, 0.01 * RAD]),
-    Mode.PIVOT_GAZE: np.array([0, 0, 0, 0.01 * RAD, 0.01 * RAD, 0]),
-}
-DEFAULT_STEPS = 40
-DEFAULT_DT = 0.05  # s per iteration: the joint velocity limits allow the caption's increments
-
-
-@dataclass
-class TaskRun:
-    """One task's trajectory, row per step (row 0 is the start)."""
-
-    mode: Mode
-    des: list[NDArray[np.float64]] = field(default_factory=list)
-    act: list[NDArray[np.float64]] = field(default_factory=list)
-    cmd: list[NDArray[np.float64]] = field(default_factory=list)
-    step: list[NDArray[np.float64]] = field(default_factory=list)
-    fulcrum: list[NDArray[np.float64]] = field(default_factory=list)
-    axis_turn: list[float] = field(default_factory=list)
-    port_distance: list[float] = field(default_factory=list)
-    lambda_est: list[float] = field(default_factory=list)
-    lambda_true: list[float] = field(default_factory=list)
-    qp_status: list[str] = field(default_factory=list)
-
-    def arrays(self) -> dict[str, NDArray[np.float64]]:
-        return {
-            "des": np.array(self.des),
-            "act": np.array(self.act),
-            "fulcrum": np.array(self.fulcrum),
-            "port_distance": np.array(self.port_distance),
-        }
-
-
-def view_task(mode: Mode, command: ArrayLike, low_weight: float = L, gaze_distance: float = GAZE_DISTANCE) -> ViewTask:
-    """The Appendix I task for one step, with the weight L = ``low_weight`` wherever Appendix I has
-    it (the task-frame rows and w_j = [L ... L]): the one thing Fig. 4's runs vary."""
-    return build_task(mode, command, gaze_distance=gaze_distance, weights=replace(PAPER_WEIGHTS, L=low_weight))
-
-
-def _axis_turn(before: NDArray[np.float64], after: NDArray[np.float64]) -> float:
-    """The angle between two instrument axes (the z columns of {r}), rad."""
-    return math.atan2(float(np.linalg.norm(np.cross(before, after))), float(before @ after))
-
-
-def run_task(
-    mode: Mode, steps: int, dt: float, lambda_error: float, open_loop: bool, solver: str, low_weight: float = L
-) -> TaskRun:
-    sim = Simulation(dt=dt, lambda_error=lambda_error, solver=solver)
-    spec, gaze_distance = mode.spec, sim.geometry.gaze_distance
-    increment = CAPTION_INCREMENTS[mode]
-    # The commanded motion of the gaze frame (zoom's is the camera's, reversed: Appendix I).
-    gaze_increment = spec.to_gaze(increment, gaze_distance)
-    run = TaskRun(mode)
-    kin = sim.kinematics()
-    g0 = kin.poses["g"]
-    T_des = g0.copy()
-    fulcrum = np.zeros(3)
-
-    def record(status: str, wanted_g: NDArray[np.float64], before: NDArray[np.float64], turn: float) -> None:
-        pose = sim.kinematics().poses["g"]
-        run.des.append(pose_displacement(g0, T_des))
-        run.act.append(pose_displacement(g0, pose))
-        run.cmd.append(wanted_g)
-        run.step.append(pose_displacement(before, pose))
-        run.fulcrum.append(fulcrum.copy())
-        run.axis_turn.append(turn)
-        run.port_distance.append(sim.plant.port_distance())
-        run.lambda_est.append(sim.estimator.lambda_hat)
-        run.lambda_true.append(sim.plant.lambda_true)
-        run.qp_status.append(status)
-
-    record("ok", np.zeros(6), g0, 0.0)
-    for k in range(steps):
-        sign = 1.0 if k < steps // 2 else -1.0
-        step_g = sign * gaze_increment
-        T_des = T_des @ make_pose(rotation_from_vector(step_g[3:]), step_g[:3])
-        before = sim.kinematics()
-        if open_loop:
-            wanted_g = step_g
-            task = view_task(mode, sign * increment, low_weight, gaze_distance)
-        else:
-            wanted_g = pose_displacement(before.poses["g"], T_des)
-            task = view_task(mode, spec.from_gaze(wanted_g, gaze_distance), low_weight, gaze_distance)
-        report = sim.step(task)
-        fulcrum += fulcrum_point_motion(report)  # Fig. 4's dashed lines
-        turn = _axis_turn(before.axis_direction, report.kinematics_after.axis_direction)
-        status = report.qp.status if report.plant.status == "ok" else f"plant_{report.plant.status}"
-        record(status, wanted_g, before.poses["g"], turn)
-    return run
+from hisar.tasks import L
+from hisar.weights import WEIGHT_MAX, WEIGHT_MIN, Weights
 
 
 def write_csv(run: TaskRun, path: Path) -> None:
@@ -210,111 +113,6 @@ def error_table(columns: dict[str, Columns]) -> str:
         lines.append(f"{name:<15}{'rms':>7}" + "".join(f"{v:11.4f}" for v in rms))
         lines.append(f"{'':<15}{'final':>7}" + "".join(f"{v:11.4f}" for v in final))
     return "\n".join(lines)
-
-
-SWEEP_COLUMNS = ("low_weight", "task", "H_rows_mm", "L_rows_mm", "L_over_H", "port_distance_max_m", "qp_failures")
-PORT_TOLERANCE = 1e-9  # m: the axis stays on the port (as test_fig4 asks of the default run)
-
-
-@dataclass(frozen=True)
-class SweepRow:
-    """One task at one L: the RMS over the run of its objective's H- and L-row errors (m)."""
-
-    low_weight: float
-    task: str
-    h_rows: float
-    l_rows: float
-    port_distance_max: float
-    qp_failures: int
-
-    @property
-    def l_over_h(self) -> float:
-        return self.l_rows / self.h_rows if self.h_rows > 0 else math.inf
-
-    def values(self) -> tuple[object, ...]:
-        return (
-            repr(self.low_weight),
-            self.task,
-            repr(self.h_rows * 1e3),
-            repr(self.l_rows * 1e3),
-            repr(self.l_over_h),
-            repr(self.port_distance_max),
-            self.qp_failures,
-        )
-
-
-def sweep_row(run: TaskRun, low_weight: float, gaze_distance: float = GAZE_DISTANCE) -> SweepRow:
-    """The H- and L-row errors of one Fig. 4 run (act − des, hisar.weights.task_row_errors)."""
-    errors = np.array(run.act) - np.array(run.des)
-    rows = [task_row_errors(run.mode.spec, e, gaze_distance) for e in errors]
-    rms = {letter: float(np.sqrt(np.mean([r[letter] ** 2 for r in rows]))) for letter in ("H", "L")}
-    return SweepRow(
-        low_weight,
-        run.mode.value,
-        rms["H"],
-        rms["L"],
-        float(np.max(run.port_distance)),
-        sum(status != "ok" for status in run.qp_status),
-    )
-
-
-def sweep_low_weight(
-    low_weights: Sequence[float], steps: int, dt: float, open_loop: bool, solver: str
-) -> list[SweepRow]:
-    """Fig. 4's four tasks at each L (H = 1, w_j = [L ... L] too: view_task)."""
-    return [
-        sweep_row(run_task(mode, steps, dt, 0.0, open_loop, solver, low_weight), low_weight)
-        for low_weight in low_weights
-        for mode in CAPTION_INCREMENTS
-    ]
-
-
-def write_sweep_csv(rows: Sequence[SweepRow], path: Path) -> None:
-    with path.open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(SWEEP_COLUMNS)
-        writer.writerows(row.values() for row in rows)
-
-
-def sweep_table(rows: Sequence[SweepRow]) -> str:
-    """The sweep as a Markdown table (mm, rotations as arcs at the gaze distance)."""
-    lines = [
-        "| task | L | H rows (mm) | L rows (mm) | L rows / H rows |",
-        "|---|---:|---:|---:|---:|",
-    ]
-    for row in sorted(rows, key=lambda r: (list(CAPTION_INCREMENTS).index(Mode(r.task)), r.low_weight)):
-        lines.append(
-            f"| {row.task} | {row.low_weight:g} | {row.h_rows * 1e3:.4f} | {row.l_rows * 1e3:.4f}"
-            f" | {row.l_over_h:.3g} |"
-        )
-    return "\n".join(lines)
-
-
-def plot_sweep(rows: Sequence[SweepRow], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    tasks = [m.value for m in CAPTION_INCREMENTS]
-    fig, axes = plt.subplots(1, len(tasks), figsize=(4.0 * len(tasks), 3.6), squeeze=False)
-    for ax, task in zip(axes[0], tasks, strict=True):
-        mine = sorted((r for r in rows if r.task == task), key=lambda r: r.low_weight)
-        lw = [r.low_weight for r in mine]
-        letters = Mode(task).spec.objectives[Mode(task).spec.frame]
-        ax.plot(lw, [max(r.h_rows * 1e3, 1e-9) for r in mine], "o-", color="tab:blue", label="H rows")
-        ax.plot(lw, [max(r.l_rows * 1e3, 1e-9) for r in mine], "s--", color="tab:orange", label="L rows")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_title(f"{task}  [{letters}]", fontsize=10)
-        ax.set_xlabel("L (H = 1)")
-        ax.grid(alpha=0.3, which="both")
-    axes[0, 0].set_ylabel("RMS tracking error (mm, rotations as arcs)")
-    axes[0, 0].legend(fontsize=9)
-    fig.suptitle("Fig. 4's tasks against the low weight L: the L rows' error falls, the H rows' rises", fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def _sweep(args: argparse.Namespace) -> int:

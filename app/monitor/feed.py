@@ -1,0 +1,147 @@
+"""The image through the scope, rendered on the server once for every browser's monitor.
+
+A page that renders WebGL in software could not draw it 10 times a second (client.get_render renders
+inside one of the page's own frames; 0.5 images/s there), so the feed's thread renders it in a
+process of its own (app/monitor/render.py) when the scope moved, draws the overlay over it and
+offers it, as a JPEG, to each monitor that shows the scope.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Protocol
+
+import trimesh
+
+from app.monitor.picture import HEIGHT, WIDTH, View, jpeg_base64, overlaid
+from app.scene.meshes import Color
+from hisar.follow import Instrument
+from hisar.geometry import Geometry
+from hisar.modes import Mode
+from hisar.transforms import Mat
+
+log = logging.getLogger("hisar.demo")
+
+MAX_HZ = 12.0  # images per second at most while the arm moves: the issue's 10 with a margin (at 10, the
+# feed's own timing sent 9.0-10.0 a second); a page without a GPU shows them with a light overview
+
+FeedKey = tuple[bytes, Mode, bytes, "Instrument | None"]  # the scope's pose, the mode, the joints, the instrument
+
+
+class FedMonitor(Protocol):
+    """What the feed asks of a monitor (app/monitor/scope_monitor.py's ScopeMonitor)."""
+
+    def wants_scope(self) -> bool: ...
+    def offer(self, key: FeedKey, jpeg: str) -> None: ...
+    def wake(self) -> None: ...
+
+
+class ScopeFeed:
+    """The image through the scope, rendered on the server once for every browser's monitor.
+
+    The publisher calls :meth:`show` with each state; the feed's thread renders it when it changed
+    and some monitor shows the scope, at most ``max_hz``, and offers it to those monitors. The
+    rendering is done in a process of its own (app.scope_render.RenderProcess), started by that
+    thread; if it cannot render (no EGL, no OpenGL 3.3) or stops, ``failed`` is set and the monitors
+    ask their own pages instead.
+    """
+
+    def __init__(
+        self,
+        cavity: list[tuple[str, trimesh.Trimesh, Color | None]],
+        geometry: Geometry,
+        mode_label: Callable[[Mode], str],
+        max_hz: float = MAX_HZ,
+    ) -> None:
+        self.geometry = geometry
+        self.mode_label = mode_label
+        self.max_hz = max_hz
+        self.failed = False
+        self.renders = 0
+        self.render_seconds = 0.0  # spent rendering and drawing the overlay (the benchmark's figure)
+        self._cavity = cavity
+        self._monitors: list[FedMonitor] = []
+        self._lock = threading.Lock()
+        self._wanted: tuple[FeedKey, Mat] | None = None  # the state's key, and the scope's pose c
+        self._latest: tuple[FeedKey, str] | None = None  # the state's key, its picture as base64 JPEG
+        self._wake = threading.Event()
+        self._closed = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="hisar-scope-feed", daemon=True)
+        self._thread.start()
+
+    def attach(self, monitor: FedMonitor) -> None:
+        with self._lock:
+            self._monitors.append(monitor)
+        self._wake.set()
+
+    def detach(self, monitor: FedMonitor) -> None:
+        with self._lock:
+            if monitor in self._monitors:
+                self._monitors.remove(monitor)
+
+    def show(self, c: Mat, mode: Mode, scene: bytes, instrument: Instrument | None) -> None:
+        """The state to show (publisher thread): the scope camera's pose c, the mode, the joint angles."""
+        key: FeedKey = (c.tobytes(), mode, scene, instrument)
+        wanted = self._wanted
+        if wanted is None or wanted[0] != key:
+            self._wanted = (key, c.copy())
+            self._wake.set()
+
+    def wake(self) -> None:
+        """A monitor wants the current image (it was turned on, or swapped back to the scope)."""
+        self._wake.set()
+
+    def close(self) -> None:
+        self._closed.set()
+        self._wake.set()
+
+    def _run(self) -> None:
+        from app.monitor.render import RenderProcess
+
+        try:
+            renderer = RenderProcess(self._cavity, WIDTH, HEIGHT)
+        except Exception as error:  # any failure of the driver: the pages render instead
+            self._fail(f"no OpenGL on the server ({error})")
+            return
+        log.info("scope monitor: rendered on the server (%s)", renderer.renderer)
+        period = 1.0 / self.max_hz
+        try:
+            while not self._closed.is_set():
+                self._wake.wait()
+                self._wake.clear()
+                wanted = self._wanted
+                with self._lock:
+                    wanting = [m for m in self._monitors if m.wants_scope()]
+                if self._closed.is_set() or wanted is None or not wanting:
+                    continue
+                key, c = wanted
+                latest = self._latest
+                started = time.monotonic()
+                if latest is None or latest[0] != key:
+                    view = View(c, self.geometry.angle_of_view, scope=True)
+                    try:
+                        image = renderer.render(c, view.fov, key[3])
+                    except (EOFError, OSError) as error:
+                        self._fail(f"the render process stopped ({error!r})")
+                        return
+                    image = overlaid(image, view, key[1], self.geometry, self.mode_label)
+                    latest = self._latest = (key, jpeg_base64(image))
+                    self.renders += 1
+                    self.render_seconds += time.monotonic() - started
+                for monitor in wanting:
+                    monitor.offer(*latest)
+                self._closed.wait(max(0.0, period - (time.monotonic() - started)))
+        finally:
+            renderer.close()
+
+    def _fail(self, reason: str) -> None:
+        """From now on each browser renders its own monitor."""
+        log.warning("scope monitor: %s; each browser renders its own", reason)
+        self.failed = True
+        with self._lock:
+            monitors = list(self._monitors)
+        for monitor in monitors:
+            monitor.wake()
