@@ -1,16 +1,37 @@
-"""The layering the design promises: hisar/ never imports viser, and no package has an import circle.
+"""The layering the design promises: the rooms of app/ import only the rooms their __init__ names,
+hisar/ never imports viser or app, the loop never imports viser, and no module has an import circle.
 
 Read from the source (every ``import`` and ``from ... import``, also inside functions), so that a
-circle hidden behind a lazy import counts too.
+circle or a forbidden import hidden behind a lazy import counts too.
 """
 
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("hisar", "app")
+
+# Each room and the project's packages it may import besides itself (the rule; each room's __init__
+# says the same in its "May import:" line, and test_each_room_says_what_it_may_import holds them
+# together). The rooms form a ladder, so that no two rooms can import each other.
+MAY_IMPORT: dict[str, frozenset[str]] = {
+    "hisar": frozenset(),  # the library: never app
+    "app.edge": frozenset({"hisar"}),
+    "app.loop": frozenset({"hisar"}),
+    "app.scene": frozenset({"hisar"}),
+    "app.input": frozenset({"app.edge", "hisar"}),
+    "app.monitor": frozenset({"app.scene", "hisar"}),
+    "app.panel": frozenset({"app.edge", "app.input", "app.loop", "app.scene", "app.monitor", "hisar"}),
+}
+# On app's own floor only the entry points, which may import every room.
+ENTRY_POINTS = frozenset({"app", "app.cli", "app.runs", "app.server", "app.export"})
+# Packages that must not import viser: the library, and the loop (it runs in a process of its own).
+VISER_FREE = ("hisar", "app.loop")
 
 
 def module_name(path: Path) -> str:
@@ -83,11 +104,80 @@ def test_the_circle_finder_finds_a_circle() -> None:
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
 
 
-def test_hisar_never_imports_viser() -> None:
-    for path in (ROOT / "hisar").rglob("*.py"):
-        tree = ast.parse(path.read_text(encoding="utf-8"))
-        for node in ast.walk(tree):
-            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
-            if isinstance(node, ast.ImportFrom) and node.module:
-                names.append(node.module)
-            assert not any(n == "viser" or n.startswith("viser.") for n in names), path
+def room_of(module: str) -> str | None:
+    """The room a module lives in (the longest rule that contains it), or None for app's own floor."""
+    rooms = [room for room in MAY_IMPORT if module == room or module.startswith(room + ".")]
+    return max(rooms, key=len) if rooms else None
+
+
+def violations(edges: dict[str, set[str]], rules: dict[str, frozenset[str]] = MAY_IMPORT) -> list[str]:
+    """Every import of a module that its room may not make, as "importer -> imported"."""
+    found = []
+    for importer, imported in sorted(edges.items()):
+        room = room_of(importer)
+        if room is None:
+            continue  # the entry points (test_app_s_own_floor_holds_only_the_entry_points)
+        for other in sorted(imported):
+            target = room_of(other) or other  # an entry point is no room: importing one is a violation
+            if target != room and target not in rules[room]:
+                found.append(f"{importer} -> {other}")
+    return found
+
+
+def test_each_room_imports_only_what_it_may() -> None:
+    assert violations(graph()) == []
+
+
+def test_the_room_check_finds_a_forbidden_import() -> None:
+    edges = {
+        "app.input.keyboard": {"app.edge.gate", "app.panel.controls"},  # input may not reach up to the panel
+        "app.panel.controls": {"app.input.keyboard"},
+        "app.scene.overview": {"app.server"},  # nor a room to the entry points
+        "hisar.teleop": {"app.loop.control_loop"},  # nor the library to the app
+    }
+    assert violations(edges) == [
+        "app.input.keyboard -> app.panel.controls",
+        "app.scene.overview -> app.server",
+        "hisar.teleop -> app.loop.control_loop",
+    ]
+
+
+def test_app_s_own_floor_holds_only_the_entry_points() -> None:
+    floor = {module_name(p) for p in (ROOT / "app").glob("*.py")}
+    assert floor == ENTRY_POINTS
+    rooms = {f"app.{p.parent.name}" for p in (ROOT / "app").glob("*/__init__.py")}
+    assert rooms == {room for room in MAY_IMPORT if room.startswith("app.")}
+
+
+def said_may_import(room: str) -> tuple[frozenset[str], bool]:
+    """What a room's __init__ says it may import ("May import: ...; ..."): the project's packages and viser."""
+    init = ROOT.joinpath(*room.split("."), "__init__.py")
+    doc = ast.get_docstring(ast.parse(init.read_text(encoding="utf-8"))) or ""
+    said = re.search(r"May import:(.*)", doc, re.S)
+    assert said is not None, f"{init} does not say what its room may import"
+    allowed = re.sub(r"\([^)]*\)", "", said.group(1)).split(";")[0]
+    names = set(re.findall(r"app\.\w+|\bhisar\b|\bviser\b", allowed))
+    return frozenset(names - {"viser"}), "viser" in names
+
+
+@pytest.mark.parametrize("room", [room for room in MAY_IMPORT if room.startswith("app.")])
+def test_each_room_says_what_it_may_import(room: str) -> None:
+    packages, viser = said_may_import(room)
+    assert packages == MAY_IMPORT[room]
+    assert viser is (room not in VISER_FREE)
+
+
+def imported_names(path: Path) -> list[str]:
+    names = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.append(node.module)
+    return names
+
+
+@pytest.mark.parametrize("package", VISER_FREE)
+def test_the_library_and_the_loop_never_import_viser(package: str) -> None:
+    for path in ROOT.joinpath(*package.split(".")).rglob("*.py"):
+        assert not any(n == "viser" or n.startswith("viser.") for n in imported_names(path)), path
