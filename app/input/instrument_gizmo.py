@@ -8,23 +8,26 @@ as the tip moves. Between drags the publisher puts the gizmo back on the tip the
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
 
 import numpy as np
 import viser
 
+from app.input.device import BrowserDevice, BrowserInputs
 from hisar import commands as cmd
 from hisar.follow import Instrument
+from hisar.teleop import TeleopReport
 
 GIZMO_NAME = "/instrument2_gizmo"  # per browser, beside the scene's /instrument2
 GIZMO_SCALE = 0.04  # m, the handles' size
 
 
-class InstrumentGizmo:
+class InstrumentGizmo(BrowserDevice):
     """One browser's handle on the instrument's tip; hidden while the run has no second instrument."""
 
-    def __init__(self, client: viser.ClientHandle, submit: Callable[[cmd.Command], bool]) -> None:
-        self._submit = submit
+    def __init__(self, given: BrowserInputs) -> None:
+        super().__init__(given)
+        client = given.client
+        self._submit = given.submit
         self._lock = threading.Lock()
         self.enabled = False  # this browser drives the robot
         self.dragging = False
@@ -40,7 +43,7 @@ class InstrumentGizmo:
         )
         self.gizmo.on_update(self._moved)
 
-    def show(self, enabled: bool) -> None:
+    def enable(self, enabled: bool) -> None:
         """Whether this browser may drag it (the driver's, not in a replay or through the scope)."""
         with self._lock:
             self.enabled = enabled
@@ -54,8 +57,9 @@ class InstrumentGizmo:
             tip = tuple(float(v) for v in self.gizmo.position)
             self._submit(cmd.MoveInstrument(instrument.port, tip))  # type: ignore[arg-type]
 
-    def update(self, instrument: Instrument | None) -> None:
+    def show(self, report: TeleopReport) -> None:
         """The loop's instrument (publisher thread): shown on its tip unless being dragged."""
+        instrument = report.instrument
         with self._lock:
             if instrument != self._instrument:
                 self.gizmo.visible = self.enabled and instrument is not None

@@ -29,9 +29,8 @@ from typing import Any
 import viser
 from viser._messages import HotkeyKey, KeyModifier
 
-from app.edge.gate import MessageGate
+from app.input.device import BrowserDevice, BrowserInputs
 from app.input.held import HeldControl
-from app.input.seam import InputSeam
 from hisar import commands as cmd
 from hisar.hold import KEY_CLICK_REPEATS, KEY_REPEAT_DELAY_S, KEY_UP_S
 from hisar.modes import Mode, mode_spec
@@ -97,24 +96,18 @@ class KeyPress(HeldControl):
         return cmd.Jog(self.direction, "release")
 
 
-class KeyboardControls:
+class KeyboardControls(BrowserDevice):
     """One browser's keys. ``current_mode()`` is the mode its panel shows; ``on_mode(mode)`` shows a
     mode chosen here in every browser; ``on_hold(held)`` is told when a jog key goes down and up."""
 
-    def __init__(
-        self,
-        client: viser.ClientHandle,
-        seam: InputSeam,
-        gate: MessageGate | None,
-        current_mode: Callable[[], Mode],
-        on_mode: Callable[[Mode], None],
-        on_hold: Callable[[bool], None],
-    ) -> None:
+    def __init__(self, given: BrowserInputs) -> None:
+        super().__init__(given)
+        client, gate = given.client, given.gate
         self.client = client
-        self.seam = seam
-        self._current_mode = current_mode
-        self._on_mode = on_mode
-        self._on_hold = on_hold
+        self.seam = given.seam
+        self._current_mode = given.current_mode
+        self._on_mode = given.on_mode
+        self._on_hold = given.on_hold
         self._presses = {key: KeyPress(key, self._submit) for key in JOG_KEYS}
         self._held: KeyPress | None = None  # the jog key down now
         self._key_up: asyncio.TimerHandle | None = None

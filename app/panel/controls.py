@@ -14,9 +14,10 @@ from typing import Any
 import viser
 
 from app.edge.gate import MessageGate
+from app.input.device import BrowserInputs
+from app.input.devices import BROWSER_DEVICES
 from app.input.gizmo import GazeGizmo
-from app.input.instrument_gizmo import InstrumentGizmo
-from app.input.keyboard import KeyboardControls, key_table
+from app.input.keyboard import key_table
 from app.input.seam import InputSeam
 from app.loop.served import ServedLoop
 from app.monitor.feed import ScopeFeed
@@ -90,11 +91,11 @@ class ClientControls:
             gui.add_markdown(key_table(MODE_LABELS.__getitem__))
         self.plots = ClientPlots(gui, lambda: plot_data(loop.rings, loop.rate_hz))
         self._open_to_all(gate, self.plots.live)  # this browser's own view
-        self.keyboard = KeyboardControls(client, seam, gate, lambda: self.mode, on_mode, self._key_held)
+        given = BrowserInputs(client, seam, gate, lambda: self.mode, on_mode, self._key_held)
+        self.devices = {name: make(given) for name, make in BROWSER_DEVICES.items()}  # keys, the tip's gizmo...
         self.decorations = ViewDecorations(client, loop.geometry)
         self.monitor = ScopeMonitor(client, loop.geometry, self._swap, MODE_LABELS.__getitem__, scope_feed)
         self.gizmo = GazeGizmo(client, self._submit, self.mode)
-        self.instrument_gizmo = InstrumentGizmo(client, self._submit)  # the second instrument's tip
         self.device_text: viser.GuiMarkdownHandle | None = None
 
     @staticmethod
@@ -152,7 +153,8 @@ class ClientControls:
 
     def _show_gizmos(self, shown: bool) -> None:
         self.gizmo.handle.visible = shown
-        self.instrument_gizmo.show(shown)
+        for device in self.devices.values():
+            device.enable(shown)
 
     # -- callbacks (viser's threads) ---------------------------------------------------------
 
@@ -175,6 +177,8 @@ class ClientControls:
     def close(self) -> None:
         """The browser left."""
         self.monitor.close()
+        for device in self.devices.values():
+            device.close()
 
     def _set_surgeon_view(self, on: bool) -> None:
         with self._lock:
@@ -195,7 +199,8 @@ class ClientControls:
         """Show ``report`` in this browser (publisher thread); ``frame``: its arm's poses (app.scene.arm_view)."""
         poses = report.cycle_report.kinematics_after.poses
         q = report.cycle_report.q.tobytes()
-        self.instrument_gizmo.update(report.instrument)  # (it moves while the arm rests)
+        for device in self.devices.values():
+            device.show(report)  # (the second instrument moves while the arm rests)
         with self._lock:
             moved = q != self._last_q or self.gizmo.dragging
             self._last_q = q
