@@ -292,6 +292,63 @@ def test_the_keys_drive_and_space_latches_a_stop(page, demo: DemoServer) -> None
     np.testing.assert_allclose(demo.loop.latest.cycle_report.q, demo.loop.settings()["home_q"], atol=2e-4)
 
 
+MONITOR_PICTURE_JS = "() => document.querySelector('img[ismap]')?.getAttribute('src') ?? ''"
+TITLE = "HISAR"  # the control panel's title (the server's label): a click on it folds the panel away
+
+
+def monitor_picture(page) -> str:  # type: ignore[no-untyped-def]
+    """The picture the page's scope monitor shows now (its JPEG, as the page has it)."""
+    return str(page.evaluate(MONITOR_PICTURE_JS))
+
+
+def wait_new_picture(page, before: str) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + CHANGE_S
+    while monitor_picture(page) == before:
+        assert time.monotonic() < deadline, "the scope monitor's picture did not change"
+        time.sleep(0.05)
+
+
+def drive_and_see(page, demo: DemoServer, key: str, dof: int, sign: float) -> None:  # type: ignore[no-untyped-def]
+    """Hold ``key``: the gaze moves that way, and the page's scope monitor shows a new picture."""
+    for _attempt in range(3):  # again if a watchdog's stop cut the motion short
+        wait_idle(demo, page)
+        before, picture = gaze(demo), monitor_picture(page)
+        hold_key(page, key, 0.8)
+        wait_still(demo, before)
+        if not protective_stop(demo):
+            break
+    moved = pose_displacement(before, gaze(demo))
+    assert sign * moved[dof] > 0.002, f"{key} moved the gaze by {moved} ({demo.loop.latest.stopped})"
+    wait_new_picture(page, picture)
+
+
+def test_the_keys_drive_with_the_panel_folded_away_and_space_still_stops(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
+    """A click on the panel's title folds it away (and viser puts the focus on its Expand button); a
+    click on the scope monitor's tab puts it on the tab, a click on a checkbox on the checkbox. The
+    keys still drive, and Space still stops (app/input/page_keys.py)."""
+    choose_mode(page, demo, "Pan", Mode.TRANSLATE_GAZE)
+    close_notifications(page)
+    page.get_by_text(TITLE, exact=True).first.click()
+    page.get_by_label("Expand panel").first.wait_for(timeout=CHANGE_MS)  # folded to its title bar
+    assert page.get_by_role("button", name="Home", exact=True).count() == 0  # the controls are gone from view
+    drive_and_see(page, demo, "ArrowRight", 0, +1)
+    page.keyboard.press("Space")
+    deadline = time.monotonic() + CHANGE_S
+    while demo.loop.latest.motion != "stopped":
+        assert time.monotonic() < deadline, "Space did not stop with the panel folded away"
+        time.sleep(0.02)
+    page.get_by_text(TITLE, exact=True).first.click()  # unfolded: the person sees the latch
+    page.get_by_text("Stopped").first.wait_for(timeout=CHANGE_MS)
+    page.get_by_role("button", name="Resume", exact=True).click()
+    wait_idle(demo, page)
+    page.get_by_role("tab", name="Scope monitor").click()  # the monitor's tab now has the focus
+    drive_and_see(page, demo, "ArrowLeft", 0, -1)
+    shadows = page.get_by_role("checkbox", name="Shadows")
+    shadows.check()
+    shadows.uncheck()  # (a focused checkbox took every key as typing: no key drove)
+    drive_and_see(page, demo, "ArrowUp", 1, +1)
+
+
 # The series' colours (app.plots.AXIS_COLORS), as the page draws them on the plot's canvas.
 PLOT_INK_JS = """() => {
   const canvases = [...document.querySelectorAll('.uplot canvas')];

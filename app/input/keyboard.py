@@ -31,6 +31,7 @@ from viser._messages import HotkeyKey, KeyModifier
 
 from app.input.device import BrowserDevice, BrowserInputs
 from app.input.held import HeldControl
+from app.input.page_keys import page_keys_html
 from hisar import commands as cmd
 from hisar.hold import KEY_CLICK_REPEATS, KEY_REPEAT_DELAY_S, KEY_UP_S
 from hisar.modes import Mode, mode_spec
@@ -64,6 +65,12 @@ JOG_KEYS: tuple[JogKey, ...] = (
 STOP_KEY: HotkeyKey = "space"
 HOME_KEY: HotkeyKey = "H"
 MODE_KEYS: tuple[HotkeyKey, ...] = ("1", "2", "3", "4", "5", "6", "7", "8", "9")
+
+
+def page_key_names() -> tuple[str, ...]:
+    """Our hotkeys as the page names them (KeyboardEvent.key, lower case): app/input/page_keys.py."""
+    hotkeys = [key.hotkey for key in JOG_KEYS] + [STOP_KEY, HOME_KEY, *MODE_KEYS]
+    return tuple(" " if hotkey == "space" else hotkey.lower() for hotkey in hotkeys)
 
 
 def key_table(mode_labels: Callable[[Mode], str]) -> str:
@@ -124,6 +131,7 @@ class KeyboardControls(BrowserDevice):
             handle.on_trigger(self._mode_key(mode))
         if gate is not None:
             gate.open_to_all(stop)  # Stop works from every browser, as the button
+        gui.add_html(page_keys_html(page_key_names()))  # the keys reach the page wherever the focus sits
 
     @property
     def source(self) -> int:
