@@ -51,7 +51,7 @@ def control_token(given: str | None, path: str | None) -> str | None:
 
 
 def input_devices(given: Sequence[str]) -> tuple[str, ...]:
-    """The device paths, with ``auto`` replaced by what app.evdev.discover finds (said if nothing)."""
+    """The device paths, with ``auto`` replaced by what app.input.evdev.discover finds (said if nothing)."""
     paths: list[str] = []
     for path in given:
         found = evdev.discover() if path == "auto" else [path]

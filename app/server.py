@@ -60,13 +60,13 @@ class DemoConfig:
     solver: str = DEFAULT_SOLVER
     control_token: str | None = None  # if set, a browser must enter it before it may drive
     allowed_hosts: tuple[str, ...] = ()  # more names the page may be reached by (behind a proxy)
-    watchdog_stop_s: float = STOP_AFTER_S  # no cycle for this long latches a protective stop (app.watchdog)
+    watchdog_stop_s: float = STOP_AFTER_S  # no cycle for this long latches a protective stop (app.edge.watchdog)
     record_dir: Path | None = Path("recordings")  # where the GUI's Record button writes sessions
-    # The control loop in a process of its own (app.control_process); False: a thread in the server's.
+    # The control loop in a process of its own (app.loop.control_process); False: a thread in the server's.
     control_process: bool = True
     simulation: SimulationOptions = field(default_factory=SimulationOptions)  # port, noise, estimators (issue 13)
     arm: str = DEFAULT_ARM  # hisar.arm.ARMS: the paper's 7-axis arm or Section 5's 8-axis one
-    input_devices: tuple[str, ...] = ()  # evdev paths of gamepads and 3D mice (app.gamepad); none: no readout
+    input_devices: tuple[str, ...] = ()  # evdev paths of gamepads and 3D mice (app.input.gamepad); none: no readout
     monitor_render: str = "server"  # MONITOR_RENDERS: the scope monitor's image, by the server or each browser
 
 

@@ -132,7 +132,7 @@ class ServerProcess:
 async def _session(url: str, clients: int, seconds: float) -> tuple[list[RawClient], float, float]:
     """Connect, settle, drag for ``seconds`` with client 0, disconnect. Returns the window."""
     peers = [RawClient(url, f"client{i}") for i in range(clients)]
-    driver = peers[0]  # the first browser to connect drives (app.ownership)
+    driver = peers[0]  # the first browser to connect drives (app.edge.ownership)
     await driver.connect()
     receivers = [asyncio.create_task(driver.receive())]
     if not await driver.wait_until_still(STILL_QUIET, 20.0):

@@ -185,7 +185,7 @@ class Instruments:
 
     def after_start(self, flush: bool = False) -> None:
         self.flushed = flush
-        # Each browser's arm is its own (app.arm_view): its updates are wrapped on the class, for this
+        # Each browser's arm is its own (app.scene.arm_view): its updates are wrapped on the class, for this
         # process's one server.
         if flush:  # experiment: send each scene frame now instead of after viser's 1/60 s window
             show, server = ArmView.show, self.demo.server

@@ -36,8 +36,8 @@ from hisar.transforms import rotation_from_quat_wxyz
 
 T = TypeVar("T")
 SUBPROTOCOL = Subprotocol(f"viser-v{viser.__version__}")
-GIZMO = "/gizmo"  # app.panel.ClientControls's per-browser transform controls
-MOVING_PREFIXES = ("/robot/", "/camera")  # nodes app.arm_view.ArmView moves with the arm
+GIZMO = "/gizmo"  # app.input.gizmo.GazeGizmo: each browser's transform controls
+MOVING_PREFIXES = ("/robot/", "/camera")  # nodes app.scene.arm_view.ArmView moves with the arm
 POSE_TYPES = ("SetPositionMessage", "SetOrientationMessage")
 
 

@@ -184,7 +184,7 @@ MODES = [
 
 
 # A page rendering in software sends a click's release late (viser's 50 ms GUI throttle, then its own
-# frames): a click is still one step, because only a hold repeat moves on (ClientControls._press;
+# frames): a click is still one step, because only a hold repeat moves on (app/input/buttons.py;
 # before, a late Rotate release moved 0.110-0.123 rad, over 3 click steps, in fresh-clone runs). A
 # click ramps up until it has gone a click step and down as fast: under two steps.
 @pytest.mark.parametrize(("label", "mode"), MODES, ids=[m[0] for m in MODES])
@@ -349,7 +349,7 @@ def test_the_keys_drive_with_the_panel_folded_away_and_space_still_stops(page, d
     drive_and_see(page, demo, "ArrowUp", 1, +1)
 
 
-# The series' colours (app.plots.AXIS_COLORS), as the page draws them on the plot's canvas.
+# The series' colours (app.panel.plots.AXIS_COLORS), as the page draws them on the plot's canvas.
 PLOT_INK_JS = """() => {
   const canvases = [...document.querySelectorAll('.uplot canvas')];
   return canvases.map((c) => {

@@ -1,4 +1,4 @@
-"""The gamepad and 3D mouse source (app/gamepad.py) fed by a simulated device: a FIFO into which the
+"""The gamepad and 3D mouse source (app/input/gamepad.py) fed by a simulated device: a FIFO into which the
 test writes the kernel's own ``struct input_event`` bytes, read by the real source, through the real
 input seam, into a real control loop stepped cycle by cycle.
 """

@@ -1,5 +1,5 @@
 """The keyboard over the raw protocol: the messages a browser sends for a tap, a held key, its release,
-Space from a watcher, and a mouse hold really lost (app/keyboard.py; issue 12, items 3 and 4).
+Space from a watcher, and a mouse hold really lost (app/input/keyboard.py; issue 12, items 3 and 4).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The scope image rendered on the server (app.scope_render) and the feed that shares it (app.scope_monitor).
+"""The scope image rendered on the server (app.monitor.render) and the feed that shares it (app.monitor.feed).
 
 The picture must be the camera the controller moves: a point at (x, y, z) in {c} (OpenCV axes) lands
 at the pinhole's pixel for the scope's 70°, nearer things hide farther ones, and the home view shows

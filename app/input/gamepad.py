@@ -1,6 +1,6 @@
 """A gamepad or a 3D mouse (SpaceMouse) as an input source: analog axes -> the analog jog, a button -> Stop.
 
-Read on the server's machine from Linux evdev (app/input/evdev.py: the page cannot run our JavaScript).
+Read on the server's machine from Linux evdev (app/input/evdev.py: viser's page has no Gamepad API or WebHID code).
 One thread reads every device given (``--input-device``) and, ``DEVICE_HOLD_HZ`` times a second
 (hisar/hold.py), turns the deflection into a velocity in the current mode's DOF (``ModeSpec.dofs``):
 a ``Jog(direction, "hold")`` whose length is the fraction of the jog speed (hisar.commands.Jog),
@@ -16,7 +16,7 @@ times the speed slider in the loop.
 * Any button is Stop, latched like Space. After a Stop, a handover, a mode change or a (re)opened
   device, the axes must come back to centre before they move the arm again: the arm never jumps
   into motion on Resume, nor off in a new mode's direction.
-* The device acts for the browser that drives (app/ownership.py) through the input seam; with nobody
+* The device acts for the browser that drives (app/edge/ownership.py) through the input seam; with nobody
   driving, or in a replay, it moves nothing (its readout says so), and its Stop still works.
 """
 

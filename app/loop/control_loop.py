@@ -87,7 +87,7 @@ class ControlLoop:
         self._budget = 0.0  # cycles owed at the replay speed
         self.recorder = LoopRecorder()
         self.signals = LoopSignals()
-        self.stalled = False  # the server's watchdog sets it (see app.watchdog); a thread loop ignores it
+        self.stalled = False  # the server's watchdog sets it (app/edge/watchdog.py); a thread loop ignores it
         self._stops_taken = 0
         # The dead-man in seconds (a late loop must not stretch it). Only a timed loop has a clock
         # that means anything.

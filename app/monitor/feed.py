@@ -44,7 +44,7 @@ class ScopeFeed:
 
     The publisher calls :meth:`show` with each state; the feed's thread renders it when it changed
     and some monitor shows the scope, at most ``max_hz``, and offers it to those monitors. The
-    rendering is done in a process of its own (app.scope_render.RenderProcess), started by that
+    rendering is done in a process of its own (app.monitor.render.RenderProcess), started by that
     thread; if it cannot render (no EGL, no OpenGL 3.3) or stops, ``failed`` is set and the monitors
     ask their own pages instead.
     """

@@ -15,9 +15,10 @@ A page that does not answer (a hidden tab renders no frames) is asked again late
 blocks anything else.
 
 A click on the monitor's picture centres the tissue under it (issue 12.6). viser's GUI image takes no
-clicks and the page runs no script of ours, so the picture is plain HTML: a server-side image map
-(``<img ismap>`` in a link), whose click the browser itself sends as ``?x,y`` in the picture's
-pixels to ``/monitor-click/<token>`` in a hidden frame; the gate answers it (app/edge/gate.py: same
+clicks (and the page runs no script of ours but the keys' one handler, app/input/page_keys.py), so
+the picture is plain HTML: a server-side image map (``<img ismap>`` in a link), whose click the
+browser itself sends as ``?x,y`` in the picture's pixels to ``/monitor-click/<token>`` in a hidden
+frame; the gate answers it (app/edge/gate.py: same
 host, same origin) and the token, this browser's own and sent only to it, says whose monitor was clicked.
 The pixel maps back through the camera of the picture shown: the scope's, or the overview's swapped.
 """

@@ -101,7 +101,7 @@ def status_markdown(
 
 
 class StatusPanel:
-    """Shared readouts: the status table, the last refusal, the watchdog's alarm (the plots: app/plots.py)."""
+    """Shared readouts: the status table, the last refusal, the watchdog's alarm (the plots: app/panel/plots.py)."""
 
     def __init__(self, server: viser.ViserServer, loop: ServedLoop, geometry: Geometry) -> None:
         self.loop = loop

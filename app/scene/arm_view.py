@@ -80,7 +80,7 @@ class ArmView:
             "/trocar/cannula", radius=0.0075, height=0.10, color=(170, 175, 185), position=(0, 0, 0.02), opacity=0.85
         )
         scene.add_cylinder("/trocar/housing", radius=0.016, height=0.035, color=(60, 65, 75), position=(0, 0, 0.085))
-        # Camera at the 30° tip: the lens (the view cone is each browser's: app.panel). No light at the lens
+        # Camera at the 30° tip: the lens (the view cone is each browser's: app.scene.decorations). No light at the lens
         # in the overview: a point light is lit in every pixel of every frame, a quarter of a software
         # frame (215 -> 164 ms at 1280x720, idle 0.17 -> 0.12 core), for a faint glow the monitor shows.
         self.camera = scene.add_frame("/camera", show_axes=False)

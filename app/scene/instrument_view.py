@@ -24,7 +24,7 @@ class InstrumentView:
     """The scene nodes of the second instrument."""
 
     def __init__(self, target: viser.ViserServer | viser.ClientHandle) -> None:
-        scene = target.scene  # every browser's, or one browser's (app.arm_view)
+        scene = target.scene  # every browser's, or one browser's (app.scene.arm_view)
         # The frame sits at the tip, its z axis back along the shaft towards (and past) the port.
         self.frame = scene.add_frame("/instrument2", show_axes=False, visible=False)
         scene.add_cylinder(

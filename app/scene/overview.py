@@ -1,6 +1,6 @@
 """The 3D scene: the operating room, the arm from the URDF, and the live markers of the controller.
 
-Static nodes are added once, for every browser. The moving ones (app.arm_view) are in each browser's
+Static nodes are added once, for every browser. The moving ones (app.scene.arm_view) are in each browser's
 own scene, at its own rate (:meth:`SceneView.arm_view`, :meth:`SceneView.frame`), or shared by all.
 """
 
@@ -32,7 +32,7 @@ SINGULARITY_COLOR = (220, 50, 50)
 
 def cavity(port: NDArray[np.float64]) -> list[tuple[str, trimesh.Trimesh, meshes.Color | None]]:
     """What the scope sees inside the abdomen below ``port``, in {b}: the textured floor (no colour)
-    and the organs on it. The scene and the server's scope renderer (app.scope_render) both draw this."""
+    and the organs on it. The scene and the server's scope renderer (app.monitor.render) both draw this."""
     floor_center = np.array([port[0], port[1], CAVITY_FLOOR])
     disc = meshes.textured_disc((ABDOMEN_RADII[0] * 0.85, ABDOMEN_RADII[1] * 0.85), meshes.tissue_texture())
     return [("cavity_floor", disc.apply_translation(floor_center), None), *meshes.organs(floor_center)]
@@ -59,7 +59,7 @@ class SceneView:
             self._add_room()
             self._add_patient()
             self._add_markers()
-        # The arm for every browser at once; or none, and each browser has its own (app.panel).
+        # The arm for every browser at once; or none, and each browser has its own (app.panel.controls).
         self.arm = self.arm_view(server) if shared_arm else None
 
     # -- static scene -----------------------------------------------------------------------
@@ -69,7 +69,7 @@ class SceneView:
         scene.set_up_direction("+z")
         # Shadows off by default: the key light's three shadow cascades draw the scene three more times
         # a frame, which in software WebGL (hospital PCs, VMs, remote desktops) is most of a core. Each
-        # browser may turn them on (app.panel: "Shadows").
+        # browser may turn them on (app.panel.camera: "Shadows").
         scene.configure_default_lights(enabled=True, cast_shadow=False)
         # No environment map (image-based lighting): in software WebGL it was the dearest part of a
         # frame, 0.12 of 0.46 core-s at 1280x720 (bench/page_cost.py, ablated one by one). A sky-and-floor

@@ -30,7 +30,7 @@ class PortView:
     """The scene nodes of the pivot, the wall force and the estimators (the publisher thread updates them)."""
 
     def __init__(self, target: viser.ViserServer | viser.ClientHandle) -> None:
-        scene = target.scene  # every browser's, or one browser's (app.arm_view)
+        scene = target.scene  # every browser's, or one browser's (app.scene.arm_view)
         self.pivot = scene.add_icosphere("/port_model/pivot", radius=0.0035, color=PIVOT_COLOR, opacity=0.6)
         self.force = scene.add_line_segments(
             "/port_model/wall_force", np.zeros((3, 2, 3)), colors=FORCE_COLOR, thickness=0.003
