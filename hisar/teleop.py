@@ -1,15 +1,18 @@
 """The teleoperator: operator commands in, one view task per control cycle out.
 
 It turns what a GUI (or a script) asks for into the per-cycle increments Δx_d of the Appendix I
-tasks: jogging at a speed (hold-to-move, with a dead-man timeout), tracking a dragged gizmo target,
-or moving in joint space to the home pose or a saved view. It is deterministic: time is counted in
-control cycles, never read from a clock, so a recorded command sequence replays exactly.
+tasks through one active motion (:mod:`hisar.motions`: a jog, a gizmo drag, a joint-space goal, a
+centring), or, in the Follow mode, the visual-servo law (:mod:`hisar.follow`). Commands are
+dispatched by their type through one table (:data:`Teleoperator.HANDLERS`). It is deterministic:
+time is counted in control cycles, never read from a clock, so a recorded command sequence replays
+exactly.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,12 +21,15 @@ from hisar import commands as cmd
 from hisar.control.constraints import SingularityDamper
 from hisar.follow import FOLLOW, FollowLaw, Instrument, TipInImage, follow_mode, follow_task, tip_in_image
 from hisar.modes import Mode, ModeSpec
+from hisar.motions import DRAG_LOST, HOLD_LOST, IDLE, CentreGoal, Drag, HeldBy, Jog, JointGoal, Motion, MotionStep
 from hisar.port import PORT_MODELS
 from hisar.simulation import CycleReport, Simulation, fulcrum_point_motion
 from hisar.singularity import singularity_distance as torso_axis_distance_of
-from hisar.tasks import ViewTask, build_task, joint_goal
+from hisar.tasks import ViewTask, build_task
 from hisar.transforms import Mat, make_pose, pose_displacement, rotation_from_quat_wxyz, rotation_from_vector
 from hisar.weights import PAPER_WEIGHTS, Weights, task_row_errors
+
+__all__ = ["DRAG_LOST", "HOLD_LOST", "TeleopLimits", "TeleopReport", "Teleoperator"]
 
 DEG = np.pi / 180
 GIZMO_WORLD = 10.0  # m: a gizmo pose further than this from {b} is garbage, not a far target
@@ -48,47 +54,6 @@ class TeleopLimits:
     joint_goal_speed: float = 0.4  # rad/s, going home or to a saved view
     joint_goal_tolerance: float = 1e-4  # rad, arrived
     view_slots: int = 3
-
-
-# Plain words for the surgeon: the dead-man fired because the page stopped saying "still held".
-HOLD_LOST = (
-    "The arm stopped: this page stopped telling it that the button or key is held "
-    "(connection lost, tab closed, or the window left). Press and hold again to move."
-)
-STEER_COS = float(np.cos(np.deg2rad(30)))  # a jog whose direction turns less than this goes on
-DRAG_LOST = "drag stopped: no gizmo update arrived"
-
-
-@dataclass
-class _Jog:
-    direction: NDArray[np.float64]  # unit 6-vector in the mode's frame
-    last_hold: int  # cycle of the last hold message
-    speed: float = 0.0  # current, ramping up
-    traveled: float = 0.0
-    released: bool = False
-    scale: float = 1.0  # fraction of the mode's jog speed (an analog deflection; 1 for a button)
-
-
-@dataclass
-class _Drag:
-    start: Mat  # gaze pose at drag start
-    target: Mat
-    last_update: int
-
-
-@dataclass
-class _JointGoal:
-    name: str
-    q_goal: NDArray[np.float64]
-    best_distance: float = np.inf
-    best_cycle: int = 0
-
-
-@dataclass
-class _CentreGoal:
-    point: NDArray[np.float64]  # in {b}
-    best_distance: float = np.inf
-    best_cycle: int = 0
 
 
 @dataclass(frozen=True)
@@ -128,10 +93,7 @@ class Teleoperator:
         self.home_q = sim.plant.q
         self.views: dict[int, NDArray[np.float64]] = {}
         self.cycle_index = 0
-        self._jog: _Jog | None = None
-        self._drag: _Drag | None = None
-        self._goal: _JointGoal | None = None
-        self._centre: _CentreGoal | None = None
+        self.active: Motion | None = None  # the one motion in progress
         self._tracking_error = np.zeros(6)
         self._pending_refusal: str | None = None
         self.stopped: str | None = None  # why motion is latched off until Resume, if it is
@@ -157,7 +119,7 @@ class Teleoperator:
     def apply_settings(self, settings: dict[str, Any]) -> None:
         if "instrument" in settings:  # first: placing it registers the Follow mode the settings may name
             port, tip = settings["instrument"]
-            self._apply(cmd.MoveInstrument(tuple(port), tuple(tip)))
+            self._instrument_command(cmd.MoveInstrument(tuple(port), tuple(tip)))
         self.mode = Mode(settings["mode"])
         self.speed_fraction = float(settings["speed_fraction"])
         self.horizon = bool(settings["horizon"])
@@ -176,22 +138,22 @@ class Teleoperator:
 
     @property
     def motion(self) -> str:
-        if self._jog:
-            return "jog"
-        if self._drag:
-            return "gizmo"
-        if self._goal:
-            return self._goal.name
-        if self._centre:
-            return "centre"
+        if self.active is not None:
+            return self.active.name
         if self._following and self._follow.moving:
             return "follow"
         return "stopped" if self.stopped else "idle"
 
+    @property
+    def held_motion(self) -> HeldBy | None:
+        """The motion that lives on hold signals now: "jog" (held, not released), "drag", or None."""
+        return self.active.held_by if self.active is not None else None
+
     def submit(self, command: cmd.Command) -> str | None:
         """Apply a command now; returns why it was refused, or None. Never raises on bad input."""
+        handler = self.HANDLERS.get(type(command))
         try:
-            refusal = self._apply(command)
+            refusal = handler(self, command) if handler else f"unknown command {type(command).__name__}"
         except (TypeError, ValueError, AttributeError, KeyError, OverflowError) as error:
             # Malformed values (a mode that does not exist, a direction of strings): refuse, change nothing.
             refusal = f"malformed {type(command).__name__}: {error}"
@@ -199,66 +161,59 @@ class Teleoperator:
             self._pending_refusal = refusal
         return refusal
 
-    def _apply(self, command: cmd.Command) -> str | None:
-        if isinstance(command, cmd.Stop):
-            self._end_motion("stopped")
-            self.stopped = command.reason
-            return None
-        if isinstance(command, cmd.Resume):
-            self.stopped = None
-            return None
-        if isinstance(command, cmd.SetMode):
-            mode = Mode(command.mode)
-            if mode is not self.mode:
-                self._end_motion("the mode changed")
-                self.mode = mode
-            return None
-        if isinstance(command, cmd.SetSpeed):
-            if not np.isfinite(command.fraction) or not 0 < command.fraction <= 1:
-                return f"speed must be in (0, 1], got {command.fraction}"
-            self.speed_fraction = float(command.fraction)
-            return None
-        if isinstance(command, cmd.SetHorizon):
-            self.horizon = bool(command.enabled)
-            return None
-        if isinstance(command, cmd.SetPortModel):
-            if command.model not in PORT_MODELS:
-                return f"port model must be one of {', '.join(PORT_MODELS)}, got {command.model!r}"
-            self.sim.plant.switch_port(command.model)  # continuous: any motion goes on through it
-            return None
-        if isinstance(command, cmd.SetWeights):
-            if not isinstance(command.weights, Weights):
-                return f"weights must be a Weights, got {command.weights!r}"
-            self.weights = command.weights  # valid by construction; the next cycle's task reads them
-            return None
-        if isinstance(command, cmd.Jog):
-            return self._jog_command(command)
-        if isinstance(command, cmd.GizmoTarget):
-            return self._gizmo_command(command)
-        if isinstance(command, cmd.HoldLost):
-            return self._hold_lost(command.motion)
-        if isinstance(command, cmd.CentreOn):
-            return self._centre_command(command)
-        if isinstance(command, cmd.MoveInstrument):
-            return self._instrument_command(command)
-        if self.stopped and isinstance(command, (cmd.Home, cmd.GoToView)):
+    def _stop(self, command: cmd.Stop) -> None:
+        self._end_motion("stopped")
+        self.stopped = command.reason
+
+    def _resume(self, command: cmd.Resume) -> None:
+        self.stopped = None
+
+    def _set_mode(self, command: cmd.SetMode) -> None:
+        mode = Mode(command.mode)
+        if mode is not self.mode:
+            self._end_motion("the mode changed")
+            self.mode = mode
+
+    def _set_speed(self, command: cmd.SetSpeed) -> str | None:
+        if not np.isfinite(command.fraction) or not 0 < command.fraction <= 1:
+            return f"speed must be in (0, 1], got {command.fraction}"
+        self.speed_fraction = float(command.fraction)
+        return None
+
+    def _set_horizon(self, command: cmd.SetHorizon) -> None:
+        self.horizon = bool(command.enabled)
+
+    def _set_port_model(self, command: cmd.SetPortModel) -> str | None:
+        if command.model not in PORT_MODELS:
+            return f"port model must be one of {', '.join(PORT_MODELS)}, got {command.model!r}"
+        self.sim.plant.switch_port(command.model)  # continuous: any motion goes on through it
+        return None
+
+    def _set_weights(self, command: cmd.SetWeights) -> str | None:
+        if not isinstance(command.weights, Weights):
+            return f"weights must be a Weights, got {command.weights!r}"
+        self.weights = command.weights  # valid by construction; the next cycle's task reads them
+        return None
+
+    def _home(self, command: cmd.Home) -> str | None:
+        if self.stopped:
             return self._stopped_refusal()
-        if isinstance(command, cmd.Home):
-            self._end_motion()
-            self._goal = _JointGoal("home", self.home_q.copy())
-            return None
-        if isinstance(command, cmd.StoreView):
-            if not isinstance(command.slot, int) or not 1 <= command.slot <= self.limits.view_slots:
-                return f"no view slot {command.slot}"
-            self.views[command.slot] = self.sim.plant.q
-            return None
-        if isinstance(command, cmd.GoToView):
-            if command.slot not in self.views:
-                return f"view {command.slot} has not been stored"
-            self._end_motion()
-            self._goal = _JointGoal(f"view {command.slot}", self.views[command.slot].copy())
-            return None
-        return f"unknown command {type(command).__name__}"
+        self._start(JointGoal("home", self.home_q.copy()))
+        return None
+
+    def _store_view(self, command: cmd.StoreView) -> str | None:
+        if not isinstance(command.slot, int) or not 1 <= command.slot <= self.limits.view_slots:
+            return f"no view slot {command.slot}"
+        self.views[command.slot] = self.sim.plant.q
+        return None
+
+    def _go_to_view(self, command: cmd.GoToView) -> str | None:
+        if self.stopped:
+            return self._stopped_refusal()
+        if command.slot not in self.views:
+            return f"view {command.slot} has not been stored"
+        self._start(JointGoal(f"view {command.slot}", self.views[command.slot].copy()))
+        return None
 
     def _jog_command(self, command: cmd.Jog) -> str | None:
         dofs = self.spec.dofs
@@ -269,9 +224,10 @@ class Teleoperator:
             or np.max(np.abs(direction), initial=0.0) < MIN_JOG_ENTRY  # (a subnormal's norm underflows to 0)
         ):
             return f"a {self.mode.value} jog takes {len(dofs)} direction entries, got {command.direction}"
+        jog = self.active if isinstance(self.active, Jog) else None
         if command.phase == "release":
-            if self._jog is not None:
-                self._jog.released = True
+            if jog is not None:
+                jog.released = True
             return None
         if self.stopped:
             return self._stopped_refusal()
@@ -282,16 +238,8 @@ class Teleoperator:
         length = float(np.linalg.norm(six))
         scale = min(1.0, length)
         six /= length
-        jog = self._jog
-        if jog is not None and np.allclose(jog.direction, six):
-            jog.last_hold, jog.released, jog.scale = self.cycle_index, False, scale
-            return None
-        if jog is not None and not jog.released and float(jog.direction @ six) > STEER_COS:
-            # A stick turning a little keeps the motion going (a button's new direction is ≥ 45° away).
-            jog.direction, jog.last_hold, jog.scale = six, self.cycle_index, scale
-            return None
-        self._end_motion()
-        self._jog = _Jog(direction=six, last_hold=self.cycle_index, scale=scale)
+        if jog is None or not jog.renew(six, self.cycle_index, scale):
+            self._start(Jog(six, self.cycle_index, scale))
         return None
 
     def _centre_command(self, command: cmd.CentreOn) -> str | None:
@@ -300,8 +248,7 @@ class Teleoperator:
             return f"cannot centre on {command.point}: not a point near the robot"
         if self.stopped:
             return self._stopped_refusal()
-        self._end_motion()
-        self._centre = _CentreGoal(point)
+        self._start(CentreGoal(point))
         return None
 
     def _instrument_command(self, command: cmd.MoveInstrument) -> str | None:
@@ -313,67 +260,8 @@ class Teleoperator:
         self.instrument = instrument
         return None
 
-    @property
-    def _following(self) -> bool:
-        return self.mode.value == FOLLOW.name and self.instrument is not None and not self.stopped
-
-    def _follow_step(self) -> tuple[ViewTask | None, NDArray[np.float64], str | None]:
-        """The Follow mode's cycle: the tip's image error, as the controller reads the joints, through
-        the visual-servo law (hisar.follow) into a {g} displacement; the horizon kept level."""
-        assert self.instrument is not None
-        view = tip_in_image(self.sim.kinematics().poses["c"], self.instrument.tip, self.sim.geometry.angle_of_view)
-        increment = self._follow.step(view, self.dt, self._mode_speed())
-        if not self._follow.moving:
-            return None, np.zeros(6), None
-        return (
-            follow_task(increment, self._gaze_distance, smoothing=self.weights.smooth, weights=self.weights),
-            increment,
-            None,
-        )
-
-    def _centre_step(self) -> tuple[ViewTask | None, NDArray[np.float64], str | None]:
-        """Move the gaze point toward the clicked point: a translate-gaze task in all three directions
-        (the gaze point rides on the scope, so reaching it centres the point at the viewing distance)."""
-        goal, zero = self._centre, np.zeros(6)
-        assert goal is not None
-        g = self.gaze_pose()
-        error = g[:3, :3].T @ (goal.point - g[:3, 3])  # in the gaze frame
-        distance = float(np.linalg.norm(error))
-        if distance < self.limits.centre_tolerance:
-            self._end_motion()
-            return None, zero, None
-        if distance < goal.best_distance - 1e-5:
-            goal.best_distance, goal.best_cycle = distance, self.cycle_index
-        elif self.cycle_index - goal.best_cycle > self.limits.centre_patience / self.dt:
-            self._end_motion()
-            return (
-                None,
-                zero,
-                (
-                    f"cannot centre on that point: the port and the joint limits leave the gaze point "
-                    f"{distance * 1e3:.0f} mm from it"
-                ),
-            )
-        step = error * min(1.0, Mode.TRANSLATE_GAZE.spec.max_speed * self.speed_fraction * self.dt / distance)
-        increment = np.concatenate([step, np.zeros(3)])
-        task = build_task(
-            Mode.TRANSLATE_GAZE,
-            increment,
-            horizon=self.horizon,
-            smoothing=self.weights.smooth,
-            gaze_distance=self._gaze_distance,
-            weights=self.weights,
-        )
-        return task, increment, None
-
-    @property
-    def held_motion(self) -> str | None:
-        """The motion that lives on hold signals now: "jog" (held, not released), "drag", or None."""
-        if self._jog is not None and not self._jog.released:
-            return "jog"
-        return "drag" if self._drag is not None else None
-
-    def _hold_lost(self, motion: str) -> str | None:
+    def _hold_lost(self, command: cmd.HoldLost) -> str | None:
+        motion = command.motion
         if motion not in ("jog", "drag"):
             raise ValueError(f"no motion {motion!r}")
         if motion != self.held_motion:
@@ -395,8 +283,9 @@ class Teleoperator:
             return "gizmo pose must be finite"
         if np.any(np.abs(position) > GIZMO_WORLD) or np.any(np.abs(wxyz) > GIZMO_WORLD):
             return f"gizmo pose is not within {GIZMO_WORLD:.0f} m of the robot"
+        drag = self.active if isinstance(self.active, Drag) else None
         if command.phase == "end":
-            if self._drag is not None:
+            if drag is not None:
                 self._end_motion()
             self._drag_cancelled = None
             return None
@@ -405,21 +294,38 @@ class Teleoperator:
         norm = np.linalg.norm(wxyz)
         if not np.isfinite(norm) or norm < 1e-9:
             return "gizmo orientation is not a rotation"
-        if command.phase != "start" and self._drag is None and self._drag_cancelled:
+        if command.phase != "start" and drag is None and self._drag_cancelled:
             # The drag was ended under the operator's hand: only a new drag may move again.
             return f"drag ended ({self._drag_cancelled}): release the gizmo and drag again"
-        if command.phase == "start" or self._drag is None:
-            self._end_motion()
+        if command.phase == "start" or drag is None:
             self._drag_cancelled = None
-            self._drag = _Drag(self.gaze_pose(), self.gaze_pose(), self.cycle_index)
+            drag = self._start(Drag(self.gaze_pose(), self.cycle_index))
         target = make_pose(rotation_from_quat_wxyz(wxyz / norm), position)
-        self._drag.target = self._project_target(self._drag.start, target)
-        self._drag.last_update = self.cycle_index
+        drag.target = self._project_target(drag.start, target)
+        drag.last_update = self.cycle_index
         return None
+
+    HANDLERS: ClassVar[dict[type, Callable[[Teleoperator, Any], str | None]]] = {
+        cmd.Stop: _stop,
+        cmd.Resume: _resume,
+        cmd.SetMode: _set_mode,
+        cmd.SetSpeed: _set_speed,
+        cmd.SetHorizon: _set_horizon,
+        cmd.SetPortModel: _set_port_model,
+        cmd.SetWeights: _set_weights,
+        cmd.Jog: _jog_command,
+        cmd.GizmoTarget: _gizmo_command,
+        cmd.HoldLost: _hold_lost,
+        cmd.CentreOn: _centre_command,
+        cmd.MoveInstrument: _instrument_command,
+        cmd.Home: _home,
+        cmd.StoreView: _store_view,
+        cmd.GoToView: _go_to_view,
+    }
 
     def _project_target(self, start: Mat, target: Mat) -> Mat:
         """Keep only the mode's DOF of the drag (in the gaze frame at drag start), within reach."""
-        masked = self._mode_part(pose_displacement(start, target))
+        masked = self.mode_part(pose_displacement(start, target))
         lin, ang = np.linalg.norm(masked[:3]), np.linalg.norm(masked[3:])
         if lin > self.limits.gizmo_reach:
             masked[:3] *= self.limits.gizmo_reach / lin
@@ -427,10 +333,16 @@ class Teleoperator:
             masked[3:] *= self.limits.gizmo_turn / ang
         return start @ make_pose(rotation_from_vector(masked[3:]), masked[:3])
 
+    def _start(self, motion: Any) -> Any:
+        """End what was moving and make ``motion`` the active one (returned, for its caller)."""
+        self._end_motion()
+        self.active = motion
+        return motion
+
     def _end_motion(self, why: str | None = None) -> None:
-        if self._drag is not None and why:
+        if isinstance(self.active, Drag) and why:
             self._drag_cancelled = why
-        self._jog = self._drag = self._goal = self._centre = None
+        self.active = None
         self._tracking_error = np.zeros(6)
         self._follow.reset()
 
@@ -442,7 +354,7 @@ class Teleoperator:
         self._end_motion("protective stop")
         self.stopped = f"protective stop: {reason}"
 
-    # -- the cycle --------------------------------------------------------------------------
+    # -- what motions read ------------------------------------------------------------------
 
     @property
     def spec(self) -> ModeSpec:
@@ -452,102 +364,74 @@ class Teleoperator:
     def gaze_pose(self) -> Mat:
         return self.sim.kinematics().poses["g"]
 
-    def _mode_speed(self) -> float:
+    @property
+    def mode_speed(self) -> float:
+        """The current mode's jog speed at the speed setting (m/s or rad/s)."""
         return self.spec.max_speed * self.speed_fraction
 
-    def _increment(self) -> tuple[ViewTask | None, NDArray[np.float64], str | None]:
-        """This cycle's task, its commanded gaze displacement, and a refusal if a motion ended."""
-        zero = np.zeros(6)
-        if self._jog is not None:
-            jog = self._jog
-            if self.cycle_index - jog.last_hold > self.limits.hold_timeout / self.dt and not jog.released:
-                self._end_motion("no hold signal")
-                return None, zero, HOLD_LOST
-            full = self._mode_speed()
-            accel = full * self.dt / self.limits.ramp_time
-            top = full * jog.scale
-            if jog.released and jog.traveled >= self.spec.click_step:
-                jog.speed = max(0.0, jog.speed - accel)  # released: ramp down as it ramped up
-                if jog.speed == 0.0:
-                    self._end_motion()
-                    return None, zero, None
-            elif jog.speed > top:  # the deflection was eased: slow down at the ramp's rate
-                jog.speed = max(top, jog.speed - accel)
-            else:
-                jog.speed = min(top, jog.speed + accel)
-            distance = jog.speed * self.dt
-            step = jog.direction * distance
-            jog.traveled += distance
-            return self._task(step), self.spec.to_gaze(step, self._gaze_distance), None
-        if self._drag is not None:
-            drag = self._drag
-            if self.cycle_index - drag.last_update > self.limits.drag_timeout / self.dt:
-                self._end_motion("no gizmo update arrived")
-                return None, zero, DRAG_LOST
-            masked = self._mode_part(pose_displacement(self.gaze_pose(), drag.target))
-            top = self._mode_speed() * self.limits.gizmo_speed_factor * self.dt
-            part = masked[:3] if self.spec.linear else masked[3:]
-            size = np.linalg.norm(part)
-            if size > top:
-                masked *= top / size
-            return self._task(self.spec.from_gaze(masked, self._gaze_distance)), masked, None
-        if self._centre is not None:
-            return self._centre_step()
-        if self._goal is None and self._following:
-            return self._follow_step()
-        if self._goal is not None:
-            goal = self._goal
-            q = self.sim.plant.q
-            distance = float(np.max(np.abs(goal.q_goal - q)))
-            if distance < self.limits.joint_goal_tolerance:
-                self._end_motion()
-                return None, zero, None
-            if distance < goal.best_distance - 1e-6:
-                goal.best_distance, goal.best_cycle = distance, self.cycle_index
-            elif self.cycle_index - goal.best_cycle > 2.0 / self.dt:
-                self._end_motion()
-                return None, zero, f"{goal.name} not reachable from here (stuck {np.rad2deg(distance):.1f}° away)"
-            step = np.clip(
-                goal.q_goal - q, -self.limits.joint_goal_speed * self.dt, self.limits.joint_goal_speed * self.dt
-            )
-            return joint_goal(step, smoothing=self.weights.smooth, weights=self.weights), zero, None
-        return None, zero, None
-
     @property
-    def _gaze_distance(self) -> float:
+    def gaze_distance(self) -> float:
         return self.sim.geometry.gaze_distance
 
-    def _task(
-        self, increment: NDArray[np.float64], horizon: bool | None = None, smoothing: float | None = None
+    def mode_task(
+        self,
+        increment: NDArray[np.float64],
+        horizon: bool | None = None,
+        smoothing: float | None = None,
+        mode: Mode | None = None,
     ) -> ViewTask:
         """This cycle's task for an increment in the mode's frame, at the weights in force."""
-        horizon = self.horizon if horizon is None else horizon
-        smoothing = self.weights.smooth if smoothing is None else smoothing
         return build_task(
-            self.mode,
+            self.mode if mode is None else mode,
             increment,
-            horizon=horizon,
-            smoothing=smoothing,
-            gaze_distance=self._gaze_distance,
+            horizon=self.horizon if horizon is None else horizon,
+            smoothing=self.weights.smooth if smoothing is None else smoothing,
+            gaze_distance=self.gaze_distance,
             weights=self.weights,
         )
+
+    def mode_part(self, delta_g: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Only the mode's DOF (ModeSpec.dofs, in its frame) of a gaze-frame displacement, still in {g}."""
+        spec = self.spec
+        command = spec.from_gaze(delta_g, self.gaze_distance)
+        part = np.zeros(6)
+        dofs = list(spec.dofs)
+        part[dofs] = command[dofs]
+        return spec.to_gaze(part, self.gaze_distance)
+
+    # -- the cycle --------------------------------------------------------------------------
+
+    @property
+    def _following(self) -> bool:
+        return self.mode.value == FOLLOW.name and self.instrument is not None and not self.stopped
+
+    def _follow_step(self) -> MotionStep:
+        """The Follow mode's cycle: the tip's image error, as the controller reads the joints, through
+        the visual-servo law (hisar.follow) into a {g} displacement; the horizon kept level."""
+        assert self.instrument is not None
+        view = tip_in_image(self.sim.kinematics().poses["c"], self.instrument.tip, self.sim.geometry.angle_of_view)
+        increment = self._follow.step(view, self.dt, self.mode_speed)
+        if not self._follow.moving:
+            return IDLE
+        task = follow_task(increment, self.gaze_distance, smoothing=self.weights.smooth, weights=self.weights)
+        return MotionStep(task, increment)
+
+    def _motion_step(self) -> MotionStep:
+        """This cycle's step of the active motion (ended here if it ends), or of the Follow mode."""
+        if self.active is not None:
+            step = self.active.step(self)
+            if step.ended:
+                self._end_motion(step.why)
+            return step
+        return self._follow_step() if self._following else IDLE
 
     def row_errors(self, tracking_error: NDArray[np.float64]) -> tuple[float, float, float]:
         """The (H, M, L) rows' share of a gaze-frame tracking error in the mode's objective (m,
         rotations as arcs; hisar.weights.task_row_errors)."""
         if not tracking_error.any():
             return 0.0, 0.0, 0.0  # at rest (every cycle of it): nothing to split
-        rows = task_row_errors(self.spec, tracking_error, self._gaze_distance)
+        rows = task_row_errors(self.spec, tracking_error, self.gaze_distance)
         return rows["H"], rows["M"], rows["L"]
-
-    def _mode_part(self, delta_g: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Only the mode's DOF (ModeSpec.dofs, in its frame) of a gaze-frame displacement, still in {g}."""
-        spec = self.spec
-        command = spec.from_gaze(delta_g, self._gaze_distance)
-        part = np.zeros(6)
-        dofs = list(spec.dofs)
-        part[dofs] = command[dofs]
-        return spec.to_gaze(part, self._gaze_distance)
 
     def _true_view(self, report: CycleReport) -> TipInImage | None:
         """The tip in the image of the camera where the plant truly is (not as the encoders read)."""
@@ -557,11 +441,11 @@ class Teleoperator:
         return tip_in_image(c_pose, self.instrument.tip, self.sim.geometry.angle_of_view)
 
     def cycle(self) -> TeleopReport:
-        task, commanded, refusal = self._increment()
+        task, commanded, refusal = self._motion_step()[:3]
         if task is None and self.horizon and not self.stopped:
             # At rest the horizon still acts. Without the smoothing term, so that Stop and the
             # dead-man stops halt within this cycle.
-            task = self._task(np.zeros(6), horizon=True, smoothing=0.0)
+            task = self.mode_task(np.zeros(6), horizon=True, smoothing=0.0)
         before = self.gaze_pose()
         report = self.sim.step(task)
         after = report.kinematics_after.poses["g"]

@@ -88,9 +88,12 @@ def test_a_click_on_the_gallbladder_over_the_protocol_centres_it() -> None:
                     "owner": client.owners["/patient/gallbladder"],  # (viser routes a click by it)
                 }
             )
-            deadline = asyncio.get_running_loop().time() + 20.0
-            await asyncio.sleep(0.5)
-            while server.loop.latest.motion == "centre" and asyncio.get_running_loop().time() < deadline:
+            clock = asyncio.get_running_loop().time
+            deadline = clock() + 30.0  # generous: the verdict must not depend on the machine's speed
+            while server.loop.latest.motion != "centre":  # the click has reached the loop
+                assert clock() < deadline, "the click never started a centring"
+                await asyncio.sleep(0.02)
+            while server.loop.latest.motion == "centre" and clock() < deadline:
                 await asyncio.sleep(0.05)
             receiver.cancel()
             await client.close()

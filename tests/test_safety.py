@@ -132,7 +132,7 @@ def test_a_target_metres_away_is_clamped_to_the_gizmo_reach(teleop: Teleoperator
     g0 = teleop.gaze_pose()
     far = g0[:3, 3] + 5.0 * g0[:3, 0]
     assert teleop.submit(cmd.GizmoTarget(tuple(far), (1.0, 0.0, 0.0, 0.0), "start")) is None
-    assert np.linalg.norm(teleop._drag.target[:3, 3] - g0[:3, 3]) <= teleop.limits.gizmo_reach + 1e-12
+    assert np.linalg.norm(teleop.active.target[:3, 3] - g0[:3, 3]) <= teleop.limits.gizmo_reach + 1e-12
     for _ in range(10):
         teleop.submit(cmd.GizmoTarget(tuple(far), (1.0, 0.0, 0.0, 0.0), "update"))
         run(teleop, 50)

@@ -68,5 +68,5 @@ def test_a_stick_that_turns_a_little_keeps_the_motion_going() -> None:
     for angle in angles:
         loop.submit(cmd.Jog((float(np.cos(angle)), float(np.sin(angle))), "hold"))
         loop.run_cycles(int(RATE / 10))
-        speeds.append(loop.teleop._jog.speed)
+        speeds.append(loop.teleop.active.speed)
     assert min(speeds[3:]) == pytest.approx(max(speeds[3:]), rel=1e-9) and min(speeds) > 0  # no restart, no ramp
