@@ -161,6 +161,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     beyond.add_argument(
         "--estimator", choices=tuple(ESTIMATORS), default="two-line", help="the fulcrum estimator the controller reads"
     )
+    beyond.add_argument(
+        "--compare-estimators",
+        action="store_true",
+        help="run every fulcrum estimator side by side on the same readings and show each one's estimate "
+        "(costs a third of a control cycle; default: only the one the controller reads)",
+    )
     sessions = parser.add_argument_group("sessions (see README: record, replay, scripts, exports)")
     sessions.add_argument("--record", metavar="FILE", help="record the session (JSON Lines) from the first cycle")
     sessions.add_argument(

@@ -125,8 +125,8 @@ def for_the_server(report: TeleopReport) -> TeleopReport:
     """
     cycle = report.cycle_report
     after = Kinematics(cycle.kinematics_after.q, cycle.kinematics_after.poses, {})
-    lean = dataclasses.replace(cycle, kinematics=None, context=None, kinematics_after=after)
-    return dataclasses.replace(report, cycle_report=lean)
+    lean = cycle._replace(kinematics=None, context=None, kinematics_after=after)
+    return report._replace(cycle_report=lean)
 
 
 # -- the pipe's messages, server to loop ------------------------------------------------------------

@@ -26,10 +26,10 @@ EXPORT_TAIL_S = 1.0  # a script's export runs this long after its last step, to 
 
 
 def simulation_options(args: argparse.Namespace) -> SimulationOptions:
-    """The port model, encoder noise and estimator of ``hisar-demo``'s options; every estimator runs."""
-    return SimulationOptions(
-        PortOptions(args.port_model), math.radians(args.encoder_noise), args.estimator, tuple(ESTIMATORS)
-    )
+    """The port model, encoder noise and estimator of ``hisar-demo``'s options. The other estimators run
+    alongside only with --compare-estimators: side by side they took a third of the demo's cycle."""
+    watch = tuple(ESTIMATORS) if args.compare_estimators else ()
+    return SimulationOptions(PortOptions(args.port_model), math.radians(args.encoder_noise), args.estimator, watch)
 
 
 def recipe_for(args: argparse.Namespace, config: DemoConfig) -> LoopRecipe:

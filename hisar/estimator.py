@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -60,8 +60,7 @@ def closest_point_between(a: Axis, b: Axis) -> tuple[NDArray[np.float64], float]
     return 0.5 * ((a.point + s * d1) + (b.point + t * d2)), float(np.sqrt(sine2))
 
 
-@dataclass(frozen=True)
-class EstimatorUpdate:
+class EstimatorUpdate(NamedTuple):
     lambda_hat: float
     reestimated: bool  # the lines were intersected this cycle
     degenerate: bool  # they were due to be, but were too close to parallel

@@ -101,7 +101,7 @@ class ModeSpec:
         command = np.asarray(command, dtype=float)
         if frame == self.frame:
             return command
-        return _twist_map(self.frame, frame, gaze_distance) @ command
+        return twist_map(self.frame, frame, gaze_distance) @ command
 
     def to_gaze(self, command: ArrayLike, gaze_distance: float) -> NDArray[np.float64]:
         """The gaze frame's displacement Δᵍx for a command in the mode's frame."""
@@ -112,7 +112,7 @@ class ModeSpec:
         delta_g = np.asarray(delta_g, dtype=float)
         if self.frame == "g":
             return delta_g
-        return _twist_map("g", self.frame, gaze_distance) @ delta_g
+        return twist_map("g", self.frame, gaze_distance) @ delta_g
 
 
 def gaze_in_camera(gaze_distance: float) -> Mat:
@@ -125,7 +125,7 @@ def gaze_in_camera(gaze_distance: float) -> Mat:
 
 
 @functools.lru_cache(maxsize=16)
-def _twist_map(source: Frame, target: Frame, gaze_distance: float) -> NDArray[np.float64]:
+def twist_map(source: Frame, target: Frame, gaze_distance: float) -> NDArray[np.float64]:
     """Ad(ᵗT_s): a displacement of ``source`` in itself as that of the rigidly attached ``target``."""
     c_T_g = gaze_in_camera(gaze_distance)
     t_T_s = {("c", "g"): inverse(c_T_g), ("g", "c"): c_T_g}[(source, target)]

@@ -13,11 +13,13 @@ plant's true joints, and how far the camera travelled.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from hisar.control.constraints import FULCRUM_EPSILON
+from hisar.geometry import Geometry
 from hisar.teleop import TeleopReport
 
 PORT_DISTANCE_BOUND = 1e-9  # m, the plant's passive solution
@@ -45,37 +47,54 @@ class InvariantMonitor:
     instrument_in_central_third: int = 0
     camera_path_m: float = 0.0  # Σ ‖Δ o_c‖: the lens's path in {b}, as the joints are read
     last: TeleopReport | None = None
+    _last_lens: list[float] | None = field(default=None, repr=False)  # the lens in {b} after the last cycle
+    _limits_for: tuple[Geometry, float] | None = field(default=None, repr=False)
+    _limits_of: tuple[list[float], list[float], list[float]] = field(default=((), (), ()), repr=False)  # type: ignore[assignment]
 
     def __call__(self, report: TeleopReport) -> None:
+        # Every cycle, so scalar math on the short vectors (a numpy call costs about a microsecond).
         cycle = report.cycle_report
-        q = cycle.q
-        g = cycle.context.geometry
+        q, q_before = cycle.q.tolist(), cycle.kinematics.q.tolist()  # the cycle linearised at its starting joints
+        fulcrum = report.fulcrum_motion.tolist()
         self.steps += 1
         self.qp_failures += not cycle.qp.ok
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(report.fulcrum_motion))):
+        if not math.isfinite(sum(q) + sum(fulcrum)) and not (np.all(np.isfinite(q)) and np.all(np.isfinite(fulcrum))):
             self.non_finite += 1
             return
+        ctx = cycle.context
+        g = ctx.geometry
+        limits = self._limits(g, ctx.dt)
         self.max_port_distance_m = max(self.max_port_distance_m, cycle.plant.port_distance)
-        self.max_fulcrum_xy_step_m = max(self.max_fulcrum_xy_step_m, float(np.linalg.norm(report.fulcrum_motion[:2])))
-        J_xy = cycle.kinematics.fulcrum_jacobian(cycle.context.lambda_hat)[:2]
-        commanded = float(np.linalg.norm(J_xy @ cycle.qp.dq))
-        self.max_fulcrum_xy_commanded_m = max(self.max_fulcrum_xy_commanded_m, commanded)
-        step = np.abs(q - cycle.kinematics.q)  # the cycle linearised at its starting joints
-        self.velocity_violations += bool(np.any(step > g.v_max * cycle.context.dt * (1 + 1e-9)))
-        excess = np.maximum(g.q_min - q, q - g.q_max).max()
-        self.max_joint_limit_excess_rad = max(self.max_joint_limit_excess_rad, float(max(excess, 0.0)))
+        self.max_fulcrum_xy_step_m = max(self.max_fulcrum_xy_step_m, math.hypot(fulcrum[0], fulcrum[1]))
+        # What Eq. (6) bounds: ‖ᶠJ_xy Δq‖ of the answer, with the cycle's own ᶠJ (computed once for it).
+        fx, fy = (ctx.fulcrum_jacobian[:2] @ cycle.qp.dq).tolist()
+        self.max_fulcrum_xy_commanded_m = max(self.max_fulcrum_xy_commanded_m, math.hypot(fx, fy))
+        step_max, q_min, q_max = limits
+        self.velocity_violations += any(abs(a - b) > m for a, b, m in zip(q, q_before, step_max, strict=True))
+        excess = max(max(lo - a, a - hi) for a, lo, hi in zip(q, q_min, q_max, strict=True))
+        if excess > self.max_joint_limit_excess_rad:
+            self.max_joint_limit_excess_rad = excess
         self.min_singularity_distance_m = min(self.min_singularity_distance_m, report.singularity_distance)
         if report.motion in ("jog", "gizmo"):
             self.gaze_shortfall += report.delta_g_x[:3] - report.delta_g_x_d[:3]
-        if self.last is not None:
-            lens, before = cycle.kinematics_after.poses["c"], self.last.cycle_report.kinematics_after.poses["c"]
-            self.camera_path_m += float(np.linalg.norm(lens[:3, 3] - before[:3, 3]))
+        lens = cycle.kinematics_after.poses["c"][:3, 3].tolist()
+        if self._last_lens is not None:
+            self.camera_path_m += math.dist(lens, self._last_lens)
+        self._last_lens = lens
         view = report.instrument_view
         if view is not None:
             self.instrument_cycles += 1
             self.instrument_in_view += view.in_view()
             self.instrument_in_central_third += view.in_central_third()
         self.last = report
+
+    def _limits(self, g: Geometry, dt: float) -> tuple[list[float], list[float], list[float]]:
+        """The velocity limits of one period (with the tolerance of a scaled step) and the joint limits,
+        as floats; the same every cycle of a run, so made once."""
+        if self._limits_for != (g, dt):
+            self._limits_for = (g, dt)
+            self._limits_of = ((g.v_max * dt * (1 + 1e-9)).tolist(), g.q_min.tolist(), g.q_max.tolist())
+        return self._limits_of
 
     @property
     def broken(self) -> list[str]:

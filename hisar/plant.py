@@ -19,14 +19,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hisar.port import CompliantPort, PortModel, PortOptions, WallState, make_port
 from hisar.robot import Robot
-from hisar.transforms import off_axis_distance, rot, trans
+from hisar.transforms import rot, trans
 
 PLANT_OK = "ok"
 NO_PASSIVE_SOLUTION = "no_passive_solution"
@@ -43,8 +43,7 @@ class PassiveWristError(ValueError):
         self.status = status
 
 
-@dataclass(frozen=True)
-class PassiveSolution:
+class PassiveSolution(NamedTuple):
     status: str
     theta4: float = float("nan")
     theta5: float = float("nan")
@@ -52,8 +51,7 @@ class PassiveSolution:
     detail: str = ""
 
 
-@dataclass(frozen=True)
-class PlantStep:
+class PlantStep(NamedTuple):
     """What one plant step did."""
 
     status: str
@@ -269,6 +267,6 @@ class Plant:
 
     def port_distance(self, q: ArrayLike | None = None) -> float:
         """Distance (m) from the true pivot to the instrument axis at q (default: the current state)."""
-        pose = self.robot.pose(self._q if q is None else np.asarray(q, dtype=float), "r")
-        # From {r} to the pivot, off the instrument axis (z of {r}).
-        return off_axis_distance((self.port_model.pivot - pose[:3, 3]).tolist(), pose[:3, 2].tolist())
+        # The pivot in {r}: its distance from the instrument axis (z of {r}) is that from the z axis.
+        x, y, _ = self.robot.in_frame(self._q if q is None else q, "r", self.port_model.pivot)
+        return math.hypot(x, y)

@@ -7,8 +7,6 @@ expressed in {f} itself.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
@@ -20,13 +18,26 @@ from hisar.urdf import FRAME_LINKS, build_urdf
 TASK_FRAMES = ("r", "c", "g")
 
 
-@dataclass(frozen=True)
 class Kinematics:
-    """One cycle's kinematics at q: poses in {b} and LOCAL task-frame Jacobians (6 x n joints)."""
+    """One cycle's kinematics at q: poses in {b} and LOCAL task-frame Jacobians (6 x n joints).
 
-    q: NDArray[np.float64]
-    poses: dict[str, Mat]  # "wrist", "r", "c", "g"
-    jacobians: dict[str, NDArray[np.float64]]  # "r", "c", "g"
+    Read-only by convention (the terms of a cycle share it). A plain class with slots: it is made
+    every cycle, and a frozen dataclass's ``__init__`` costs several times more.
+    """
+
+    __slots__ = ("_fulcrum", "jacobians", "poses", "q")
+
+    def __init__(self, q: NDArray[np.float64], poses: dict[str, Mat], jacobians: dict[str, NDArray[np.float64]]):
+        self.q = q
+        self.poses = poses  # "wrist", "r", "c", "g"
+        self.jacobians = jacobians  # "r", "c", "g"
+        self._fulcrum: tuple[float, NDArray[np.float64]] | None = None  # (λ, ᶠJ) last asked for
+
+    def __repr__(self) -> str:
+        return f"Kinematics(q={self.q!r})"
+
+    def __reduce__(self) -> tuple[object, ...]:  # (sent to the server with each report)
+        return Kinematics, (self.q, self.poses, self.jacobians)
 
     @property
     def axis_point(self) -> NDArray[np.float64]:
@@ -45,12 +56,21 @@ class Kinematics:
         return T
 
     def fulcrum_jacobian(self, lambda_: float) -> NDArray[np.float64]:
-        """ᶠJ for {f} = {r} T(z, -λ): same orientation, so v_f = v_r + ω_r x p with p = (0, 0, -λ)."""
+        """ᶠJ for {f} = {r} T(z, -λ): same orientation, so v_f = v_r + ω_r x p with p = (0, 0, -λ).
+
+        Read-only, and made once per λ: the fulcrum and insertion terms and the invariant monitor of
+        one cycle all read it.
+        """
+        cached = self._fulcrum
+        if cached is not None and cached[0] == lambda_:
+            return cached[1]
         J_r = self.jacobians["r"]
         J = J_r.copy()
         # ω x p = (-λ ω_y, λ ω_x, 0): only the x and y rows change.
         J[0] -= lambda_ * J_r[4]
         J[1] += lambda_ * J_r[3]
+        J.setflags(write=False)
+        self._fulcrum = (lambda_, J)
         return J
 
 
@@ -102,12 +122,13 @@ class Robot:
         """Poses and task-frame Jacobians at q, from one pass of pinocchio."""
         q = np.array(q, dtype=float)
         model, data = self.model, self.data
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
-        oMf, local, jacobian = data.oMf, pin.LOCAL, pin.getFrameJacobian
-        poses = {k: oMf[i].homogeneous for k, i in self._pose_ids}  # new arrays, not views
+        pin.computeJointJacobians(model, data, q)  # (placements of the joints too)
+        # One frame's placement each (updateFramePlacement returns it: a third of the cost of
+        # updateFramePlacements then reading data.oMf); getFrameJacobian needs only the joints'.
+        place, jacobian, local = pin.updateFramePlacement, pin.getFrameJacobian, pin.LOCAL
+        poses = {k: place(model, data, i).homogeneous for k, i in self._pose_ids}  # new arrays, not views
         jacobians = {k: jacobian(model, data, i, local) for k, i in self._task_ids}
-        return Kinematics(q=q, poses=poses, jacobians=jacobians)
+        return Kinematics(q, poses, jacobians)
 
     def wrist_position_jacobian(self, q: ArrayLike) -> NDArray[np.float64]:
         """∂(wrist centre position in {b})/∂(θ1, θ2, θ3), or (θ1, θ2, θu, θ3) on the 8-axis arm: the

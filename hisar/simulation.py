@@ -3,23 +3,28 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from time import perf_counter
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
+from hisar.control.context import PAPER_LENGTH_UNIT as LENGTH
 from hisar.control.context import ControlContext
 from hisar.control.controller import DEFAULT_SOLVER, QP_OK, Controller, QPResult
-from hisar.estimator import Axis, Estimator, EstimatorUpdate, FulcrumEstimator, make_estimator
+from hisar.estimator import ESTIMATORS, Axis, Estimator, EstimatorUpdate, FulcrumEstimator, make_estimator
 from hisar.geometry import Geometry
 from hisar.plant import Plant, PlantStep
 from hisar.port import PortOptions
 from hisar.robot import Kinematics, Robot
 from hisar.tasks import ViewTask
 
+# The stages of one cycle as Simulation.step times them (CycleReport.stamps: perf_counter at each
+# boundary); the bench and the headless summary read the same ones.
+STAGES = ("QP build", "QP solve", "plant", "kinematics", "estimator")
 
-@dataclass(frozen=True)
-class CycleReport:
+
+class CycleReport(NamedTuple):
     kinematics: Kinematics  # at the start of the cycle, where the controller linearised
     context: ControlContext
     qp: QPResult
@@ -27,6 +32,9 @@ class CycleReport:
     estimator: EstimatorUpdate  # the fulcrum estimate for the state after the step
     kinematics_after: Kinematics
     watched: tuple[tuple[str, EstimatorUpdate], ...] = ()  # the estimators run alongside, by name
+    # perf_counter (s) at the start of the step and at the end of each of STAGES (the QP's solve
+    # includes its checks; QPResult.solve_time is the backend call alone)
+    stamps: tuple[float, ...] = ()
 
     @property
     def q(self) -> NDArray[np.float64]:
@@ -124,6 +132,9 @@ class Simulation:
             name: make_estimator(name, lambda0, self._kinematics) for name in watch if name != estimator
         }
         self._previous_dq = np.zeros(self.geometry.n_joints)
+        still = np.zeros(self.geometry.n_joints)
+        still.setflags(write=False)
+        self._holding_still = QPResult(still, QP_OK, 0.0, 0.0, HOLDING_STILL)  # Δq = 0 exactly, no QP
 
     def _read(self) -> Kinematics:
         """The kinematics of the joints as the encoders read them (with their noise, if any)."""
@@ -141,24 +152,48 @@ class Simulation:
 
         ``task=None`` holds still: no QP, Δq = 0 exactly (a solver's tolerance would let it creep).
         """
+        clock = perf_counter
+        started = clock()
         kinematics = self._kinematics
-        ctx = ControlContext(
-            kinematics, self.estimator.lambda_hat, self.dt, self.geometry, previous_dq=self._previous_dq
-        )
+        ctx = ControlContext(kinematics, self.estimator.lambda_hat, self.dt, self.geometry, LENGTH, self._previous_dq)
         if task is None:
-            qp = QPResult(np.zeros(len(kinematics.q)), QP_OK, 0.0, 0.0, HOLDING_STILL)
+            qp = self._holding_still
+            built = clock()
         else:
-            qp = self.controller.solve(ctx, task.objectives, task.constraints)
+            controller = self.controller
+            tableau = controller.fill(ctx, task.terms)
+            built = clock()
+            qp = controller.solve_tableau(tableau)
+        solved = clock()
         plant_step = self.plant.step(qp.dq)
+        stepped = clock()
         # The joint-smoothness term smooths the controller's own steps. At the ideal port the plant moves
         # the joints exactly as commanded, passive ones included, and the applied step is that step; a
         # compliant wall adds its own give to the passive wrist, and smoothing toward that fed the wall's
         # chatter back into the next command (the true λ jumped 2.8 mm RMS a cycle).
-        self._previous_dq = plant_step.applied_dq if self.plant.port_model.options.model == "ideal" else qp.dq
-        self._kinematics = self._read()
-        estimate = self.estimator.update(self._kinematics)
-        watched = tuple((name, other.update(self._kinematics)) for name, other in self.watched.items())
-        return CycleReport(kinematics, ctx, qp, plant_step, estimate, self._kinematics, watched)
+        self._previous_dq = plant_step.applied_dq if self._ideal_port() else qp.dq
+        after = self._kinematics = self._read()
+        read = clock()
+        estimate = self.estimator.update(after)
+        watched = tuple((name, other.update(after)) for name, other in self.watched.items()) if self.watched else ()
+        return CycleReport(
+            kinematics, ctx, qp, plant_step, estimate, after, watched, (started, built, solved, stepped, read, clock())
+        )
+
+    def _ideal_port(self) -> bool:
+        return self.plant.port_model.options.model == "ideal"
+
+    def watch(self, names: tuple[str, ...]) -> None:
+        """Run these estimators alongside from the next cycle on (only for comparison: the controller
+        reads its own); each newcomer starts from the controller's λ̂. ``()`` stops them all."""
+        for name in names:
+            if name not in ESTIMATORS:
+                raise ValueError(f"estimator must be one of {', '.join(ESTIMATORS)}, got {name!r}")
+        kept = {name: self.watched[name] for name in names if name in self.watched}
+        for name in names:
+            if name not in kept and name != self.estimator.name:
+                kept[name] = make_estimator(name, self.estimator.lambda_hat, self._kinematics)
+        self.watched = kept
 
     @property
     def replayable(self) -> bool:

@@ -49,7 +49,7 @@ from hisar.control.objectives import (
     TorsoAxisClearance,
 )
 from hisar.geometry import Geometry
-from hisar.modes import Mode, mode_spec
+from hisar.modes import Mode, mode_spec, twist_map
 from hisar.weights import PAPER_H, PAPER_L, PAPER_M, PAPER_WEIGHTS, Weights
 from hisar.weights import TELEOP_SMOOTHING as TELEOP_SMOOTHING  # (where the tasks' weights are read)
 
@@ -70,6 +70,11 @@ class ViewTask:
     mode: Mode | None  # None for joint-space motions (going home, to a saved view)
     objectives: tuple[Objective, ...]
     constraints: tuple[Constraint | Bound, ...]
+
+    @functools.cached_property
+    def terms(self) -> tuple[Objective | Constraint | Bound, ...]:
+        """The objectives, then the constraints: the order the tableau lays their rows out in."""
+        return (*self.objectives, *self.constraints)
 
 
 def _readonly(*values: float) -> NDArray[np.float64]:
@@ -171,3 +176,41 @@ def joint_goal(delta_q_d: ArrayLike, *, smoothing: float = 0.0, weights: Weights
     delta_q_d = np.asarray(delta_q_d, dtype=float)
     j = JointMotionObjective(weights=np.full(len(delta_q_d), weights.H), delta_q_d=delta_q_d)
     return _common(None, [j], False, smoothing, weights)
+
+
+class LiveTask:
+    """One mode's task with its terms made once; :meth:`at` writes this cycle's increment into them.
+
+    The task :meth:`at` returns is the same object every cycle, its objectives' Δx_d rewritten in
+    place: good for the cycle it was asked for (the controller reads it then). A teleoperator keeps
+    one per mode and settings (building the terms anew cost a fifth of a cycle); whoever keeps a task
+    beyond its cycle builds it with :func:`build_task`, which it equals term by term.
+    """
+
+    def __init__(
+        self,
+        mode: Mode | str,
+        *,
+        horizon: bool = False,
+        smoothing: float = 0.0,
+        gaze_distance: float = GAZE_DISTANCE,
+        weights: Weights = PAPER_WEIGHTS,
+    ) -> None:
+        spec = mode_spec(mode)
+        self._targets: list[tuple[NDArray[np.float64], NDArray[np.float64] | None]] = []
+        objectives: list[Objective] = []
+        for frame, letters in spec.objectives.items():
+            target = np.zeros(6)
+            objectives.append(TaskFrameObjective.live(frame, task_weights(letters, weights), target))
+            # ModeSpec.in_frame: the command itself in the mode's own frame, else carried rigidly.
+            self._targets.append((target, None if frame == spec.frame else twist_map(spec.frame, frame, gaze_distance)))
+        self.task = _common(spec.mode, objectives, horizon and spec.horizon, smoothing, weights)
+
+    def at(self, increment: NDArray[np.float64]) -> ViewTask:
+        """The task for this cycle's increment (m, rad, in the mode's frame)."""
+        for target, twist in self._targets:
+            if twist is None:
+                target[:] = increment
+            else:
+                np.matmul(twist, increment, out=target)
+        return self.task

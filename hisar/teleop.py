@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,7 +25,7 @@ from hisar.motions import DRAG_LOST, HOLD_LOST, IDLE, CentreGoal, Drag, HeldBy, 
 from hisar.port import PORT_MODELS
 from hisar.simulation import CycleReport, Simulation, fulcrum_point_motion
 from hisar.singularity import singularity_distance as torso_axis_distance_of
-from hisar.tasks import ViewTask, build_task
+from hisar.tasks import LiveTask, ViewTask
 from hisar.transforms import Mat, make_pose, pose_displacement, rotation_from_quat_wxyz, rotation_from_vector
 from hisar.weights import PAPER_WEIGHTS, Weights, task_row_errors
 
@@ -34,6 +34,7 @@ __all__ = ["DRAG_LOST", "HOLD_LOST", "TeleopLimits", "TeleopReport", "Teleoperat
 DEG = np.pi / 180
 GIZMO_WORLD = 10.0  # m: a gizmo pose further than this from {b} is garbage, not a far target
 MIN_JOG_ENTRY = 1e-6  # a jog direction whose largest entry is below this is no direction
+TASKS_KEPT = 64  # live tasks (hisar.tasks.LiveTask) kept, one per mode, horizon, smoothing and weights
 
 
 @dataclass(frozen=True)
@@ -56,8 +57,7 @@ class TeleopLimits:
     view_slots: int = 3
 
 
-@dataclass(frozen=True)
-class TeleopReport:
+class TeleopReport(NamedTuple):
     """One cycle of teleoperation, for the GUI, recordings and checks."""
 
     cycle: int
@@ -101,6 +101,7 @@ class Teleoperator:
         self._near_singularity = False
         self.instrument: Instrument | None = None  # the second instrument, as last placed
         self._follow = FollowLaw()
+        self._tasks: dict[tuple[Mode, bool, float, Weights], LiveTask] = {}  # see mode_task
 
     def settings(self) -> dict[str, Any]:
         """The operator settings a replay must start from (JSON-ready)."""
@@ -380,15 +381,22 @@ class Teleoperator:
         smoothing: float | None = None,
         mode: Mode | None = None,
     ) -> ViewTask:
-        """This cycle's task for an increment in the mode's frame, at the weights in force."""
-        return build_task(
+        """This cycle's task for an increment in the mode's frame, at the weights in force (good for this cycle)."""
+        key = (
             self.mode if mode is None else mode,
-            increment,
-            horizon=self.horizon if horizon is None else horizon,
-            smoothing=self.weights.smooth if smoothing is None else smoothing,
-            gaze_distance=self.gaze_distance,
-            weights=self.weights,
+            self.horizon if horizon is None else horizon,
+            self.weights.smooth if smoothing is None else smoothing,
+            self.weights,
         )
+        live = self._tasks.get(key)
+        if live is None:
+            if len(self._tasks) >= TASKS_KEPT:  # (weights changed many times: start again)
+                self._tasks.clear()
+            mode_, horizon_, smoothing_, weights = key
+            live = self._tasks[key] = LiveTask(
+                mode_, horizon=horizon_, smoothing=smoothing_, gaze_distance=self.gaze_distance, weights=weights
+            )
+        return live.at(increment)
 
     def mode_part(self, delta_g: NDArray[np.float64]) -> NDArray[np.float64]:
         """Only the mode's DOF (ModeSpec.dofs, in its frame) of a gaze-frame displacement, still in {g}."""

@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from app.cli import parse_args
+from app.runs import simulation_options
 from app.server import DemoConfig, DemoServer
 from bench.wsclient import browser_in_background
 from hisar import commands as cmd
@@ -22,6 +23,9 @@ def test_the_cli_takes_the_port_model_the_noise_and_the_estimator():
     assert (args.port_model, args.encoder_noise, args.estimator) == ("compliant", 0.005, "least-squares")
     defaults = parse_args([])
     assert (defaults.port_model, defaults.encoder_noise, defaults.estimator) == ("ideal", 0.0, "two-line")
+    # The others run alongside only when asked for: side by side they cost a third of the cycle.
+    assert simulation_options(defaults).watch == ()
+    assert set(simulation_options(parse_args(["--compare-estimators"])).watch) == set(ESTIMATORS)
 
 
 def test_the_scene_and_the_panel_show_the_moving_pivot_its_push_and_both_estimators(tmp_path):

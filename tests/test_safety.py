@@ -157,7 +157,7 @@ def test_changing_mode_mid_drag_ends_the_drag_until_a_new_one(teleop: Teleoperat
 
 
 def test_a_failed_qp_holds_still_reports_and_recovers(teleop: Teleoperator, monkeypatch) -> None:  # type: ignore[no-untyped-def]
-    real_solve = teleop.sim.controller.solve
+    real_solve = teleop.sim.controller.solve_tableau
     failures = {"left": 30}
 
     def failing_solve(*args, **kwargs):  # type: ignore[no-untyped-def]
@@ -166,7 +166,7 @@ def test_a_failed_qp_holds_still_reports_and_recovers(teleop: Teleoperator, monk
             return QPResult(np.zeros(7), "infeasible", 0.0, math.inf, "injected")
         return real_solve(*args, **kwargs)
 
-    monkeypatch.setattr(teleop.sim.controller, "solve", failing_solve)
+    monkeypatch.setattr(teleop.sim.controller, "solve_tableau", failing_solve)
     teleop.submit(cmd.Jog((1, 0)))
     q = teleop.sim.plant.q
     reports = run(teleop, 30)

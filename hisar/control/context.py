@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 from numpy.typing import NDArray
 
@@ -31,27 +29,43 @@ def _task_scale(length_scale: float) -> NDArray[np.float64]:
     return scale
 
 
-@dataclass(frozen=True)
 class ControlContext:
-    kinematics: Kinematics
-    lambda_hat: float  # m, the estimated fulcrum parameter of Eq. (7)
-    dt: float  # s, the control period
-    geometry: Geometry
-    length_scale: float = PAPER_LENGTH_UNIT  # m
-    previous_dq: NDArray[np.float64] = None  # type: ignore[assignment]  # rad, last cycle's motion; None: at rest
+    """What every term may read in one cycle: the kinematics, λ̂, the period, the geometry.
 
-    # Read by several terms each cycle (ᶠJ by Eq. 6 and the insertion range), so computed once, in
-    # __post_init__, and read-only: the terms share them.
-    fulcrum_jacobian: NDArray[np.float64] = field(init=False, repr=False)  # ᶠJ at λ̂
-    scale: NDArray[np.float64] = field(init=False, repr=False)  # see task_scale
+    Read-only by convention: the terms of a cycle share it, and so do the arrays it holds. A plain
+    class with slots, made once per cycle (a frozen dataclass's ``__init__`` costs several times more).
+    """
 
-    def __post_init__(self) -> None:
-        if self.previous_dq is None:  # one zero per joint of the arm (7, or 8 on the redundant arm)
-            object.__setattr__(self, "previous_dq", np.zeros(len(self.kinematics.q)))
-        J = self.kinematics.fulcrum_jacobian(self.lambda_hat)
-        J.setflags(write=False)
-        object.__setattr__(self, "fulcrum_jacobian", J)
-        object.__setattr__(self, "scale", _task_scale(self.length_scale))
+    __slots__ = (
+        "dt",
+        "fulcrum_jacobian",
+        "geometry",
+        "kinematics",
+        "lambda_hat",
+        "length_scale",
+        "previous_dq",
+        "scale",
+    )
+
+    def __init__(
+        self,
+        kinematics: Kinematics,
+        lambda_hat: float,
+        dt: float,
+        geometry: Geometry,
+        length_scale: float = PAPER_LENGTH_UNIT,
+        previous_dq: NDArray[np.float64] | None = None,
+    ) -> None:
+        self.kinematics = kinematics
+        self.lambda_hat = lambda_hat  # m, the estimated fulcrum parameter of Eq. (7)
+        self.dt = dt  # s, the control period
+        self.geometry = geometry
+        self.length_scale = length_scale  # m
+        # rad, last cycle's motion; at rest one zero per joint of the arm (7, or 8 on the redundant arm)
+        self.previous_dq = np.zeros(len(kinematics.q)) if previous_dq is None else previous_dq
+        # ᶠJ at λ̂, read by several terms each cycle (Eq. 6, the insertion range): made once, read-only.
+        self.fulcrum_jacobian = kinematics.fulcrum_jacobian(lambda_hat)
+        self.scale = _task_scale(length_scale)  # see task_scale
 
     @property
     def q(self) -> NDArray[np.float64]:

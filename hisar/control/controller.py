@@ -14,7 +14,7 @@ import math
 import operator
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import daqp
 import numpy as np
@@ -47,8 +47,7 @@ SOLVER_OPTIONS: dict[str, dict[str, float]] = {
 FEASIBILITY_TOLERANCE = 1e-6
 
 
-@dataclass(frozen=True)
-class QPResult:
+class QPResult(NamedTuple):
     dq: NDArray[np.float64]  # rad; zeros unless status is "ok"
     status: str
     solve_time: float  # s, the solver call alone

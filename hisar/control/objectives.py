@@ -58,6 +58,18 @@ class TaskFrameObjective:
         object.__setattr__(self, "weights", _vector6("weights", self.weights))
         object.__setattr__(self, "delta_x_d", _vector6("delta_x_d", self.delta_x_d))
 
+    @classmethod
+    def live(cls, frame: str, weights: NDArray[np.float64], delta_x_d: NDArray[np.float64]) -> TaskFrameObjective:
+        """The objective reading its Δx_d from a buffer its owner rewrites every cycle (hisar.tasks.LiveTask).
+
+        Not copied, not frozen: the term is only good for the cycle its owner wrote the buffer for.
+        """
+        if not (isinstance(delta_x_d, np.ndarray) and delta_x_d.shape == (6,) and delta_x_d.dtype == np.float64):
+            raise ValueError("a live objective's Δx_d is a float 6-vector buffer")
+        term = cls(frame, weights)
+        object.__setattr__(term, "delta_x_d", delta_x_d)
+        return term
+
     @property
     def name(self) -> str:
         return f"task frame {{{self.frame}}}"
