@@ -134,11 +134,11 @@ def test_unregistered_it_is_gone() -> None:
     assert len(Mode) == 4
 
 
-def test_the_readme_example_registers_a_working_mode() -> None:
+def test_the_documented_example_registers_a_working_mode() -> None:
     import hisar.modes
 
-    readme = (Path(__file__).parents[1] / "README.md").read_text(encoding="utf-8")
-    section = readme.split("## Adding a view mode", 1)[1]
+    doc = (Path(__file__).parents[1] / "docs" / "modes.md").read_text(encoding="utf-8")
+    section = doc.split("## Adding a view mode", 1)[1]
     code = section.split("```python\n", 1)[1].split("```", 1)[0]
     namespace = vars(hisar.modes).copy()
     exec(code, namespace)  # what a contributor would add to hisar/modes.py
