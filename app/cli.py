@@ -149,9 +149,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         metavar="PATH",
         help="a gamepad or 3D mouse to drive with, read on this machine: an evdev node such as "
         "/dev/input/by-id/...-event-joystick, or 'auto' for every joystick and 3Dconnexion device found "
-        "(repeatable; default: none). See README: gamepad and 3D mouse",
+        "(repeatable; default: none). See docs/devices.md",
     )
-    beyond = parser.add_argument_group("beyond the paper (see README: a non-ideal port, estimators side by side)")
+    beyond = parser.add_argument_group("beyond the paper (see docs/estimators.md: a non-ideal port, estimators side by side)")
     beyond.add_argument(
         "--port-model", choices=PORT_MODELS, default=IDEAL, help="the plant's port: a fixed point (default) or a wall"
     )
@@ -167,7 +167,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         help="run every fulcrum estimator side by side on the same readings and show each one's estimate "
         "(costs a third of a control cycle; default: only the one the controller reads)",
     )
-    sessions = parser.add_argument_group("sessions (see README: record, replay, scripts, exports)")
+    sessions = parser.add_argument_group("sessions (see docs/sessions.md: record, replay, scripts, exports)")
     sessions.add_argument("--record", metavar="FILE", help="record the session (JSON Lines) from the first cycle")
     sessions.add_argument(
         "--replay", metavar="FILE", help="replay a recorded session: in the browser (with a timeline) or --headless"

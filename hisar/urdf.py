@@ -198,11 +198,19 @@ def build_urdf(g: Geometry | None = None) -> str:
     )
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     """``python -m hisar.urdf [OUT.urdf [ARM]]``: the default geometry's URDF for an arm (default hisar7)."""
-    text = build_urdf(Geometry.for_arm(sys.argv[2]) if len(sys.argv) > 2 else None)
-    if len(sys.argv) > 1:
-        Path(sys.argv[1]).write_text(text)
+    import argparse
+
+    from hisar.arm import ARMS
+
+    parser = argparse.ArgumentParser(prog="python -m hisar.urdf", description=main.__doc__)
+    parser.add_argument("out", nargs="?", help="the file to write (default: standard output)")
+    parser.add_argument("arm", nargs="?", choices=tuple(ARMS), help="the arm (default hisar7)")
+    args = parser.parse_args(argv)
+    text = build_urdf(Geometry.for_arm(args.arm) if args.arm else None)
+    if args.out:
+        Path(args.out).write_text(text)
     else:
         sys.stdout.write(text)
 
