@@ -151,7 +151,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "/dev/input/by-id/...-event-joystick, or 'auto' for every joystick and 3Dconnexion device found "
         "(repeatable; default: none). See docs/devices.md",
     )
-    beyond = parser.add_argument_group("beyond the paper (see docs/estimators.md: a non-ideal port, estimators side by side)")
+    beyond = parser.add_argument_group(
+        "beyond the paper (see docs/estimators.md: a non-ideal port, estimators side by side)"
+    )
     beyond.add_argument(
         "--port-model", choices=PORT_MODELS, default=IDEAL, help="the plant's port: a fixed point (default) or a wall"
     )
@@ -223,8 +225,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
 
-def run(args: argparse.Namespace) -> int:
-    config = DemoConfig(
+def config_for(args: argparse.Namespace) -> DemoConfig:
+    """The server's configuration for a command line (the bench builds the demo's loop from it too)."""
+    return DemoConfig(
         host=args.host,
         port=args.port,
         rate_hz=args.rate,
@@ -239,6 +242,10 @@ def run(args: argparse.Namespace) -> int:
         input_devices=input_devices(args.input_device),
         monitor_render=args.monitor_render,
     )
+
+
+def run(args: argparse.Namespace) -> int:
+    config = config_for(args)
     stop_requested = []
 
     def request_stop(signum: int, _frame: object) -> None:

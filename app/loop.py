@@ -30,11 +30,16 @@ from hisar.geometry import Geometry
 from hisar.monitor import InvariantMonitor
 from hisar.replay import CommandSource, SessionPlayer
 from hisar.session import SessionHeader, SessionWriter
-from hisar.simulation import HOLDING_STILL
+from hisar.simulation import HOLDING_STILL, STAGES
 from hisar.teleop import Teleoperator, TeleopReport
 from hisar.weights import PAPER_WEIGHTS
 
 STATS_WINDOW = 2048  # cycles kept for the timing statistics
+STAGE_WINDOW = 8192  # moving cycles, and idle ones, whose stages are kept (LoopRings.stages_moving, _idle)
+# One cycle of the loop, stage by stage: its commands, the motion's step (the task), the simulation's
+# stages (hisar.simulation.STAGES), the report, the loop's own bookkeeping (traces, invariant monitor).
+# The rings keep each cycle's boundaries (perf_counter, s); the headless summary and the bench read them.
+LOOP_STAGES = ("commands", "motion", *STAGES, "report", "bookkeeping")
 # A flood of commands (a stuck key, a hostile client) must not stall a cycle: beyond this many in one
 # cycle, repeatable ones (holds, drag updates, speed) are dropped. Stops, releases and mode changes never are.
 MAX_COMMANDS_PER_CYCLE = 64
@@ -121,17 +126,17 @@ class LoopRings:
     periods: RingBuffer  # s from one period's start to the next
     cycle_times: RingBuffer  # s of the cycles run in a period
     qp_times: RingBuffer  # s of each solve (NaN for a cycle at rest, which solves nothing)
-    tracking: RingBuffer  # the gaze tracking error (m, rad: 6), for the plots
-    task_rows: RingBuffer  # the tracking error of the mode's H, M, L rows (m, TeleopReport.row_errors: 3)
+    tracking: RingBuffer  # the gaze tracking error (m, rad: 6), for the plots (and their H, M, L rows)
+    stages_moving: RingBuffer  # the boundaries of LOOP_STAGES (s) in the cycles that solved a QP
+    stages_idle: RingBuffer  # ... and in those at rest (no QP: a median over both says little)
     fulcrum: RingBuffer  # the fulcrum's motion per cycle (m: 3), for the plots
 
     @classmethod
     def for_rate(cls, rate_hz: float) -> LoopRings:
         history = int(HISTORY_SECONDS * rate_hz)
         timing = {name: RingBuffer(STATS_WINDOW) for name in ("periods", "cycle_times", "qp_times")}
-        return cls(
-            **timing, tracking=RingBuffer(history, 6), task_rows=RingBuffer(history, 3), fulcrum=RingBuffer(history, 3)
-        )
+        stages = {name: RingBuffer(STAGE_WINDOW, len(LOOP_STAGES) + 1) for name in ("stages_moving", "stages_idle")}
+        return cls(**timing, tracking=RingBuffer(history, 6), **stages, fulcrum=RingBuffer(history, 3))
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
@@ -152,6 +157,16 @@ class LoopStats:
     cycle_p99: float
     qp_median: float
     qp_p99: float
+
+
+def stage_times(marks: RingBuffer) -> dict[str, NDArray[np.float64]]:
+    """Each of LOOP_STAGES' durations (s) over the cycles a stages ring holds, and the whole "cycle"."""
+    rows = marks.latest()
+    durations = np.diff(rows, axis=1)
+    return {
+        **{name: durations[:, i] for i, name in enumerate(LOOP_STAGES)},
+        "cycle": rows[:, -1] - rows[:, 0],
+    }
 
 
 def timing_stats(rings: LoopRings, cycles: int, overruns: int, nominal_period: float) -> LoopStats:
@@ -465,8 +480,12 @@ class ControlLoop:
             self._apply(cmd.HoldLost(held))  # type: ignore[arg-type]
 
     def _cycle(self) -> TeleopReport:
+        clock = time.perf_counter
+        started = clock()
         self._take_commands()
+        taken = clock()
         report = self.teleop.cycle()
+        reported = clock()
         if report.refusal and report.refusal != getattr(self.latest, "refusal", None):
             self.refusals.put((report.cycle, report.refusal))
         self.latest = report
@@ -474,17 +493,20 @@ class ControlLoop:
         if self.recorder is not None:
             cycle = report.cycle_report
             self.recorder.cycle_done(report.cycle - self._record_start, cycle.q, cycle.estimator.lambda_hat)
-        qp = report.cycle_report.qp
-        self.rings.qp_times.push(qp.solve_time if qp.detail != HOLDING_STILL else np.nan)  # only cycles that solved
-        if qp.detail != HOLDING_STILL:
-            self._spin_until = time.perf_counter() + SPIN_AFTER_MOTION_S
-        self.rings.tracking.push(report.tracking_error)
-        self.rings.task_rows.push(report.row_errors)
-        self.rings.fulcrum.push(report.fulcrum_motion)
+        cycle = report.cycle_report
+        moving = cycle.qp.detail != HOLDING_STILL
+        rings = self.rings
+        rings.qp_times.push(cycle.qp.solve_time if moving else np.nan)  # only cycles that solved
+        if moving:
+            self._spin_until = reported + SPIN_AFTER_MOTION_S
+        rings.tracking.push(report.tracking_error)
+        rings.fulcrum.push(report.fulcrum_motion)
         if self.on_cycle is not None:
             self.on_cycle(report)
         if self.monitor is not None:
             self.monitor(report)
+        # The stages' boundaries (stage_times makes the durations when someone reads them).
+        (rings.stages_moving if moving else rings.stages_idle).push((started, taken, *cycle.stamps, reported, clock()))
         return report
 
     def _paced_cycles(self) -> None:

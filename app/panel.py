@@ -310,7 +310,7 @@ class ClientControls:
         self._open_to_all(gate, self.surgeon, self.monitor_on, self.shadows, self.light_overview)  # its own view
         with gui.add_folder("Keyboard", order=2.5, expand_by_default=False):
             gui.add_markdown(key_table(MODE_LABELS.__getitem__))
-        self.plots = ClientPlots(gui, lambda: plot_data(loop.rings, loop.rate_hz))
+        self.plots = ClientPlots(gui, lambda: plot_data(loop))
         self._open_to_all(gate, self.plots.live)  # this browser's own view
         self.keyboard = KeyboardControls(client, seam, gate, lambda: self.mode, on_mode, self._key_held)
         self.decorations = ViewDecorations(client, loop.geometry)

@@ -20,7 +20,8 @@ import numpy as np
 import viser
 from numpy.typing import NDArray
 
-from app.loop import LoopRings
+from app.loop import ServedLoop
+from hisar.weights import task_row_errors_over
 
 AXIS_COLORS = ("#d33", "#2a2", "#36f")  # x, y, z
 POINTS = 150  # per trace: the last seconds thinned to this many (bandwidth: bench/)
@@ -38,19 +39,23 @@ class PlotData:
     fulcrum: Trace  # the fulcrum's x, y motion per cycle (µm)
 
 
-def plot_data(rings: LoopRings, rate_hz: float, points: int = POINTS) -> PlotData | None:
-    """The last seconds of the loop's traces, thinned to ``points`` and as float32; None before two cycles."""
-    tracking = rings.tracking.latest()
-    fulcrum = rings.fulcrum.latest()
-    rows = rings.task_rows.latest()
+def plot_data(loop: ServedLoop, points: int = POINTS) -> PlotData | None:
+    """The last seconds of the loop's traces, thinned to ``points`` and as float32; None before two cycles.
+
+    The weights' trade-off (the mode's H, M and L rows) is computed here, over the thinned window and
+    for the mode in force, at the rate the plots are drawn rather than every control cycle.
+    """
+    tracking = loop.rings.tracking.latest()
+    fulcrum = loop.rings.fulcrum.latest()
     n = len(tracking)
-    if n < 2:
+    if n < 2 or loop.latest is None:
         return None
     step = max(1, n // points)
-    t = ((np.arange(n)[::step] - n) / rate_hz).astype(np.float32)
+    t = ((np.arange(n)[::step] - n) / loop.rate_hz).astype(np.float32)
     tr = (tracking[::step] * 1e3).astype(np.float32)
     fu = (fulcrum[::step] * 1e6).astype(np.float32)
-    tr_rows = (rows[-n:][::step] * 1e3).astype(np.float32)  # (H, M, L); Appendix I's tasks have no M rows
+    rows = task_row_errors_over(loop.latest.mode.spec, tracking[::step], loop.geometry.gaze_distance)
+    tr_rows = (rows * 1e3).astype(np.float32)  # (H, M, L); Appendix I's tasks have no M rows
     return PlotData(
         position=(t, tr[:, 0], tr[:, 1], tr[:, 2]),
         rotation=(t, tr[:, 3], tr[:, 4], tr[:, 5]),

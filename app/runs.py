@@ -7,10 +7,11 @@ import math
 import sys
 from typing import Any
 
+import numpy as np
 from tqdm import tqdm
 
-from app.control_process import LoopRecipe
-from app.loop import ControlLoop
+from app.control_process import LoopRecipe, default_busy_wait
+from app.loop import ControlLoop, RingBuffer, stage_times
 from app.server import DemoConfig
 from hisar.estimator import ESTIMATORS
 from hisar.geometry import Geometry
@@ -47,8 +48,26 @@ def recipe_for(args: argparse.Namespace, config: DemoConfig) -> LoopRecipe:
 
 
 def loop_for(args: argparse.Namespace, config: DemoConfig) -> ControlLoop:
-    """The run's control loop as a thread of this process (headless runs, tests)."""
-    return recipe_for(args, config).build()
+    """The run's control loop as a thread of this process (headless runs, tests).
+
+    Headless, no server shares the process: the loop spins through its periods while the arm moves,
+    as the control process does (a vCPU that sleeps wakes late and runs the next cycle slowly).
+    """
+    return recipe_for(args, config).build(busy_wait=default_busy_wait() if args.headless else 0.0)
+
+
+def stage_summary(marks: RingBuffer) -> dict[str, Any]:
+    """The cycles a stages ring holds (moving, or at rest): how many, their time, and each stage's median (µs)."""
+    times = stage_times(marks)
+    cycle = times.pop("cycle")
+    if not len(cycle):
+        return {"cycles": 0}
+    return {
+        "cycles": len(cycle),
+        "cycle_us_median": round(float(np.median(cycle)) * 1e6, 1),
+        "cycle_us_p99": round(float(np.percentile(cycle, 99)) * 1e6, 1),
+        "stages_us_median": {name: round(float(np.median(t)) * 1e6, 2) for name, t in times.items()},
+    }
 
 
 def summary(loop: ControlLoop, monitor: InvariantMonitor) -> dict[str, Any]:
@@ -59,6 +78,9 @@ def summary(loop: ControlLoop, monitor: InvariantMonitor) -> dict[str, Any]:
         "overruns": stats.overruns,
         "cycle_us_median": round(stats.cycle_median * 1e6, 1),
         "cycle_us_p99": round(stats.cycle_p99 * 1e6, 1),
+        # The last STAGE_WINDOW cycles of each kind: a median over moving and resting cycles says little.
+        "moving": stage_summary(loop.rings.stages_moving),
+        "idle": stage_summary(loop.rings.stages_idle),
         "qp_failures": monitor.qp_failures,
         "max_port_distance_m": monitor.max_port_distance_m,
         "max_fulcrum_xy_step_m": monitor.max_fulcrum_xy_step_m,
@@ -71,6 +93,7 @@ def summary(loop: ControlLoop, monitor: InvariantMonitor) -> dict[str, Any]:
         "instrument_in_view_fraction": monitor.instrument_in_view_fraction(),
         "instrument_in_central_third_fraction": monitor.instrument_in_central_third_fraction(),
         "camera_path_m": round(monitor.camera_path_m, 6),
+        "final_joints_rad": loop.teleop.sim.plant.q.tolist(),
         "invariants_broken": monitor.broken,
     }
 

@@ -324,7 +324,7 @@ class DemoServer:
                 if now - last_plot >= 1.0 / PLOT_HZ and now - last_motion <= PLOT_TAIL_S:
                     showing = [controls.plots for controls in clients if controls.plots.showing]
                     if showing:  # (made only for the browsers that show them)
-                        data = plot_data(self.loop.rings, self.loop.rate_hz)
+                        data = plot_data(self.loop)
                         for plots in showing:
                             plots.show(data)
                     last_plot = now

@@ -1,219 +1,151 @@
-"""Section 1: where one control cycle's time goes, per view task.
+"""Section "cycle": the cycle the demo runs, stage by stage, against pink's ``solve_ik``.
 
-:class:`TimedSimulation` reproduces :meth:`hisar.simulation.Simulation.step` line for line with a
-clock read between the stages (``Controller.solve`` is ``fill`` + ``solve_tableau``, so the QP is
-split the same way). :func:`check_reproduction` runs it beside the real ``Simulation`` and fails if
-their trajectories differ, so a change to ``Simulation.step`` cannot silently make these figures
-measure something else. The headline "whole cycle" comes from a separate, uninstrumented run of the
-real classes.
+The loop is the one ``hisar-demo --headless --rate 1000 --script S`` runs with every other option at
+its default: it is built by the CLI's own functions (``app.cli.parse_args``, ``app.runs.loop_for``),
+so the bench times exactly the demo's cycle. Two measures, both ratios taken in one sitting:
+
+* **in process, interleaved**: each period's work of the demo's loop (``ControlLoop._cycle``: the
+  commands, the teleoperator, the simulation, the traces and the invariant monitor), then pink's
+  ``solve_ik`` at the same joints (bench.pink_compare.PinkIK: one FrameTask on the camera, a posture
+  task, daqp with our settings). A busy machine slows both alike. The stages come from the loop's
+  own stage rings (app.loop.LOOP_STAGES), the figures the headless summary reports.
+* **the CLI itself**: ``hisar-demo --headless`` run as a process, its summary's moving cycles' median,
+  against pink timed alone just before and just after it.
+
+A bench cycle that differs from the demo's fails the bench: the in-process run must end on the very
+joints the CLI's run ends on (its summary's ``final_joints_rad``).
 """
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+import tempfile
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
 
+from app import cli, runs
+from app.loop import ControlLoop, stage_times
 from bench.common import Row, percentile, summary
-from bench.scenario import CONTROL_DT, make_teleop
-from hisar.control.context import ControlContext
-from hisar.control.controller import QP_OK, QPResult
-from hisar.simulation import CycleReport, Simulation
-from hisar.tasks import Mode, ViewTask
+from bench.pink_compare import PinkIK
+from hisar.assets import asset
+from hisar.simulation import HOLDING_STILL
 
 SECTION = "cycle"
-STAGES = (
-    "kinematics + Jacobians",
-    "QP build (terms -> E,f,G,h)",
-    "QP glue (checks, P and c, bounds, residual)",
-    "QP solve (the backend call: daqp.solve)",
-    "plant (passive wrist)",
-    "estimator",
-    "sim.step (sum of the above + context)",
-    "teleop.cycle (what the loop runs)",
-)
-WARMUP_CYCLES = 200
-PERIOD_US = CONTROL_DT * 1e6
+RATE_HZ = 1000.0
+RATIO_TARGET = 0.5  # issue 20: the demo's moving cycle at most half of pink's solve_ik
+SCRIPTS = ("pan-square", "zoom-in-out", "pivot-around-organ", "figure4")  # all four view modes
+PINK_ALONE = 2000  # pink cycles timed alone before and after each CLI run
 
 
-@dataclass
-class StageClock:
-    """Per-cycle stage durations (s), appended by :class:`TimedSimulation`."""
-
-    times: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in STAGES})
-    enabled: bool = True
-
-    def add(self, stage: str, seconds: float) -> None:
-        if self.enabled:
-            self.times[stage].append(seconds)
+def demo_arguments(script: str) -> list[str]:
+    """The command line whose loop is measured: the defaults but for the rate and the script."""
+    return ["--headless", "--rate", f"{RATE_HZ:g}", "--script", str(asset(f"scripts/{script}.script"))]
 
 
-class TimedSimulation(Simulation):
-    """``Simulation`` whose ``step`` is the same code with the stages timed."""
-
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        self.clock = StageClock()
-
-    def step(self, task: ViewTask | None) -> CycleReport:
-        clock, add = time.perf_counter, self.clock.add
-        t0 = clock()
-        kinematics = self._kinematics
-        ctx = ControlContext(
-            kinematics, self.estimator.lambda_hat, self.dt, self.geometry, previous_dq=self._previous_dq
-        )
-        if task is None:  # holding still: no QP
-            t1 = clock()
-            qp = QPResult(np.zeros(len(kinematics.q)), QP_OK, 0.0, 0.0, "holding still")
-        else:
-            tableau = self.controller.fill(ctx, (*task.objectives, *task.constraints))
-            t1 = clock()
-            qp = self.controller.solve_tableau(tableau)
-        t2 = clock()
-        plant_step = self.plant.step(qp.dq)
-        self._previous_dq = plant_step.applied_dq
-        t3 = clock()
-        self._kinematics = self.robot.kinematics(self.plant.q)
-        t4 = clock()
-        estimate = self.estimator.update(self._kinematics)
-        t5 = clock()
-        add(STAGES[0], t4 - t3)
-        add(STAGES[1], t1 - t0)
-        add(STAGES[2], (t2 - t1) - qp.solve_time)
-        add(STAGES[3], qp.solve_time)
-        add(STAGES[4], t3 - t2)
-        add(STAGES[5], t5 - t4)
-        add(STAGES[6], t5 - t0)
-        return CycleReport(kinematics, ctx, qp, plant_step, estimate, self._kinematics)
+def demo_loop(script: str) -> ControlLoop:
+    """The control loop ``hisar-demo`` builds for :func:`demo_arguments` (the CLI's own functions)."""
+    args = cli.parse_args(demo_arguments(script))
+    return runs.loop_for(args, cli.config_for(args))
 
 
-@dataclass
-class ModeTrace:
-    """What one mode's timed run visited, for the pink comparison."""
-
-    mode: Mode
-    q: NDArray[np.float64]  # (n, 7) joint state at the start of each cycle
-    camera_after: NDArray[np.float64]  # (n, 4, 4) camera pose the cycle reached
-    stage_times: dict[str, NDArray[np.float64]]  # s
-    plain_cycle: NDArray[np.float64]  # s, teleop.cycle of the uninstrumented run
-    qp_not_ok: int
-    max_fulcrum_xy: float  # m, plant-measured, per cycle
-    max_port_distance: float  # m
-
-
-def check_reproduction(cycles: int = 300) -> str | None:
-    """None if TimedSimulation follows Simulation exactly in every mode, else what differed."""
-    for mode in Mode:
-        trajectories = []
-        for sim in (Simulation(dt=CONTROL_DT), TimedSimulation(dt=CONTROL_DT)):
-            teleop, driver = make_teleop(mode, sim=sim)
-            qs = []
-            for i in range(cycles):
-                driver.before_cycle(i)
-                qs.append(teleop.cycle().cycle_report.q)
-            trajectories.append(np.array(qs))
-        if not np.array_equal(trajectories[0], trajectories[1]):
-            worst = float(np.max(np.abs(trajectories[0] - trajectories[1])))
-            return f"{mode.value}: TimedSimulation differs from Simulation.step by {worst:.2e} rad"
-    return None
-
-
-def run_mode(mode: Mode, cycles: int) -> ModeTrace:
-    # Uninstrumented: the real classes, timing only teleop.cycle().
-    teleop, driver = make_teleop(mode)
-    plain = np.empty(cycles)
-    for i in range(WARMUP_CYCLES + cycles):
-        driver.before_cycle(i)
-        start = time.perf_counter()
-        teleop.cycle()
-        if i >= WARMUP_CYCLES:
-            plain[i - WARMUP_CYCLES] = time.perf_counter() - start
-
-    sim = TimedSimulation(dt=CONTROL_DT)
-    teleop, driver = make_teleop(mode, sim=sim)
-    q = np.empty((cycles, 7))
-    camera = np.empty((cycles, 4, 4))
-    outer = np.empty(cycles)
-    not_ok, fulcrum_xy, port = 0, 0.0, 0.0
-    sim.clock.enabled = False
-    for i in range(WARMUP_CYCLES + cycles):
-        driver.before_cycle(i)
-        k = i - WARMUP_CYCLES
-        if k == 0:
-            sim.clock.enabled = True
-        q_start = sim.plant.q
-        start = time.perf_counter()
-        report = teleop.cycle()
-        elapsed = time.perf_counter() - start
-        if k < 0:
-            continue
-        outer[k] = elapsed
-        q[k] = q_start
-        camera[k] = report.cycle_report.kinematics_after.poses["c"]
-        not_ok += not report.cycle_report.qp.ok
-        fulcrum_xy = max(fulcrum_xy, float(np.linalg.norm(report.fulcrum_motion[:2])))
-        port = max(port, report.cycle_report.plant.port_distance)
-    stage_times = {s: np.asarray(v) for s, v in sim.clock.times.items() if v}
-    stage_times[STAGES[7]] = outer
-    return ModeTrace(mode, q, camera, stage_times, plain, not_ok, fulcrum_xy, port)
-
-
-def stage_matrix(traces: Sequence[ModeTrace]) -> str:
-    """Stage x mode table of 'median / p99' in µs."""
-    names = [t.mode.value for t in traces] + ["all modes"]
-    lines = [f"{'stage (µs, median / p99)':44s}" + "".join(f"{n:>20s}" for n in names)]
-    for stage in STAGES:
-        cells = []
-        for t in traces:
-            x = t.stage_times[stage] * 1e6
-            cells.append(f"{np.median(x):8.1f} / {percentile(x, 99):7.1f}")
-        x = np.concatenate([t.stage_times[stage] for t in traces]) * 1e6
-        cells.append(f"{np.median(x):8.1f} / {percentile(x, 99):7.1f}")
-        lines.append(f"{stage:44s}" + "".join(f"{c:>20s}" for c in cells))
-    cells = [f"{np.median(t.plain_cycle) * 1e6:8.1f} / {percentile(t.plain_cycle, 99) * 1e6:7.1f}" for t in traces]
-    x = np.concatenate([t.plain_cycle for t in traces]) * 1e6
-    cells.append(f"{np.median(x):8.1f} / {percentile(x, 99):7.1f}")
-    lines.append(f"{'whole cycle, uninstrumented teleop.cycle':44s}" + "".join(f"{c:>20s}" for c in cells))
-    return "\n".join(lines)
-
-
-def run(cycles: int) -> tuple[list[Row], str, dict[str, object], list[ModeTrace]]:
-    problem = check_reproduction()
-    traces = [run_mode(mode, cycles) for mode in Mode]
-    rows: list[Row] = []
-    if problem:
-        rows.append(Row(SECTION, "reproduction of Simulation.step", float("nan"), "", note=problem))
-    everything = {s: np.concatenate([t.stage_times[s] for t in traces]) for s in STAGES}
-    for stage in STAGES[:6]:
-        x = everything[stage] * 1e6
-        rows.append(Row(SECTION, f"{stage}, median", float(np.median(x)), "µs"))
-        rows.append(Row(SECTION, f"{stage}, p99", percentile(x, 99), "µs"))
-    note = "target: the 1 kHz period (none stated)"
-    for t in traces:
-        x = t.plain_cycle * 1e6
-        rows.append(Row(SECTION, f"whole cycle {t.mode.value}, median", float(np.median(x)), "µs"))
-        rows.append(Row(SECTION, f"whole cycle {t.mode.value}, p99", percentile(x, 99), "µs", PERIOD_US, "<=", note))
-    x = np.concatenate([t.plain_cycle for t in traces]) * 1e6
-    rows.append(Row(SECTION, "whole cycle all modes, median", float(np.median(x)), "µs"))
-    rows.append(Row(SECTION, "whole cycle all modes, p99", percentile(x, 99), "µs", PERIOD_US, "<=", note))
-    rows.append(Row(SECTION, "QP not ok (cycles)", float(sum(t.qp_not_ok for t in traces)), "", 0, "<="))
-    data: dict[str, object] = {
-        "cycles_per_mode": cycles,
-        "dt": CONTROL_DT,
-        "reproduction": problem or "ok",
-        "modes": {
-            t.mode.value: {
-                "stages_us": {s: summary(v, 1e6) for s, v in t.stage_times.items()},
-                "whole_cycle_us": summary(t.plain_cycle, 1e6),
-                "qp_not_ok": t.qp_not_ok,
-                "max_fulcrum_xy_m": t.max_fulcrum_xy,
-                "max_port_distance_m": t.max_port_distance,
-            }
-            for t in traces
-        },
+def interleaved(script: str) -> dict[str, object]:
+    """The demo's loop run to the end of the script, each cycle timed, with pink's solve_ik after it."""
+    loop = demo_loop(script)
+    pink = PinkIK(loop.teleop.sim)
+    clock = time.perf_counter
+    ours, theirs, moving = [], [], []
+    while not loop.source_finished:
+        q = loop.teleop.sim.plant.q
+        start = clock()
+        report = loop._cycle()  # a period's work, as ControlLoop._run runs it
+        ours.append(clock() - start)
+        moving.append(report.cycle_report.qp.detail != HOLDING_STILL)
+        theirs.append(pink.time(q, report.cycle_report.kinematics_after.poses["c"]))
+    moving_ = np.array(moving)
+    stages = {name: t for name, t in stage_times(loop.rings.stages_moving).items()}
+    return {
+        "ours": np.array(ours)[moving_],
+        "pink": np.array(theirs)[moving_],
+        "stages": stages,
+        "final_q": loop.teleop.sim.plant.q,
+        "pink_failures": pink.failures,
+        "broken": loop.monitor.broken if loop.monitor else [],
     }
-    return rows, stage_matrix(traces), data, traces
+
+
+def cli_run(script: str) -> dict[str, object]:
+    """``hisar-demo`` itself on the script, as a process: its summary."""
+    with tempfile.TemporaryDirectory() as scratch:
+        out = Path(scratch) / "summary.json"
+        command = [sys.executable, "-m", "app.cli", *demo_arguments(script), "--summary", str(out)]
+        subprocess.run(command, check=True, capture_output=True, timeout=600)
+        return json.loads(out.read_text())
+
+
+def pink_alone(pink: PinkIK, q: np.ndarray, target: np.ndarray) -> float:
+    """Median (s) of pink's solve_ik timed alone at one configuration and target."""
+    return float(np.median([pink.time(q, target) for _ in range(PINK_ALONE)][100:]))
+
+
+def run(cycles: int) -> tuple[list[Row], str, dict[str, object]]:
+    """``cycles`` is not used: each script runs to its end (the moving cycles are what is measured)."""
+    del cycles
+    rows: list[Row] = []
+    data: dict[str, object] = {"rate_hz": RATE_HZ, "scripts": {}}
+    all_ours, all_pink = [], []
+    stage_rows: dict[str, list[np.ndarray]] = {}
+    for script in SCRIPTS:
+        inside = interleaved(script)
+        ours, pink = inside["ours"], inside["pink"]
+        assert isinstance(ours, np.ndarray) and isinstance(pink, np.ndarray)
+        all_ours.append(ours)
+        all_pink.append(pink)
+        for name, t in inside["stages"].items():  # type: ignore[attr-defined]
+            stage_rows.setdefault(name, []).append(t)
+        # The CLI's own run, between two runs of pink alone (the same sitting).
+        loop = demo_loop(script)
+        sim = loop.teleop.sim
+        probe = PinkIK(sim)
+        home_c = sim.kinematics().poses["c"]
+        before = pink_alone(probe, sim.plant.q, home_c)
+        summary_ = cli_run(script)
+        after = pink_alone(probe, sim.plant.q, home_c)
+        moving = summary_["moving"]
+        cli_ratio = moving["cycle_us_median"] * 1e-6 / (0.5 * (before + after))
+        same = np.allclose(summary_["final_joints_rad"], inside["final_q"], rtol=0, atol=1e-12)
+        rows.append(
+            Row(SECTION, f"{script}: ours/pink, interleaved medians", float(np.median(ours) / np.median(pink)), "")
+        )
+        rows.append(Row(SECTION, f"{script}: hisar-demo moving median / pink alone", cli_ratio, "", RATIO_TARGET, "<="))
+        if not same or inside["broken"]:
+            problem = "the bench's loop ended elsewhere than hisar-demo's" if not same else str(inside["broken"])
+            rows.append(Row(SECTION, f"{script}: the bench's cycle is the demo's", float("nan"), "", note=problem))
+        data["scripts"][script] = {  # type: ignore[index]
+            "moving_cycles": len(ours),
+            "ours_us": summary(ours, 1e6),
+            "pink_us": summary(pink, 1e6),
+            "cli_summary": {k: summary_[k] for k in ("rate_hz", "overruns", "cycle_us_median", "moving", "idle")},
+            "pink_alone_us": [before * 1e6, after * 1e6],
+            "cli_ratio": cli_ratio,
+            "same_trajectory": bool(same),
+            "pink_failures": inside["pink_failures"],
+        }
+    ours, pink = np.concatenate(all_ours) * 1e6, np.concatenate(all_pink) * 1e6
+    ratio = float(np.median(ours) / np.median(pink))
+    rows.insert(0, Row(SECTION, "demo cycle (moving), median", float(np.median(ours)), "µs"))
+    rows.insert(
+        1, Row(SECTION, "demo cycle (moving), p99", percentile(ours, 99), "µs", 2 * float(np.median(ours)), "<=")
+    )
+    rows.insert(2, Row(SECTION, "pink solve_ik, median", float(np.median(pink)), "µs"))
+    rows.insert(3, Row(SECTION, "ratio demo/pink, interleaved medians", ratio, "", RATIO_TARGET, "<="))
+    stages = {name: np.concatenate(t) * 1e6 for name, t in stage_rows.items()}
+    for name, t in stages.items():
+        rows.append(Row(SECTION, f"stage {name}, median", float(np.median(t)), "µs"))
+    data["ratio_interleaved"] = ratio
+    data["stages_us_median"] = {name: float(np.median(t)) for name, t in stages.items()}
+    table = "\n".join(f"{name:14s} {np.median(t):8.1f} µs" for name, t in stages.items())
+    return rows, "stages of the demo's moving cycles (medians):\n" + table, data

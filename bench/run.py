@@ -2,8 +2,8 @@
 
     python -m bench.run [--quick] [--loop-seconds S] [--soak-minutes M] [--only NAME ...]
 
-Sections: cycle, hotspots (per-call costs), pink, solvers, load (loop under load, latency,
-bandwidth), soak. ``--quick`` takes
+Sections: cycle (the demo's own cycle, stage by stage, against pink's solve_ik), hotspots (per-call
+costs), solvers, load (loop under load, latency, bandwidth), soak. ``--quick`` takes
 about two minutes (fewer cycles, a 10 s load, a 1 min soak). The machine has two cores: run nothing
 heavy beside it, or give ``--wait-quiet S`` to wait (up to S seconds per section) for other processes
 to go quiet; the background load each section saw is recorded either way.
@@ -24,10 +24,10 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from bench import cycle, hotspots, load, pink_compare, solvers
+from bench import cycle, hotspots, load, solvers
 from bench.common import CpuMonitor, Row, background_load, format_table
 
-SECTIONS = ("cycle", "hotspots", "pink", "solvers", "load", "soak")
+SECTIONS = ("cycle", "hotspots", "solvers", "load", "soak")
 RESULTS = Path(__file__).with_name("results.json")
 QUIET_CORES = 0.25  # other processes' load under which the machine counts as quiet
 BUSY_WARNING_CORES = 0.5
@@ -148,21 +148,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         }
 
     if "cycle" in only:
-
-        def run_cycle() -> tuple[list[Row], str, dict[str, Any]]:
-            rows, text, data, _ = cycle.run(cycles)
-            return rows, text, data
-
-        section("cycle", run_cycle)
+        section("cycle", lambda: cycle.run(cycles))
     if "hotspots" in only:
         section("hotspots", lambda: hotspots.run(500 if args.quick else 2000))
-    if "pink" in only:
-
-        def run_pink() -> tuple[list[Row], str, dict[str, Any]]:
-            rows, data = pink_compare.run(cycles)
-            return rows, "", data
-
-        section("pink", run_pink)
     if "solvers" in only:
         section("solvers", lambda: solvers.run(solver_cycles))
     if "load" in only:

@@ -118,14 +118,14 @@ class FulcrumEstimator:
         return kinematics.axis_point - self.lambda_hat * kinematics.axis_direction
 
     def update(self, kinematics: Kinematics) -> EstimatorUpdate:
-        pose = kinematics.poses["r"]
+        pose = kinematics.poses["r"]  # (a cycle's poses are never written: kept as they are)
         # Sliding: the instrument's point that was at the fulcrum, moved along the old fulcrum z axis.
         self.lambda_hat = max(0.0, self.lambda_hat + slide(self._last_pose, pose, self.lambda_hat))
-        self._last_pose = pose.copy()
+        self._last_pose = pose
 
-        # The wrist's motion since the reference, orthogonal to the current axis n.
-        moved = (kinematics.poses["wrist"][:3, 3] - self._reference_wrist).tolist()
-        if off_axis_distance(moved, pose[:3, 2].tolist()) < REESTIMATE_DISTANCE:
+        # The wrist's motion since the reference, orthogonal to the current axis n (scalar math: every cycle).
+        (wx, wy, wz), (ax, ay, az) = kinematics.poses["wrist"][:3, 3].tolist(), self._reference_wrist.tolist()
+        if off_axis_distance((wx - ax, wy - ay, wz - az), pose[:3, 2].tolist()) < REESTIMATE_DISTANCE:
             return self._report(kinematics, False, False)
         axis = self._axis(kinematics)
         hit = closest_point_between(self._reference_axis, axis)

@@ -25,7 +25,7 @@ from hisar.motions import DRAG_LOST, HOLD_LOST, IDLE, CentreGoal, Drag, HeldBy, 
 from hisar.port import PORT_MODELS
 from hisar.simulation import CycleReport, Simulation, fulcrum_point_motion
 from hisar.singularity import singularity_distance as torso_axis_distance_of
-from hisar.tasks import LiveTask, ViewTask
+from hisar.tasks import GAZE_DISTANCE, LiveTask, ViewTask
 from hisar.transforms import Mat, make_pose, pose_displacement, rotation_from_quat_wxyz, rotation_from_vector
 from hisar.weights import PAPER_WEIGHTS, Weights, task_row_errors
 
@@ -66,9 +66,6 @@ class TeleopReport(NamedTuple):
     delta_g_x_d: NDArray[np.float64]  # this cycle's commanded gaze displacement (gaze frame, m/rad)
     delta_g_x: NDArray[np.float64]  # what the gaze frame actually did (its own frame)
     tracking_error: NDArray[np.float64]  # Σ(actual − commanded) since the motion began (m, rad)
-    # ‖tracking_error‖ over the H, M and L rows of the mode's task-frame objective (m, rotations as
-    # arcs at the gaze distance): the trade-off the weights make (Section 4), see Teleoperator.row_errors
-    row_errors: tuple[float, float, float]
     fulcrum_motion: NDArray[np.float64]  # the instrument's point at the fulcrum this cycle, in {f} (m)
     singularity_distance: float  # m, Eq. (9) (Eq. 9' on the 8-axis arm): the wrist from the torso axis
     blocked_by: tuple[str, ...]  # limits the commanded motion is pressing against
@@ -77,6 +74,17 @@ class TeleopReport(NamedTuple):
     stopped: str | None = None  # why motion is latched off until Resume, if it is
     instrument: Instrument | None = None  # the second instrument (hisar.follow), if there is one
     instrument_view: TipInImage | None = None  # its tip in the image, from the plant's true joints
+    gaze_distance: float = GAZE_DISTANCE  # m, of the geometry: where {g} sits on the optical axis
+
+    @property
+    def row_errors(self) -> tuple[float, float, float]:
+        """‖tracking_error‖ over the H, M and L rows of the mode's task-frame objective (m, rotations as
+        arcs at the gaze distance): the trade-off the weights make (Section 4). Computed when asked for
+        (the plots do it over their window, hisar.weights.task_row_errors_over), not every cycle."""
+        if not self.tracking_error.any():
+            return 0.0, 0.0, 0.0
+        rows = task_row_errors(self.mode.spec, self.tracking_error, self.gaze_distance)
+        return rows["H"], rows["M"], rows["L"]
 
 
 class Teleoperator:
@@ -433,14 +441,6 @@ class Teleoperator:
             return step
         return self._follow_step() if self._following else IDLE
 
-    def row_errors(self, tracking_error: NDArray[np.float64]) -> tuple[float, float, float]:
-        """The (H, M, L) rows' share of a gaze-frame tracking error in the mode's objective (m,
-        rotations as arcs; hisar.weights.task_row_errors)."""
-        if not tracking_error.any():
-            return 0.0, 0.0, 0.0  # at rest (every cycle of it): nothing to split
-        rows = task_row_errors(self.spec, tracking_error, self.gaze_distance)
-        return rows["H"], rows["M"], rows["L"]
-
     def _true_view(self, report: CycleReport) -> TipInImage | None:
         """The tip in the image of the camera where the plant truly is (not as the encoders read)."""
         if self.instrument is None:
@@ -487,7 +487,6 @@ class Teleoperator:
             delta_g_x_d=commanded,
             delta_g_x=actual,
             tracking_error=self._tracking_error.copy(),
-            row_errors=self.row_errors(self._tracking_error),
             fulcrum_motion=fulcrum_point_motion(report),
             singularity_distance=singularity_distance,
             blocked_by=blocked,
@@ -496,6 +495,7 @@ class Teleoperator:
             stopped=self.stopped,
             instrument=self.instrument,
             instrument_view=self._true_view(report),
+            gaze_distance=self.gaze_distance,
         )
         self.cycle_index += 1
         return out

@@ -18,9 +18,9 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
-from hisar.modes import ModeSpec
+from hisar.modes import ModeSpec, twist_map
 
 # The paper's weights (Appendix I gives no numbers; these are the project's, see hisar.tasks): an
 # H-weighted DOF is tracked a hundred times more tightly than an L-weighted one. M weighs the horizon.
@@ -107,3 +107,17 @@ def task_row_errors(spec: ModeSpec, error_g: ArrayLike, gaze_distance: float) ->
     frame = spec.frame if spec.frame in spec.objectives else next(iter(spec.objectives))
     error = spec.in_frame(spec.from_gaze(error_g, gaze_distance), frame, gaze_distance)
     return rows_by_letter(spec.objectives[frame], error, gaze_distance)
+
+
+def task_row_errors_over(spec: ModeSpec, errors_g: ArrayLike, gaze_distance: float) -> NDArray[np.float64]:
+    """:func:`task_row_errors` of many gaze-frame errors at once (N x 6) as an N x 3 array of the H, M
+    and L rows' shares (m): the plots compute it over their window at the rate they are drawn."""
+    errors_g = np.atleast_2d(np.asarray(errors_g, dtype=float))
+    frame = spec.frame if spec.frame in spec.objectives else next(iter(spec.objectives))
+    # from_gaze, then in_frame: both linear (identity where the frames agree).
+    to_mode = np.eye(6) if spec.frame == "g" else twist_map("g", spec.frame, gaze_distance)
+    to_objective = np.eye(6) if frame == spec.frame else twist_map(spec.frame, frame, gaze_distance)
+    arcs = errors_g @ (to_objective @ to_mode).T
+    arcs[:, 3:] *= gaze_distance  # rotations as the arc they sweep at the gaze distance
+    letters = np.array(list(spec.objectives[frame]))
+    return np.stack([np.sqrt((arcs[:, letters == letter] ** 2).sum(axis=1)) for letter in LETTERS], axis=1)

@@ -72,7 +72,7 @@ def test_the_driver_changes_the_weights_while_driving_and_bad_values_are_refused
         assert demo.loop.cycles > cycles and demo.loop.running
         assert "L 0.2" in demo.status.text.content
         # The trade-off plot got the pan's H and L rows.
-        data = plot_data(demo.loop.rings, demo.loop.rate_hz)
+        data = plot_data(demo.loop)
         assert data is not None
         _, h_rows, l_rows = data.task_rows
         assert np.nanmax(h_rows) > 0 and np.nanmax(l_rows) > 0

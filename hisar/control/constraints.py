@@ -158,6 +158,7 @@ class VelocityLimits:
     rows: ClassVar[int] = 1
     name: ClassVar[str] = "joint speed limits"
     what: ClassVar[str] = "speed limit"
+    static: ClassVar[bool] = True  # its rows depend on the geometry and the period only (Tableau.fill)
     LIMITS: ClassVar[tuple[str, ...]] = tuple(f"{_joint_label(HISAR7, i % 7)} speed limit" for i in range(14))
 
     def fill(self, ctx: ControlContext, lb: NDArray[np.float64], ub: NDArray[np.float64]) -> bool:

@@ -10,6 +10,7 @@ A solve that fails, or returns something that does not satisfy the constraints, 
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
 import time
@@ -60,6 +61,14 @@ class QPResult(NamedTuple):
         return self.status == QP_OK
 
 
+@functools.cache
+def _still(n: int) -> NDArray[np.float64]:
+    """n zeros, read-only (shared by every answer that holds still)."""
+    zero = np.zeros(n)
+    zero.setflags(write=False)
+    return zero
+
+
 class Controller:
     """Fills a task's tableau and solves it with a qpsolvers backend (daqp by default, see DEFAULT_SOLVER).
 
@@ -96,7 +105,7 @@ class Controller:
 
     def solve_tableau(self, tableau: Tableau) -> QPResult:
         """Solve the tableau as its terms last filled it; an ok answer says which terms bind."""
-        zero = np.zeros(tableau.n)
+        zero = _still(tableau.n)  # Δq of every failed solve: hold still
         if not tableau.finite():
             return QPResult(zero, QP_NON_FINITE, 0.0, np.inf, "the problem contains NaN or inf")
         lb, ub = tableau.lb.tolist(), tableau.ub.tolist()

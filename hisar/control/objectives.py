@@ -98,6 +98,7 @@ class JointMotionObjective:
     kind: ClassVar[Kind] = JOINT_OBJECTIVE
     rows: ClassVar[int] = 1
     name: ClassVar[str] = "joint motion"
+    static: ClassVar[bool] = True  # its rows are its fields (Tableau.fill writes them once)
 
     # Vectors over the arm's joints, or scalars for all of them (a scalar term serves the 7- and the
     # 8-axis arm alike).

@@ -19,12 +19,16 @@ kind                 rows                                                      e
 ===================  ========================================================  =========================
 
 A term's ``fill`` returns whether it is active this cycle (``Tableau.active`` keeps the flags of the
-last fill). An inactive objective's rows are zero, an inactive bound's box is unbounded, and an
-inactive constraint's rows are ``0 Δq ≥ FREE_ROW`` (never binding; daqp answers bit for bit as if
-the row were absent).
-Joint-space objectives add W² to the diagonal of P rather than rows to E, and the bound terms are
-intersected into one box, which the solver takes as simple bounds. Constraint and bound terms also
-say what their rows mean when they bind (``Limit.limit``): that is the panel's "blocked by".
+last fill). A term whose rows depend only on its own (immutable) fields, the geometry and the
+period declares ``static = True``: the tableau fills it again only when one of those changes. An
+inactive objective's rows are zero, an inactive bound's box is unbounded, and an inactive
+constraint's rows are ``0 Δq ≥ FREE_ROW`` (never binding; daqp answers bit for bit as if the row
+were absent), written once when the term goes inactive.
+
+Joint-space objectives add W² to the diagonal of P (their rows stacked under E as blocks diag(w),
+ʲJ = I), and the bound terms are intersected into one box, which the solver takes as simple
+bounds. Constraint and bound terms also say what their rows mean when they bind (``Limit.limit``):
+that is the panel's "blocked by".
 """
 
 from __future__ import annotations
@@ -121,9 +125,18 @@ class Tableau:
             placement.append((term.kind, counts[term.kind], term.rows))
             counts[term.kind] += term.rows
         self.n = n
-        m, k = counts[CONSTRAINT], counts[JOINT_OBJECTIVE]
-        self.E, self.f = np.zeros((counts[OBJECTIVE], n)), np.zeros(counts[OBJECTIVE])
-        self.W, self.delta_q_d = np.zeros((k, n)), np.zeros((k, n))
+        m, k, rows = counts[CONSTRAINT], counts[JOINT_OBJECTIVE], counts[OBJECTIVE]
+        # The cost's rows, stacked: the task-frame objectives' (E, f), then one n x n block per joint
+        # objective, diag(w) with w ⊙ Δq_d in f (ʲJ = I, Section 2), so that P = E'ᵀE' and c = −E'ᵀf'
+        # are two products (summing EᵀE and the W² terms apart took nine numpy calls).
+        self._E_all, self._f_all = np.zeros((rows + k * n, n)), np.zeros(rows + k * n)
+        self.E, self.f = self._E_all[:rows], self._f_all[:rows]
+        # W[j] is the diagonal of joint objective j's block (a strided view: the terms write into it).
+        self.W = np.lib.stride_tricks.as_strided(
+            self._E_all[rows:], shape=(k, n), strides=(n * n * self._E_all.itemsize, (n + 1) * self._E_all.itemsize)
+        )
+        self.delta_q_d = np.zeros((k, n))
+        self._weighted_targets = self._f_all[rows:].reshape(k, n)  # w ⊙ Δq_d, per joint objective
         self.bound_lb, self.bound_ub = np.zeros((counts[BOUND], n)), np.zeros((counts[BOUND], n))
         # What the solver reads: the cost ½ Δqᵀ P Δq + cᵀ Δq and lower ≤ A Δq ≤ upper, A = [I; G]
         # (daqp's form: the box lb ≤ Δq ≤ ub, the intersection of the bound terms', then
@@ -147,12 +160,13 @@ class Tableau:
         self._binds_at = np.full((2, n + m), -BINDING_TOLERANCE)
         self._binds_at[1, n:] = np.inf
         self._binds = np.zeros((2, n + m), dtype=bool)  # the last answer's binding rows
-        # The joint-space part of the cost: Σ w², Σ w² Δq_d over the joint objectives.
-        self._w2, self._target_rows = np.zeros((k, n)), np.zeros((k, n))
-        self.joint_diagonal = self._w2[0] if k == 1 else np.zeros(n)
-        self.joint_target = self._target_rows[0] if k == 1 else np.zeros(n)
-        self._P_diagonal = self.P.reshape(-1)[:: n + 1]  # a view: P's diagonal
-        self.active = [False] * len(terms)  # this cycle's active flags, term by term
+        # This cycle's active flags, term by term. True before the first fill, so that a term inactive
+        # from the start writes its inactive rows once (they then stay as written until it is active).
+        self.active = [True] * len(terms)
+        # A term whose rows depend only on its own fields, the geometry and the period (``static``):
+        # filled again only when one of those changes (the same object: they are immutable).
+        self._static = [bool(getattr(term, "static", False)) for term in terms]
+        self._filled_for: list[tuple[object, object, float] | None] = [None] * len(terms)
         # The views each term fills, made once.
         parts = {
             OBJECTIVE: (self.E, self.f),
@@ -174,36 +188,35 @@ class Tableau:
         for row, (t, _) in enumerate(self.constraint_owner):
             if not getattr(terms[t], "reports", True):
                 self._binds_at[0, n + row] = np.inf
-        # The folds of the bound terms' boxes and of the joint objectives' rows, one ufunc call per row.
+        # The fold of the bound terms' boxes, one ufunc call per row.
         self._box_steps = _fold(np.maximum, self.bound_lb, self.lb) + _fold(np.minimum, self.bound_ub, self.ub)
-        self._joint_steps = () if k == 1 else _fold(np.add, self._w2, self.joint_diagonal)
-        self._joint_steps += () if k == 1 else _fold(np.add, self._target_rows, self.joint_target)
         self.filled_by: tuple[ControlContext, tuple[Term, ...]] | None = None  # the last fill's (ctx, terms)
 
     def fill(self, ctx: ControlContext, terms: tuple[Term, ...]) -> None:
         """Every term fills its rows; then the box and the cost are formed from them, in place."""
         self.filled_by = (ctx, terms)
-        active = self.active
+        active, static, filled_for = self.active, self._static, self._filled_for
         for i, (term, (A, b)) in enumerate(zip(terms, self.views, strict=True)):
-            on = active[i] = term.fill(ctx, A, b)
-            if not on:
+            if static[i]:
+                last = filled_for[i]  # (by identity: terms compare their arrays by value)
+                if last is not None and last[0] is term and last[1] is ctx.geometry and last[2] == ctx.dt:
+                    continue  # its rows are as it wrote them
+                filled_for[i] = (term, ctx.geometry, ctx.dt)
+            on = term.fill(ctx, A, b)
+            if not on and active[i]:
                 A[...], b[...] = _INACTIVE[term.kind]
+            active[i] = on
         for step in self._box_steps:  # lb ≤ Δq ≤ ub: the intersection of the bound terms' boxes
             step()
         self._cost()
 
     def _cost(self) -> None:
-        """P = EᵀE + Σ W_j² and c = −(Eᵀf + Σ W_j² Δq_d): the QP ½ Δqᵀ P Δq + cᵀ Δq."""
-        w2, target = self._w2, self._target_rows
-        np.multiply(self.W, self.W, out=w2)
-        np.multiply(w2, self.delta_q_d, out=target)
-        for step in self._joint_steps:  # the sums (with one joint objective, views of its rows)
-            step()
-        E, c = self.E, self.c
-        np.matmul(E.T, E, out=self.P)
-        self._P_diagonal += self.joint_diagonal
-        np.matmul(E.T, self.f, out=c)
-        c += self.joint_target
+        """P = EᵀE + Σ W_j² and c = −(Eᵀf + Σ W_j² Δq_d): the QP ½ Δqᵀ P Δq + cᵀ Δq, as P = E'ᵀE' and
+        c = −E'ᵀf' over the stacked rows (the joint objectives' blocks diag(w), w ⊙ Δq_d)."""
+        E_all, c = self._E_all, self.c
+        np.multiply(self.W, self.delta_q_d, out=self._weighted_targets)
+        np.matmul(E_all.T, E_all, out=self.P)
+        np.matmul(E_all.T, self._f_all, out=c)
         np.negative(c, out=c)
 
     def finite(self) -> bool:
@@ -235,9 +248,11 @@ class Tableau:
         other.G = other.A[n:]
         other.lower, other.upper = numbers[n * n + n + self.A.size :], self.upper.copy()
         other.lb, other.ub, other.h = other.lower[:n], other.upper[:n], other.lower[n:]
-        for key in ("E", "f", "W", "delta_q_d", "bound_lb", "bound_ub", "residual", "_A_dq", "_binds"):
+        for key in ("W", "delta_q_d", "bound_lb", "bound_ub", "residual", "_A_dq", "_binds", "_E_all", "_f_all"):
             setattr(other, key, getattr(self, key).copy())
-        other.views = other._box_steps = other._joint_steps = ()
+        rows = len(self.E)
+        other.E, other.f = other._E_all[:rows], other._f_all[:rows]
+        other.views = other._box_steps = ()
         other.active = list(self.active)
         return other
 
