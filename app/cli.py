@@ -150,9 +150,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         metavar="PATH",
         help="a gamepad or 3D mouse to drive with, read on this machine: an evdev node such as "
         "/dev/input/by-id/...-event-joystick, or 'auto' for every joystick and 3Dconnexion device found "
-        "(repeatable; default: none). See README: gamepad and 3D mouse",
+        "(repeatable; default: none). See docs/devices.md",
     )
-    beyond = parser.add_argument_group("beyond the paper (see README: a non-ideal port, estimators side by side)")
+    beyond = parser.add_argument_group(
+        "beyond the paper (see docs/estimators.md: a non-ideal port, estimators side by side)"
+    )
     beyond.add_argument(
         "--port-model", choices=PORT_MODELS, default=IDEAL, help="the plant's port: a fixed point (default) or a wall"
     )
@@ -162,7 +164,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     beyond.add_argument(
         "--estimator", choices=tuple(ESTIMATORS), default="two-line", help="the fulcrum estimator the controller reads"
     )
-    sessions = parser.add_argument_group("sessions (see README: record, replay, scripts, exports)")
+    beyond.add_argument(
+        "--compare-estimators",
+        action="store_true",
+        help="run every fulcrum estimator side by side on the same readings and show each one's estimate "
+        "(costs a third of a control cycle; default: only the one the controller reads)",
+    )
+    sessions = parser.add_argument_group("sessions (see docs/sessions.md: record, replay, scripts, exports)")
     sessions.add_argument("--record", metavar="FILE", help="record the session (JSON Lines) from the first cycle")
     sessions.add_argument(
         "--replay", metavar="FILE", help="replay a recorded session: in the browser (with a timeline) or --headless"
@@ -218,8 +226,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
 
-def run(args: argparse.Namespace) -> int:
-    config = DemoConfig(
+def config_for(args: argparse.Namespace) -> DemoConfig:
+    """The server's configuration for a command line (the bench builds the demo's loop from it too)."""
+    return DemoConfig(
         host=args.host,
         port=args.port,
         rate_hz=args.rate,
@@ -234,6 +243,10 @@ def run(args: argparse.Namespace) -> int:
         input_devices=input_devices(args.input_device),
         monitor_render=args.monitor_render,
     )
+
+
+def run(args: argparse.Namespace) -> int:
+    config = config_for(args)
     stop_requested = []
 
     def request_stop(signum: int, _frame: object) -> None:

@@ -225,24 +225,31 @@ class ControlLoop:
                 self._apply(lost)
 
     def _cycle(self) -> TeleopReport:
+        clock = time.perf_counter
+        started = clock()
         self._take_commands()
+        taken = clock()
         report = self.teleop.cycle()
+        reported = clock()
         if report.refusal and report.refusal != getattr(self.latest, "refusal", None):
             self.refusals.put((report.cycle, report.refusal))
         self.latest = report
         self.cycles += 1
         self.recorder.cycle_done(report)
-        qp = report.cycle_report.qp
-        self.rings.qp_times.push(qp.solve_time if qp.detail != HOLDING_STILL else np.nan)  # only cycles that solved
-        if qp.detail != HOLDING_STILL:
-            self.metronome.moved()
-        self.rings.tracking.push(report.tracking_error)
-        self.rings.task_rows.push(report.row_errors)
-        self.rings.fulcrum.push(report.fulcrum_motion)
+        cycle = report.cycle_report
+        moving = cycle.qp.detail != HOLDING_STILL
+        rings = self.rings
+        rings.qp_times.push(cycle.qp.solve_time if moving else np.nan)  # only cycles that solved
+        if moving:
+            self.metronome.moved(reported)
+        rings.tracking.push(report.tracking_error)
+        rings.fulcrum.push(report.fulcrum_motion)
         if self.on_cycle is not None:
             self.on_cycle(report)
         if self.monitor is not None:
             self.monitor(report)
+        # The stages' boundaries (stage_times makes the durations when someone reads them).
+        (rings.stages_moving if moving else rings.stages_idle).push((started, taken, *cycle.stamps, reported, clock()))
         return report
 
     def _paced_cycles(self) -> None:

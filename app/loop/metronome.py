@@ -23,9 +23,9 @@ class Metronome:
         self.busy_wait = float(busy_wait)
         self._spin_until = -math.inf  # perf_counter time until which the loop spins
 
-    def moved(self) -> None:
-        """A cycle moved the arm: spin through the periods for a while."""
-        self._spin_until = time.perf_counter() + SPIN_AFTER_MOTION_S
+    def moved(self, now: float) -> None:
+        """A cycle moved the arm (at ``now``, perf_counter s): spin through the periods for a while."""
+        self._spin_until = now + SPIN_AFTER_MOTION_S
 
     def wait_until(self, deadline: float) -> None:
         clock = time.perf_counter

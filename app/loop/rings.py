@@ -8,7 +8,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hisar.simulation import STAGES
+
 STATS_WINDOW = 2048  # cycles kept for the timing statistics
+STAGE_WINDOW = 8192  # moving cycles, and idle ones, whose stages are kept (LoopRings.stages_moving, _idle)
+# One cycle of the loop, stage by stage: its commands, the motion's step (the task), the simulation's
+# stages (hisar.simulation.STAGES), the report, the loop's own bookkeeping (traces, invariant monitor).
+# The rings keep each cycle's boundaries (perf_counter, s); the headless summary and the bench read them.
+LOOP_STAGES = ("commands", "motion", *STAGES, "report", "bookkeeping")
 HISTORY_SECONDS = 10.0  # of per-cycle traces kept for the plots
 
 
@@ -44,17 +51,17 @@ class LoopRings:
     periods: RingBuffer  # s from one period's start to the next
     cycle_times: RingBuffer  # s of the cycles run in a period
     qp_times: RingBuffer  # s of each solve (NaN for a cycle at rest, which solves nothing)
-    tracking: RingBuffer  # the gaze tracking error (m, rad: 6), for the plots
-    task_rows: RingBuffer  # the tracking error of the mode's H, M, L rows (m, TeleopReport.row_errors: 3)
+    tracking: RingBuffer  # the gaze tracking error (m, rad: 6), for the plots (and their H, M, L rows)
+    stages_moving: RingBuffer  # the boundaries of LOOP_STAGES (s) in the cycles that solved a QP
+    stages_idle: RingBuffer  # ... and in those at rest (no QP: a median over both says little)
     fulcrum: RingBuffer  # the fulcrum's motion per cycle (m: 3), for the plots
 
     @classmethod
     def for_rate(cls, rate_hz: float) -> LoopRings:
         history = int(HISTORY_SECONDS * rate_hz)
         timing = {name: RingBuffer(STATS_WINDOW) for name in ("periods", "cycle_times", "qp_times")}
-        return cls(
-            **timing, tracking=RingBuffer(history, 6), task_rows=RingBuffer(history, 3), fulcrum=RingBuffer(history, 3)
-        )
+        stages = {name: RingBuffer(STAGE_WINDOW, len(LOOP_STAGES) + 1) for name in ("stages_moving", "stages_idle")}
+        return cls(**timing, tracking=RingBuffer(history, 6), **stages, fulcrum=RingBuffer(history, 3))
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
@@ -75,6 +82,16 @@ class LoopStats:
     cycle_p99: float
     qp_median: float
     qp_p99: float
+
+
+def stage_times(marks: RingBuffer) -> dict[str, NDArray[np.float64]]:
+    """Each of LOOP_STAGES' durations (s) over the cycles a stages ring holds, and the whole "cycle"."""
+    rows = marks.latest()
+    durations = np.diff(rows, axis=1)
+    return {
+        **{name: durations[:, i] for i, name in enumerate(LOOP_STAGES)},
+        "cycle": rows[:, -1] - rows[:, 0],
+    }
 
 
 def timing_stats(rings: LoopRings, cycles: int, overruns: int, nominal_period: float) -> LoopStats:

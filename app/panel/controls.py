@@ -89,7 +89,7 @@ class ClientControls:
         self._open_to_all(gate, *self.camera.handles)  # its own view
         with gui.add_folder("Keyboard", order=2.5, expand_by_default=False):
             gui.add_markdown(key_table(MODE_LABELS.__getitem__))
-        self.plots = ClientPlots(gui, lambda: plot_data(loop.rings, loop.rate_hz))
+        self.plots = ClientPlots(gui, lambda: plot_data(loop))
         self._open_to_all(gate, self.plots.live)  # this browser's own view
         given = BrowserInputs(client, seam, gate, lambda: self.mode, on_mode, self._key_held)
         self.devices = {name: make(given) for name, make in BROWSER_DEVICES.items()}  # keys, the tip's gizmo...

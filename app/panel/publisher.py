@@ -156,7 +156,7 @@ class Publisher:
         if now - self._last_plot >= 1.0 / PLOT_HZ and now - self._last_motion <= PLOT_TAIL_S:
             showing = [controls.plots for controls in clients if controls.plots.showing]
             if showing:  # (made only for the browsers that show them)
-                data = plot_data(self.loop.rings, self.loop.rate_hz)
+                data = plot_data(self.loop)
                 for plots in showing:
                     plots.show(data)
             self._last_plot = now

@@ -10,11 +10,12 @@ A solve that fails, or returns something that does not satisfy the constraints, 
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import daqp
 import numpy as np
@@ -47,8 +48,7 @@ SOLVER_OPTIONS: dict[str, dict[str, float]] = {
 FEASIBILITY_TOLERANCE = 1e-6
 
 
-@dataclass(frozen=True)
-class QPResult:
+class QPResult(NamedTuple):
     dq: NDArray[np.float64]  # rad; zeros unless status is "ok"
     status: str
     solve_time: float  # s, the solver call alone
@@ -59,6 +59,14 @@ class QPResult:
     @property
     def ok(self) -> bool:
         return self.status == QP_OK
+
+
+@functools.cache
+def _still(n: int) -> NDArray[np.float64]:
+    """n zeros, read-only (shared by every answer that holds still)."""
+    zero = np.zeros(n)
+    zero.setflags(write=False)
+    return zero
 
 
 class Controller:
@@ -97,7 +105,7 @@ class Controller:
 
     def solve_tableau(self, tableau: Tableau) -> QPResult:
         """Solve the tableau as its terms last filled it; an ok answer says which terms bind."""
-        zero = np.zeros(tableau.n)
+        zero = _still(tableau.n)  # Δq of every failed solve: hold still
         if not tableau.finite():
             return QPResult(zero, QP_NON_FINITE, 0.0, np.inf, "the problem contains NaN or inf")
         lb, ub = tableau.lb.tolist(), tableau.ub.tolist()
