@@ -20,6 +20,7 @@ are chosen by name (:data:`ESTIMATORS`, :func:`make_estimator`).
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
@@ -27,6 +28,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from hisar.jit import kernel
 from hisar.port import WALL_NORMAL
 from hisar.robot import Kinematics
 from hisar.transforms import off_axis_distance
@@ -80,18 +82,34 @@ class Estimator(Protocol):
     def fulcrum_point(self, kinematics: Kinematics) -> NDArray[np.float64]: ...
 
 
+@kernel
 def slide(last_pose: NDArray[np.float64], pose: NDArray[np.float64], lam: float) -> float:
     """The instrument's point that was at T(z, −λ) from the last {r}, moved along the last z axis (m).
 
     With a fixed fulcrum this is how far the instrument slid through it, the change of λ between cycles.
     """
-    # Scalar math on 3-vectors: the origin p and the z axis u of {r}, last cycle's and this one's.
-    (_, _, ux, px), (_, _, uy, py), (_, _, uz, pz) = last_pose[:3].tolist()
-    (_, _, nx, qx), (_, _, ny, qy), (_, _, nz, qz) = pose[:3].tolist()
-    moved = ((qx - lam * nx) - (px - lam * ux)) * ux
-    moved += ((qy - lam * ny) - (py - lam * uy)) * uy
-    moved += ((qz - lam * nz) - (pz - lam * uz)) * uz
+    # The origin p and the z axis u of {r}, last cycle's and this one's.
+    moved = 0.0
+    for i in range(3):
+        moved += ((pose[i, 3] - lam * pose[i, 2]) - (last_pose[i, 3] - lam * last_pose[i, 2])) * last_pose[i, 2]
     return moved
+
+
+@kernel
+def _off_axis_motion(wrist: NDArray[np.float64], reference: NDArray[np.float64], pose: NDArray[np.float64]) -> float:
+    """The wrist's motion since the reference, orthogonal to the instrument axis (z of {r}), m."""
+    vx, vy, vz = wrist[0, 3] - reference[0], wrist[1, 3] - reference[1], wrist[2, 3] - reference[2]
+    ux, uy, uz = pose[0, 2], pose[1, 2], pose[2, 2]
+    along = vx * ux + vy * uy + vz * uz
+    x, y, z = vx - along * ux, vy - along * uy, vz - along * uz
+    return math.sqrt(x * x + y * y + z * z)  # (numba's hypot takes two)
+
+
+@kernel
+def _point_on_axis(pose: NDArray[np.float64], lam: float, out: NDArray[np.float64]) -> None:
+    """The origin of ᵇT_r T(z, −λ): λ down the instrument axis from {r} (Eq. 7)."""
+    for i in range(3):
+        out[i] = pose[i, 3] - lam * pose[i, 2]
 
 
 class FulcrumEstimator:
@@ -115,7 +133,9 @@ class FulcrumEstimator:
 
     def fulcrum_point(self, kinematics: Kinematics) -> NDArray[np.float64]:
         """The estimated fulcrum in {b}: the origin of ᵇT_f = ᵇT_r T(z, −λ̂)."""
-        return kinematics.axis_point - self.lambda_hat * kinematics.axis_direction
+        point = np.empty(3)
+        _point_on_axis(kinematics.poses["r"], self.lambda_hat, point)
+        return point
 
     def update(self, kinematics: Kinematics) -> EstimatorUpdate:
         pose = kinematics.poses["r"]  # (a cycle's poses are never written: kept as they are)
@@ -123,9 +143,8 @@ class FulcrumEstimator:
         self.lambda_hat = max(0.0, self.lambda_hat + slide(self._last_pose, pose, self.lambda_hat))
         self._last_pose = pose
 
-        # The wrist's motion since the reference, orthogonal to the current axis n (scalar math: every cycle).
-        (wx, wy, wz), (ax, ay, az) = kinematics.poses["wrist"][:3, 3].tolist(), self._reference_wrist.tolist()
-        if off_axis_distance((wx - ax, wy - ay, wz - az), pose[:3, 2].tolist()) < REESTIMATE_DISTANCE:
+        # The wrist's motion since the reference, orthogonal to the current axis n.
+        if _off_axis_motion(kinematics.poses["wrist"], self._reference_wrist, pose) < REESTIMATE_DISTANCE:
             return self._report(kinematics, False, False)
         axis = self._axis(kinematics)
         hit = closest_point_between(self._reference_axis, axis)

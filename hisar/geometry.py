@@ -19,6 +19,7 @@ the upper-arm roll θu after θ2, in chain order.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -105,9 +106,15 @@ class Geometry:
             q_home=np.insert(base.q_home, i, 0.0),
         )
 
-    @property
+    # Read every cycle, so computed once (a geometry is immutable; cached_property writes past frozen).
+    @functools.cached_property
     def arm_spec(self) -> Arm:
         return arm_spec(self.arm)
+
+    @functools.cached_property
+    def redundant(self) -> bool:
+        """The 8-axis arm of Section 5 (hisar.arm.Arm.redundant)."""
+        return self.arm_spec.redundant
 
     @property
     def n_joints(self) -> int:
@@ -146,7 +153,7 @@ class Geometry:
         """α' = α - 90° (Eq. 5)."""
         return self.alpha - np.pi / 2
 
-    @property
+    @functools.cached_property
     def lambda_range(self) -> tuple[float, float]:
         """Allowed λ (Eq. 7), m: the clamp clears the port and the lens stays inside the patient."""
         return self.clamp_clearance, self.scope_length - self.min_insertion

@@ -17,9 +17,11 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from hisar.control.constraints import FULCRUM_EPSILON
 from hisar.geometry import Geometry
+from hisar.jit import kernel
 from hisar.teleop import TeleopReport
 
 PORT_DISTANCE_BOUND = 1e-9  # m, the plant's passive solution
@@ -48,35 +50,42 @@ class InvariantMonitor:
     camera_path_m: float = 0.0  # Σ ‖Δ o_c‖: the lens's path in {b}, as the joints are read
     last: TeleopReport | None = None
     _last_lens: list[float] | None = field(default=None, repr=False)  # the lens in {b} after the last cycle
-    _limits_for: tuple[Geometry, float] | None = field(default=None, repr=False)
-    _limits_of: tuple[list[float], list[float], list[float]] = field(default=((), (), ()), repr=False)  # type: ignore[assignment]
+    _limits_for: tuple[Geometry, float, NDArray[np.float64]] | None = field(default=None, repr=False)
+    _results: NDArray[np.float64] = field(default_factory=lambda: np.zeros(5), repr=False)  # _check_cycle's
 
     def __call__(self, report: TeleopReport) -> None:
-        # Every cycle, so scalar math on the short vectors (a numpy call costs about a microsecond).
         cycle = report.cycle_report
-        q, q_before = cycle.q.tolist(), cycle.kinematics.q.tolist()  # the cycle linearised at its starting joints
-        fulcrum = report.fulcrum_motion.tolist()
-        self.steps += 1
-        self.qp_failures += not cycle.qp.ok
-        if not math.isfinite(sum(q) + sum(fulcrum)) and not (np.all(np.isfinite(q)) and np.all(np.isfinite(fulcrum))):
-            self.non_finite += 1
-            return
         ctx = cycle.context
         g = ctx.geometry
-        limits = self._limits(g, ctx.dt)
+        self.steps += 1
+        self.qp_failures += not cycle.qp.ok
+        # The checks on the joints and the fulcrum in one kernel (every cycle: a dozen numpy calls before).
+        results = self._results
+        _check_cycle(
+            cycle.q,
+            cycle.kinematics.q,  # the cycle linearised at its starting joints
+            report.fulcrum_motion,
+            ctx.fulcrum_jacobian,  # the cycle's own ᶠJ (computed once for it): what Eq. (6) bounds
+            cycle.qp.dq,
+            self._step_limits(g, ctx.dt),
+            g.q_min,
+            g.q_max,
+            report.delta_g_x,
+            report.delta_g_x_d,
+            report.motion in ("jog", "gizmo"),
+            self.gaze_shortfall,
+            results,
+        )
+        finite, xy_step, xy_commanded, too_fast, excess = results.tolist()
+        if not finite:
+            self.non_finite += 1
+            return
         self.max_port_distance_m = max(self.max_port_distance_m, cycle.plant.port_distance)
-        self.max_fulcrum_xy_step_m = max(self.max_fulcrum_xy_step_m, math.hypot(fulcrum[0], fulcrum[1]))
-        # What Eq. (6) bounds: ‖ᶠJ_xy Δq‖ of the answer, with the cycle's own ᶠJ (computed once for it).
-        fx, fy = (ctx.fulcrum_jacobian[:2] @ cycle.qp.dq).tolist()
-        self.max_fulcrum_xy_commanded_m = max(self.max_fulcrum_xy_commanded_m, math.hypot(fx, fy))
-        step_max, q_min, q_max = limits
-        self.velocity_violations += any(abs(a - b) > m for a, b, m in zip(q, q_before, step_max, strict=True))
-        excess = max(max(lo - a, a - hi) for a, lo, hi in zip(q, q_min, q_max, strict=True))
-        if excess > self.max_joint_limit_excess_rad:
-            self.max_joint_limit_excess_rad = excess
+        self.max_fulcrum_xy_step_m = max(self.max_fulcrum_xy_step_m, xy_step)
+        self.max_fulcrum_xy_commanded_m = max(self.max_fulcrum_xy_commanded_m, xy_commanded)
+        self.velocity_violations += bool(too_fast)
+        self.max_joint_limit_excess_rad = max(self.max_joint_limit_excess_rad, excess)
         self.min_singularity_distance_m = min(self.min_singularity_distance_m, report.singularity_distance)
-        if report.motion in ("jog", "gizmo"):
-            self.gaze_shortfall += report.delta_g_x[:3] - report.delta_g_x_d[:3]
         lens = cycle.kinematics_after.poses["c"][:3, 3].tolist()
         if self._last_lens is not None:
             self.camera_path_m += math.dist(lens, self._last_lens)
@@ -88,13 +97,12 @@ class InvariantMonitor:
             self.instrument_in_central_third += view.in_central_third()
         self.last = report
 
-    def _limits(self, g: Geometry, dt: float) -> tuple[list[float], list[float], list[float]]:
-        """The velocity limits of one period (with the tolerance of a scaled step) and the joint limits,
-        as floats; the same every cycle of a run, so made once."""
-        if self._limits_for != (g, dt):
-            self._limits_for = (g, dt)
-            self._limits_of = ((g.v_max * dt * (1 + 1e-9)).tolist(), g.q_min.tolist(), g.q_max.tolist())
-        return self._limits_of
+    def _step_limits(self, g: Geometry, dt: float) -> NDArray[np.float64]:
+        """The velocity limits of one period, with the tolerance of a scaled step; made once per run."""
+        last = self._limits_for
+        if last is None or last[0] is not g or last[1] != dt:
+            self._limits_for = (g, dt, g.v_max * dt * (1 + 1e-9))
+        return self._limits_for[2]  # type: ignore[index]
 
     @property
     def broken(self) -> list[str]:
@@ -128,3 +136,46 @@ class InvariantMonitor:
             return float("nan")
         cycle = self.last.cycle_report
         return abs(cycle.estimator.lambda_hat - cycle.plant.lambda_true)
+
+
+@kernel
+def _check_cycle(
+    q: NDArray[np.float64],
+    q_before: NDArray[np.float64],
+    fulcrum: NDArray[np.float64],
+    J_f: NDArray[np.float64],
+    dq: NDArray[np.float64],
+    step_limits: NDArray[np.float64],
+    q_min: NDArray[np.float64],
+    q_max: NDArray[np.float64],
+    delta_g_x: NDArray[np.float64],
+    delta_g_x_d: NDArray[np.float64],
+    cartesian: bool,
+    shortfall: NDArray[np.float64],
+    out: NDArray[np.float64],
+) -> None:
+    """out = (finite, ‖fulcrum_xy‖, ‖ᶠJ_xy Δq‖, a joint faster than its limit, the largest excess
+    over a joint limit (≥ 0)); a Cartesian motion's gaze shortfall added to ``shortfall``."""
+    finite = True
+    for i in range(len(q)):
+        finite = finite and math.isfinite(q[i])
+    for i in range(3):
+        finite = finite and math.isfinite(fulcrum[i])
+    out[0] = finite
+    if not finite:
+        return
+    out[1] = math.hypot(fulcrum[0], fulcrum[1])
+    fx, fy = 0.0, 0.0
+    for j in range(len(dq)):
+        fx += J_f[0, j] * dq[j]
+        fy += J_f[1, j] * dq[j]
+    out[2] = math.hypot(fx, fy)
+    too_fast, excess = 0.0, 0.0
+    for i in range(len(q)):
+        if abs(q[i] - q_before[i]) > step_limits[i]:
+            too_fast = 1.0
+        excess = max(excess, q_min[i] - q[i], q[i] - q_max[i])
+    out[3], out[4] = too_fast, excess
+    if cartesian:
+        for i in range(3):
+            shortfall[i] += delta_g_x[i] - delta_g_x_d[i]

@@ -127,11 +127,11 @@ class Jog:
         return False
 
     def step(self, teleop: Teleoperator) -> MotionStep:
-        limits, spec = teleop.limits, teleop.spec
-        if teleop.cycle_index - self.last_hold > limits.hold_timeout / teleop.dt and not self.released:
+        limits, spec, dt = teleop.limits, teleop.spec, teleop.dt
+        if not self.released and teleop.cycle_index - self.last_hold > limits.hold_timeout / dt:
             return MotionStep(None, _ZERO6, HOLD_LOST, ended=True, why="no hold signal")
-        full = teleop.mode_speed
-        accel = full * teleop.dt / limits.ramp_time
+        full = spec.max_speed * teleop.speed_fraction  # (Teleoperator.mode_speed)
+        accel = full * dt / limits.ramp_time
         top = full * self.scale
         if self.released and self.traveled >= spec.click_step:
             self.speed = max(0.0, self.speed - accel)  # released: ramp down as it ramped up
@@ -141,10 +141,11 @@ class Jog:
             self.speed = max(top, self.speed - accel)
         else:
             self.speed = min(top, self.speed + accel)
-        distance = self.speed * teleop.dt
+        distance = self.speed * dt
         step = self.direction * distance
         self.traveled += distance
-        return MotionStep(teleop.mode_task(step), spec.to_gaze(step, teleop.gaze_distance))
+        commanded = step if spec.frame == "g" else spec.to_gaze(step, teleop.gaze_distance)
+        return MotionStep(teleop.mode_task(step), commanded)
 
 
 class Drag:

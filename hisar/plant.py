@@ -24,6 +24,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hisar.jit import kernel
 from hisar.port import CompliantPort, PortModel, PortOptions, WallState, make_port
 from hisar.robot import Robot
 from hisar.transforms import rot, trans
@@ -49,6 +50,8 @@ class PassiveSolution(NamedTuple):
     theta5: float = float("nan")
     lambda_true: float = float("nan")  # m, from {r} to the port along the axis (Eq. 7's λ)
     detail: str = ""
+    # m, the pivot's distance from the axis these angles give (Eq. 5's forward product): rounding, if ok
+    port_distance: float = float("nan")
 
 
 class PlantStep(NamedTuple):
@@ -64,10 +67,6 @@ class PlantStep(NamedTuple):
     pivot: NDArray[np.float64] | None = None  # m, the true pivot after the step (the port, if ideal)
     wall_force: NDArray[np.float64] | None = None  # N, the instrument's lateral push on the wall
     port_model: str = "ideal"  # hisar.port.PORT_MODELS
-
-
-def _wrap_near(angle: float, reference: float) -> float:
-    return reference + (angle - reference + math.pi) % (2 * math.pi) - math.pi
 
 
 class Plant:
@@ -98,8 +97,14 @@ class Plant:
         holder = trans("y", g.d) @ trans("z", -g.e) @ rot("x", -g.alpha_prime) @ trans("y", g.f)
         self._o0 = holder[:3, 3]  # origin of {r} in the holder frame at θ4 = θ5 = 0
         self._u0 = holder[:3, 2]  # the instrument axis in the same frame
-        self._o0_xyz, self._u0_xyz = tuple(self._o0.tolist()), tuple(self._u0.tolist())  # for scalar math
-        self._ou, self._oo = float(self._o0 @ self._u0), float(self._o0 @ self._o0)
+        arm = g.arm_spec
+        # The linkage's joints in Eq. (5): θ1, θ2, θu (−1: none, the 7-axis arm), θ3; and the constants
+        # the closed form reads (a, b, c; o0, u0; the scope's length; the passive limits).
+        i1, i2, i3 = 0, 1, arm.passive_joints[0] - 1
+        self._linkage = np.array([i1, i2, -1 if arm.upper_arm_roll is None else arm.upper_arm_roll, i3], dtype=np.int64)
+        passive = list(arm.passive_joints)
+        limits = np.column_stack([g.q_min[passive], g.q_max[passive]]).ravel()
+        self._constants = np.concatenate([[g.a, g.b, g.c], self._o0, self._u0, [g.scope_length], limits])
         self._n = g.n_joints
         self._i4, self._i5 = i4, i5 = g.passive_joints  # θ4, θ5 (3, 4; 4, 5 on the 8-axis arm)
         passive = [i4, i5]
@@ -151,38 +156,18 @@ class Plant:
         o0 + t u0. Rotations keep lengths, so the port's point on the axis is where ‖o0 + t u0‖ = ‖p_w‖
         (with t = -λ < 0: the port is below {r}); then Ry(θ5) fixes the x component and Rx(θ4) the rest.
         """
-        g = self.geometry
         q = np.asarray(q, dtype=float)
         pivot = self.port_model.pivot if pivot is None else pivot
-        px, py, pz = self.robot.in_frame(q, "wrist", pivot)  # p_w; the wrist depends on the linkage only
-        rho2 = px * px + py * py + pz * pz
-        ou = self._ou  # o0 · u0
-        disc = ou * ou - self._oo + rho2
-        if disc < 0:
-            return PassiveSolution(NO_PASSIVE_SOLUTION, detail="the port is closer to the wrist than the axis")
-        t = -ou - math.sqrt(disc)
-        if t > 0:
-            return PassiveSolution(NO_PASSIVE_SOLUTION, detail="the port would be above the instrument clamp")
-        (ox, oy, oz), (ux, uy, uz) = self._o0_xyz, self._u0_xyz
-        vx, vy, vz = ox + t * ux, oy + t * uy, oz + t * uz  # o0 + t u0
-        r = math.hypot(vx, vz)
-        if r < 1e-12 or abs(px) > r:
-            return PassiveSolution(NO_PASSIVE_SOLUTION, detail="no wrist angle reaches the port across the x axis")
-        phi = math.atan2(vz, vx)
-        spread = math.acos(min(max(px / r, -1.0), 1.0))
-        candidates = []
-        for theta5 in (phi + spread, phi - spread):
-            c5, s5 = math.cos(theta5), math.sin(theta5)
-            w_y, w_z = vy, -vx * s5 + vz * c5
-            theta4 = math.atan2(pz, py) - math.atan2(w_z, w_y)
-            theta4 = _wrap_near(theta4, reference[0])
-            theta5 = _wrap_near(theta5, reference[1])
-            candidates.append((abs(theta4 - reference[0]) + abs(theta5 - reference[1]), theta4, theta5))
-        _, theta4, theta5 = min(candidates)
-        if -t > g.scope_length:
+        # The wrist depends on the linkage only (Eq. 5 up to T(y,c), in closed form): p_w, then θ4, θ5,
+        # then the axis they give checked against the pivot: one kernel, no kinematics pass.
+        code, theta4, theta5, t, distance = _comply(
+            q, self._linkage, self._constants, pivot, reference[0], reference[1]
+        )
+        if code == _OK:
+            return PassiveSolution(PLANT_OK, theta4, theta5, -t, port_distance=distance)
+        if code == _OUT_OF_PORT:
             return PassiveSolution(SCOPE_OUT_OF_PORT, detail=f"λ = {-t * 1e3:.1f} mm: the lens would leave the patient")
-        (lo4, hi4), (lo5, hi5) = self._passive_limits
-        if not (lo4 <= theta4 <= hi4 and lo5 <= theta5 <= hi5):
+        if code == _LIMIT:
             return PassiveSolution(
                 PASSIVE_LIMIT,
                 theta4,
@@ -190,7 +175,7 @@ class Plant:
                 -t,
                 detail=f"θ4={math.degrees(theta4):.1f}°, θ5={math.degrees(theta5):.1f}° outside the passive limits",
             )
-        return PassiveSolution(PLANT_OK, theta4, theta5, -t)
+        return PassiveSolution(NO_PASSIVE_SOLUTION, detail=_NO_SOLUTION[code])
 
     def step(self, dq: ArrayLike) -> PlantStep:
         """Apply the active part of a commanded Δq for one period and let the passive wrist comply.
@@ -201,16 +186,15 @@ class Plant:
         """
         g = self.geometry
         dq = np.asarray(dq, dtype=float)
-        # (A sum is finite only if every entry is; the entry-wise check decides when it is not.)
-        if dq.shape != (self._n,) or (not math.isfinite(sum(dq.tolist())) and not np.isfinite(dq).all()):
+        if dq.shape != (self._n,):
             return self._refuse(BAD_COMMAND, f"Δq must be {self._n} finite numbers")
-        step = dq * self._active  # the passive entries are zero
-        ratio = max(map(abs, (step / self._step_limit).tolist()))
+        # The active part, scaled down uniformly to the velocity limits, clipped to the joint limits;
+        # θ4, θ5 (clipped too, harmlessly) are replaced by the passive solution. NaN: no step.
+        q_new = np.empty(self._n)
+        ratio = _advance(self._q, dq, self._active, self._step_limit, g.q_min, g.q_max, q_new)
+        if not math.isfinite(ratio):
+            return self._refuse(BAD_COMMAND, f"Δq must be {self._n} finite numbers")
         scaled = ratio > 1.0
-        if scaled:
-            step /= ratio
-        # Clipped to the joint limits; θ4, θ5 (clipped too, harmlessly) are replaced by the passive solution.
-        q_new = np.minimum(np.maximum(self._q + step, g.q_min), g.q_max)
         port = self.port_model
         wall = self._pushed_wall(q_new) if port.moves else None
         pivot = port.pivot_of(wall) if wall is not None else port.pivot  # type: ignore[union-attr]
@@ -229,7 +213,7 @@ class Plant:
             q_new.copy(),
             applied,
             scaled,
-            self.port_distance(),
+            solution.port_distance,
             self._lambda_true,
             "",
             port.pivot,
@@ -270,3 +254,119 @@ class Plant:
         # The pivot in {r}: its distance from the instrument axis (z of {r}) is that from the z axis.
         x, y, _ = self.robot.in_frame(self._q if q is None else q, "r", self.port_model.pivot)
         return math.hypot(x, y)
+
+
+# -- kernels (hisar.jit) ----------------------------------------------------------------------------
+
+_OK, _OUT_OF_PORT, _LIMIT = 0, 1, 2  # _passive_angles' codes; the others index _NO_SOLUTION
+_NO_SOLUTION = {
+    3: "the port is closer to the wrist than the axis",
+    4: "the port would be above the instrument clamp",
+    5: "no wrist angle reaches the port across the x axis",
+}
+
+
+@kernel
+def _advance(
+    q: NDArray[np.float64],
+    dq: NDArray[np.float64],
+    active: NDArray[np.float64],
+    step_limit: NDArray[np.float64],
+    q_min: NDArray[np.float64],
+    q_max: NDArray[np.float64],
+    out: NDArray[np.float64],
+) -> float:
+    """out = clip(q + active ⊙ dq / max(1, ratio), q_min, q_max); returns ratio = max |step| / limit
+    (NaN if dq is not finite: nothing written)."""
+    ratio = 0.0
+    for i in range(len(q)):
+        x = dq[i] * active[i]
+        if not math.isfinite(dq[i]):
+            return math.nan
+        ratio = max(ratio, abs(x / step_limit[i]))
+    for i in range(len(q)):
+        step = dq[i] * active[i]
+        if ratio > 1.0:
+            step /= ratio
+        out[i] = min(max(q[i] + step, q_min[i]), q_max[i])
+    return ratio
+
+
+@kernel
+def _wrap(angle: float, reference: float) -> float:
+    return reference + (angle - reference + math.pi) % (2 * math.pi) - math.pi
+
+
+@kernel
+def _comply(
+    q: NDArray[np.float64],
+    linkage: NDArray[np.int64],
+    constants: NDArray[np.float64],
+    pivot: NDArray[np.float64],
+    reference4: float,
+    reference5: float,
+) -> tuple[int, float, float, float, float]:
+    """(code, θ4, θ5, t, distance): the passive angles nearest the reference that put the instrument
+    axis through the pivot, and the pivot's distance from the axis they give (see Plant.solve_passive).
+
+    The pivot in the wrist frame, p_w = (R(z,θ1) R(x,θ2) [R(z,θu)] T(z,-a) R(x,θ3) T(z,-b) T(y,c))⁻¹ p
+    (Eq. 5 up to the wrist). There the axis, at θ4 = θ5 = 0, is the line o0 + t u0. Rotations keep
+    lengths, so the port's point on the axis is where ‖o0 + t u0‖ = ‖p_w‖ (with t = -λ < 0: the port
+    is below {r}); then Ry(θ5) fixes the x component and Rx(θ4) the rest.
+    """
+    a, b, c = constants[0], constants[1], constants[2]
+    ox, oy, oz, ux, uy, uz = constants[3], constants[4], constants[5], constants[6], constants[7], constants[8]
+    scope_length, lo4, hi4, lo5, hi5 = constants[9], constants[10], constants[11], constants[12], constants[13]
+    # p_w: the inverse of the linkage's product, applied to the pivot factor by factor.
+    t1, t2, t3 = q[linkage[0]], q[linkage[1]], q[linkage[3]]
+    c1, s1 = math.cos(t1), math.sin(t1)
+    x, y, z = c1 * pivot[0] + s1 * pivot[1], -s1 * pivot[0] + c1 * pivot[1], pivot[2]  # R(z,-θ1)
+    c2, s2 = math.cos(t2), math.sin(t2)
+    y, z = c2 * y + s2 * z, -s2 * y + c2 * z  # R(x,-θ2)
+    if linkage[2] >= 0:
+        cu, su = math.cos(q[linkage[2]]), math.sin(q[linkage[2]])
+        x, y = cu * x + su * y, -su * x + cu * y  # R(z,-θu)
+    z += a  # T(z,a)
+    c3, s3 = math.cos(t3), math.sin(t3)
+    y, z = c3 * y + s3 * z, -s3 * y + c3 * z  # R(x,-θ3)
+    px, py, pz = x, y - c, z + b  # T(z,b), T(y,-c)
+    rho2 = px * px + py * py + pz * pz
+    ou = ox * ux + oy * uy + oz * uz  # o0 · u0
+    disc = ou * ou - (ox * ox + oy * oy + oz * oz) + rho2
+    if disc < 0:
+        return 3, math.nan, math.nan, math.nan, math.nan
+    t = -ou - math.sqrt(disc)
+    if t > 0:
+        return 4, math.nan, math.nan, math.nan, math.nan
+    vx, vy, vz = ox + t * ux, oy + t * uy, oz + t * uz  # o0 + t u0
+    r = math.hypot(vx, vz)
+    if r < 1e-12 or abs(px) > r:
+        return 5, math.nan, math.nan, math.nan, math.nan
+    phi = math.atan2(vz, vx)
+    spread = math.acos(min(max(px / r, -1.0), 1.0))
+    best, theta4, theta5 = math.inf, math.nan, math.nan
+    for candidate in (phi + spread, phi - spread):
+        c5, s5 = math.cos(candidate), math.sin(candidate)
+        w_y, w_z = vy, -vx * s5 + vz * c5
+        t4 = _wrap(math.atan2(pz, py) - math.atan2(w_z, w_y), reference4)
+        t5 = _wrap(candidate, reference5)
+        distance = abs(t4 - reference4) + abs(t5 - reference5)
+        if distance < best:  # (min over (distance, θ4, θ5): the first of equals, then the smaller angles)
+            best, theta4, theta5 = distance, t4, t5
+        elif distance == best and (t4 < theta4 or (t4 == theta4 and t5 < theta5)):
+            theta4, theta5 = t4, t5
+    # The axis these angles give, R(x,θ4) R(y,θ5) (o0 + s u0), and the pivot's distance from it.
+    c4, s4, c5, s5 = math.cos(theta4), math.sin(theta4), math.cos(theta5), math.sin(theta5)
+    ax, ay, az = c5 * ox + s5 * oz, oy, -s5 * ox + c5 * oz
+    origin = (ax, c4 * ay - s4 * az, s4 * ay + c4 * az)
+    ax, ay, az = c5 * ux + s5 * uz, uy, -s5 * ux + c5 * uz
+    dx, dy, dz = ax, c4 * ay - s4 * az, s4 * ay + c4 * az
+    wx, wy, wz = px - origin[0], py - origin[1], pz - origin[2]
+    along = wx * dx + wy * dy + wz * dz
+    ex, ey, ez = wx - along * dx, wy - along * dy, wz - along * dz
+    port_distance = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if -t > scope_length:
+        return _OUT_OF_PORT, theta4, theta5, t, port_distance
+    if not (lo4 <= theta4 <= hi4 and lo5 <= theta5 <= hi5):
+        return _LIMIT, theta4, theta5, t, port_distance
+    return _OK, theta4, theta5, t, port_distance

@@ -14,6 +14,7 @@ from hisar.control.context import ControlContext
 from hisar.control.controller import DEFAULT_SOLVER, QP_OK, Controller, QPResult
 from hisar.estimator import ESTIMATORS, Axis, Estimator, EstimatorUpdate, FulcrumEstimator, make_estimator
 from hisar.geometry import Geometry
+from hisar.jit import kernel
 from hisar.plant import Plant, PlantStep
 from hisar.port import PortOptions
 from hisar.robot import Kinematics, Robot
@@ -81,15 +82,23 @@ def fulcrum_point_motion(report: CycleReport) -> NDArray[np.float64]:
     The point is the one that was at T(z, -λ̂) from {r} when the cycle began; x, y are what Eq. (6)
     holds to ε_f (to first order), z is the sliding through the port.
     """
-    lam = report.context.lambda_hat
-    # {f} = {r} T(z, -λ̂): the same axes as {r}, the origin moved down z. Scalar math on the rows.
-    (a0, a1, a2, ax), (b0, b1, b2, bx), (c0, c1, c2, cx) = report.kinematics.poses["r"][:3].tolist()
-    (_, _, a2n, axn), (_, _, b2n, bxn), (_, _, c2n, cxn) = report.kinematics_after.poses["r"][:3].tolist()
-    mx = (axn - lam * a2n) - (ax - lam * a2)
-    my = (bxn - lam * b2n) - (bx - lam * b2)
-    mz = (cxn - lam * c2n) - (cx - lam * c2)
-    # In the cycle's {f}: Rᵀ (moved), R = before's rotation.
-    return np.array([a0 * mx + b0 * my + c0 * mz, a1 * mx + b1 * my + c1 * mz, a2 * mx + b2 * my + c2 * mz])
+    out = np.empty(3)
+    _fulcrum_point_motion(
+        report.kinematics.poses["r"], report.kinematics_after.poses["r"], report.context.lambda_hat, out
+    )
+    return out
+
+
+@kernel
+def _fulcrum_point_motion(
+    before: NDArray[np.float64], after: NDArray[np.float64], lam: float, out: NDArray[np.float64]
+) -> None:
+    # {f} = {r} T(z, -λ̂): the same axes as {r}, the origin moved down z; in the cycle's {f}: Rᵀ (moved).
+    mx = (after[0, 3] - lam * after[0, 2]) - (before[0, 3] - lam * before[0, 2])
+    my = (after[1, 3] - lam * after[1, 2]) - (before[1, 3] - lam * before[1, 2])
+    mz = (after[2, 3] - lam * after[2, 2]) - (before[2, 3] - lam * before[2, 2])
+    for a in range(3):
+        out[a] = before[0, a] * mx + before[1, a] * my + before[2, a] * mz
 
 
 class Simulation:

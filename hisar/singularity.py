@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hisar.geometry import Geometry
+from hisar.jit import kernel
 
 
 def eq10_beta(q: ArrayLike, g: Geometry) -> float:
@@ -40,7 +41,15 @@ def eq10_beta(q: ArrayLike, g: Geometry) -> float:
 
 def eq9_measure(q: ArrayLike, g: Geometry) -> float:
     """a·sin θ2 + l·cos β (Eq. 9), m: the wrist's signed distance from the torso axis; 0 is singular."""
+    if isinstance(q, np.ndarray) and q.dtype == np.float64:  # (every cycle: the compiled form)
+        return _eq9(q, g.a, g.b, g.c)
     return g.a * math.sin(q[1]) + math.hypot(g.b, g.c) * math.cos(eq10_beta(q, g))
+
+
+@kernel
+def _eq9(q: NDArray[np.float64], a: float, b: float, c: float) -> float:
+    """Eq. (9)'s measure, β = θ2 + θ3 − arctan(b/c) (Eq. 10 in this library's sense, eq10_beta)."""
+    return a * math.sin(q[1]) + math.hypot(b, c) * math.cos(q[1] + q[2] - math.atan2(b, c))
 
 
 def eq9_gradient(q: ArrayLike, g: Geometry) -> NDArray[np.float64]:
@@ -83,13 +92,13 @@ def eq9_redundant(q: ArrayLike, g: Geometry) -> tuple[float, NDArray[np.float64]
 def torso_axis_measure(q: ArrayLike, g: Geometry) -> tuple[float, NDArray[np.float64]]:
     """The arm's signed singularity measure (m) and its gradient: Eq. (9) on the 7-axis arm, Eq. (9')
     (never negative) on the 8-axis one. Its magnitude is the wrist's distance from the torso axis."""
-    if g.arm_spec.redundant:
+    if g.redundant:
         return eq9_redundant(q, g)
     return eq9_measure(q, g), eq9_gradient(q, g)
 
 
 def singularity_distance(q: ArrayLike, g: Geometry) -> float:
     """The wrist's distance (m) from the torso axis, from the arm's closed form (Eq. 9 or 9')."""
-    if g.arm_spec.redundant:
+    if g.redundant:
         return eq9_redundant(q, g)[0]
     return abs(eq9_measure(q, g))

@@ -20,13 +20,21 @@ from numpy.typing import NDArray
 from hisar import commands as cmd
 from hisar.control.constraints import SingularityDamper
 from hisar.follow import FOLLOW, FollowLaw, Instrument, TipInImage, follow_mode, follow_task, tip_in_image
+from hisar.jit import kernel
 from hisar.modes import Mode, ModeSpec
 from hisar.motions import DRAG_LOST, HOLD_LOST, IDLE, CentreGoal, Drag, HeldBy, Jog, JointGoal, Motion, MotionStep
 from hisar.port import PORT_MODELS
 from hisar.simulation import CycleReport, Simulation, fulcrum_point_motion
 from hisar.singularity import singularity_distance as torso_axis_distance_of
 from hisar.tasks import GAZE_DISTANCE, LiveTask, ViewTask
-from hisar.transforms import Mat, make_pose, pose_displacement, rotation_from_quat_wxyz, rotation_from_vector
+from hisar.transforms import (
+    Mat,
+    make_pose,
+    pose_displacement,
+    pose_displacement_into,
+    rotation_from_quat_wxyz,
+    rotation_from_vector,
+)
 from hisar.weights import PAPER_WEIGHTS, Weights, task_row_errors
 
 __all__ = ["DRAG_LOST", "HOLD_LOST", "TeleopLimits", "TeleopReport", "Teleoperator"]
@@ -110,6 +118,7 @@ class Teleoperator:
         self.instrument: Instrument | None = None  # the second instrument, as last placed
         self._follow = FollowLaw()
         self._tasks: dict[tuple[Mode, bool, float, Weights], LiveTask] = {}  # see mode_task
+        self._last_task: tuple[tuple[Mode, bool, float, Weights], LiveTask] | None = None
 
     def settings(self) -> dict[str, Any]:
         """The operator settings a replay must start from (JSON-ready)."""
@@ -390,12 +399,16 @@ class Teleoperator:
         mode: Mode | None = None,
     ) -> ViewTask:
         """This cycle's task for an increment in the mode's frame, at the weights in force (good for this cycle)."""
+        weights = self.weights
         key = (
             self.mode if mode is None else mode,
             self.horizon if horizon is None else horizon,
-            self.weights.smooth if smoothing is None else smoothing,
-            self.weights,
+            weights.smooth if smoothing is None else smoothing,
+            weights,
         )
+        last = self._last_task  # mostly the same as last cycle's: compared without hashing the weights
+        if last is not None and last[0][0] is key[0] and last[0][1:3] == key[1:3] and last[0][3] is weights:
+            return last[1].at(increment)
         live = self._tasks.get(key)
         if live is None:
             if len(self._tasks) >= TASKS_KEPT:  # (weights changed many times: start again)
@@ -404,6 +417,7 @@ class Teleoperator:
             live = self._tasks[key] = LiveTask(
                 mode_, horizon=horizon_, smoothing=smoothing_, gaze_distance=self.gaze_distance, weights=weights
             )
+        self._last_task = (key, live)
         return live.at(increment)
 
     def mode_part(self, delta_g: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -456,10 +470,10 @@ class Teleoperator:
             task = self.mode_task(np.zeros(6), horizon=True, smoothing=0.0)
         before = self.gaze_pose()
         report = self.sim.step(task)
-        after = report.kinematics_after.poses["g"]
-        actual = pose_displacement(before, after)
-        if self.motion != "idle":
-            self._tracking_error += actual - commanded
+        actual = np.empty(6)  # what the gaze frame did, in its own frame (Fig. 4's axes)
+        little_headway = _gaze_step(
+            before, report.kinematics_after.poses["g"], commanded, self.motion != "idle", self._tracking_error, actual
+        )
         if not report.qp.ok:
             refusal = f"holding still, QP {report.qp.status}: {report.qp.detail}"
         elif report.plant.status != "ok":
@@ -478,7 +492,7 @@ class Teleoperator:
         self._pending_refusal = None
         motion = self.motion
         blocked = slowing  # the damper slows rather than stops: reported whenever it binds
-        if motion not in ("idle", "stopped") and _little_headway(commanded, actual):
+        if motion not in ("idle", "stopped") and little_headway:
             blocked = tuple(b.limit for b in binding)
         out = TeleopReport(
             cycle=self.cycle_index,
@@ -501,7 +515,23 @@ class Teleoperator:
         return out
 
 
-def _little_headway(commanded: NDArray[np.float64], actual: NDArray[np.float64]) -> bool:
-    """The commanded motion is asked for but less than half of it is done: something blocks it."""
-    wanted = float(commanded @ commanded)
-    return wanted > 0 and float(actual @ commanded) <= 0.5 * wanted
+@kernel
+def _gaze_step(
+    before: Mat,
+    after: Mat,
+    commanded: NDArray[np.float64],
+    tracking: bool,
+    tracking_error: NDArray[np.float64],
+    actual: NDArray[np.float64],
+) -> bool:
+    """The gaze frame's displacement this cycle into ``actual`` (hisar.transforms.pose_displacement), its
+    shortfall added to ``tracking_error`` if ``tracking``; True when the commanded motion is asked for
+    but less than half of it is done: something blocks it."""
+    pose_displacement_into(before, after, actual)
+    wanted, done = 0.0, 0.0
+    for i in range(6):
+        if tracking:
+            tracking_error[i] += actual[i] - commanded[i]
+        wanted += commanded[i] * commanded[i]
+        done += actual[i] * commanded[i]
+    return wanted > 0 and done <= 0.5 * wanted

@@ -11,6 +11,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hisar.jit import kernel
+
 Mat = NDArray[np.float64]
 
 
@@ -103,24 +105,41 @@ def pose_displacement(T_from: Mat, T_to: Mat) -> NDArray[np.float64]:
     Position is the origin's displacement; rotation is log(R_from^T R_to). This is how a
     displacement "expressed in the task frame" is measured throughout (Fig. 4's axes).
     """
-    # Scalar math on the rows: on 3x3 blocks numpy's per-call overhead is most of the cost.
-    (a0, a1, a2, x0), (b0, b1, b2, y0), (c0, c1, c2, z0) = T_from[:3].tolist()
-    (u0, u1, u2, x1), (v0, v1, v2, y1), (w0, w1, w2, z1) = T_to[:3].tolist()
-    dx, dy, dz = x1 - x0, y1 - y0, z1 - z0
-    # Row k of R_fromᵀ R_to is column k of R_from, (a_k, b_k, c_k), combined with R_to's rows.
-    relative = [
-        [a0 * u0 + b0 * v0 + c0 * w0, a0 * u1 + b0 * v1 + c0 * w1, a0 * u2 + b0 * v2 + c0 * w2],
-        [a1 * u0 + b1 * v0 + c1 * w0, a1 * u1 + b1 * v1 + c1 * w1, a1 * u2 + b1 * v2 + c1 * w2],
-        [a2 * u0 + b2 * v0 + c2 * w0, a2 * u1 + b2 * v1 + c2 * w1, a2 * u2 + b2 * v2 + c2 * w2],
-    ]
-    return np.array(
-        [
-            a0 * dx + b0 * dy + c0 * dz,
-            a1 * dx + b1 * dy + c1 * dz,
-            a2 * dx + b2 * dy + c2 * dz,
-            *_rotation_vector(relative),
-        ]
-    )
+    out = np.empty(6)
+    pose_displacement_into(np.asarray(T_from, dtype=float), np.asarray(T_to, dtype=float), out)
+    return out
+
+
+@kernel
+def pose_displacement_into(T_from: Mat, T_to: Mat, out: NDArray[np.float64]) -> None:
+    """:func:`pose_displacement` written into ``out`` (float arrays; the control cycle's once-a-cycle call)."""
+    # R_fromᵀ R_to and R_fromᵀ (p_to − p_from), then log of the rotation (as _rotation_vector).
+    R = np.empty((3, 3))
+    for a in range(3):
+        out[a] = (
+            T_from[0, a] * (T_to[0, 3] - T_from[0, 3])
+            + T_from[1, a] * (T_to[1, 3] - T_from[1, 3])
+            + T_from[2, a] * (T_to[2, 3] - T_from[2, 3])
+        )
+        for b in range(3):
+            R[a, b] = T_from[0, a] * T_to[0, b] + T_from[1, a] * T_to[1, b] + T_from[2, a] * T_to[2, b]
+    cos_angle = min(max((R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0, -1.0), 1.0)
+    angle = math.acos(cos_angle)
+    wx, wy, wz = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+    if angle < 1e-6:
+        out[3], out[4], out[5] = 0.5 * wx, 0.5 * wy, 0.5 * wz
+    elif math.pi - angle < 1e-6:
+        # Near pi the antisymmetric part vanishes; take the axis from the symmetric part, (R + I) / 2.
+        k = 0
+        for i in range(1, 3):
+            if R[i, i] > R[k, k]:
+                k = i
+        bx, by, bz = (R[k, 0] + (k == 0)) / 2.0, (R[k, 1] + (k == 1)) / 2.0, (R[k, 2] + (k == 2)) / 2.0
+        norm = math.sqrt(bx * bx + by * by + bz * bz)
+        out[3], out[4], out[5] = angle * bx / norm, angle * by / norm, angle * bz / norm
+    else:
+        k = angle / (2.0 * math.sin(angle))
+        out[3], out[4], out[5] = k * wx, k * wy, k * wz
 
 
 def quat_wxyz(R: Mat) -> NDArray[np.float64]:

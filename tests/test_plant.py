@@ -39,6 +39,25 @@ def test_port_distance_stays_below_a_nanometre(sequence):
         assert np.all(plant.q >= ROBOT.q_min) and np.all(plant.q <= ROBOT.q_max)
 
 
+@pytest.mark.parametrize("arm", ["hisar7", "hisar8"])
+def test_the_closed_form_wrist_agrees_with_the_urdf_model(arm: str) -> None:
+    """The plant solves the passive wrist in Eq. (5)'s closed form, without pinocchio: along a random
+    walk the port distance it reports and the one pinocchio measures on the URDF's chain agree."""
+    geometry = Geometry.for_arm(arm)
+    plant = Plant(Robot(geometry), dt=DT)
+    rng = np.random.default_rng(5)
+    moved = 0
+    for _ in range(300):
+        step = plant.step(rng.normal(0.0, 1e-3, geometry.n_joints))
+        if step.status != "ok":
+            continue
+        moved += 1
+        measured = plant.port_distance()  # the pivot off the instrument axis of the URDF's {r}
+        assert measured < 1e-9 and step.port_distance < 1e-9
+        assert abs(measured - step.port_distance) < 1e-10
+    assert moved > 200
+
+
 def test_passive_entries_of_a_command_are_ignored():
     plant = Plant(ROBOT, dt=DT)
     q0 = plant.q

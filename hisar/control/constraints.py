@@ -16,7 +16,8 @@ from hisar.arm import HISAR7, Arm
 from hisar.control.context import ControlContext
 from hisar.control.tableau import BOUND, CONSTRAINT, Kind, Limit
 from hisar.geometry import Geometry
-from hisar.singularity import singularity_distance, torso_axis_measure
+from hisar.jit import kernel
+from hisar.singularity import eq9_measure, singularity_distance, torso_axis_measure
 
 FULCRUM_EPSILON = 1e-7  # m: ε_f = 0.0001 mm (Section 3.2)
 SOLVER_MARGIN = 1e-9  # in the QP's scaled units (mm): 1e-12 m, above the backends' primal tolerances
@@ -54,11 +55,9 @@ class FulcrumConstraint:
 
     def fill(self, ctx: ControlContext, G: NDArray[np.float64], h: NDArray[np.float64]) -> bool:
         s = 1.0 / ctx.length_scale
-        np.multiply(ctx.jacobian("f")[:2], s, out=G[:2])
-        np.negative(G[:2], out=G[2:])
         # Inside by the solver's tolerance, so that an answer on the active bound still meets Eq. 6
         # strictly (daqp's primal tolerance is 1e-10 in these scaled units).
-        h[:] = -(s * self.epsilon / math.sqrt(2.0) - SOLVER_MARGIN)
+        _fulcrum_rows(ctx.fulcrum_jacobian, s, s * self.epsilon / math.sqrt(2.0) - SOLVER_MARGIN, G, h)
         return True
 
     def limit(self, ctx: ControlContext, row: int) -> str | None:
@@ -81,14 +80,10 @@ class InsertionLimits:
     recovery: float = 2e-6  # m per cycle
 
     def fill(self, ctx: ControlContext, G: NDArray[np.float64], h: NDArray[np.float64]) -> bool:
-        s = 1.0 / ctx.length_scale
         lo, hi = ctx.geometry.lambda_range
-        np.multiply(ctx.jacobian("f")[2], s, out=G[0])
-        np.negative(G[0], out=G[1])
-        # _recovering_bounds for one scalar range.
-        lower = min(lo - ctx.lambda_hat, self.recovery)
-        upper = max(hi - ctx.lambda_hat, -self.recovery)
-        h[0], h[1] = s * lower, s * -upper
+        _insertion_rows(
+            ctx.fulcrum_jacobian, 1.0 / ctx.length_scale, lo - ctx.lambda_hat, hi - ctx.lambda_hat, self.recovery, G, h
+        )
         return True
 
     def limit(self, ctx: ControlContext, row: int) -> str | None:
@@ -98,17 +93,6 @@ class InsertionLimits:
 # The passive angles are predicted by a linearisation; keeping the prediction this far inside the
 # wrist's stops means the true angles, a second-order error away, never reach them.
 PASSIVE_LIMIT_MARGIN = float(np.deg2rad(1.0))  # rad
-
-
-def _recover(lower: NDArray[np.float64], upper: NDArray[np.float64], recovery: float) -> None:
-    """Bounds on a displacement from (target range − current value), in place.
-
-    Inside the range they are the range. Outside it (second-order prediction error creeps a value
-    past a limit that the linear model holds exactly), they ask for a step of at most ``recovery``
-    back towards it rather than one large jump, and never allow going further out.
-    """
-    np.minimum(lower, recovery, out=lower)
-    np.maximum(upper, -recovery, out=upper)
 
 
 _Range = tuple[Geometry, NDArray[np.float64], NDArray[np.float64]]
@@ -141,9 +125,7 @@ class JointLimits:
             margin = self.passive_margin * g.arm_spec.passive_mask()
             cached = self._range[0] = (g, g.q_min + margin, g.q_max - margin)
         _, lower, upper = cached
-        np.subtract(lower, q, out=lb)
-        np.subtract(upper, q, out=ub)
-        _recover(lb, ub, self.recovery)
+        _joint_bounds(lower, upper, q, self.recovery, lb, ub)
         return True
 
     def limit(self, ctx: ControlContext, row: int) -> str | None:
@@ -190,7 +172,12 @@ class SingularityDamper:
     recovery: float = 1e-6  # m per cycle
 
     def fill(self, ctx: ControlContext, G: NDArray[np.float64], h: NDArray[np.float64]) -> bool:
-        rho, gradient = torso_axis_measure(ctx.q, ctx.geometry)  # Eq. 9, or 9' on the 8-axis arm
+        g = ctx.geometry
+        if not g.redundant:  # Eq. 9 first, without its gradient: mostly the wrist is far from the axis
+            rho = eq9_measure(ctx.q, g)
+            if abs(rho) >= self.influence:
+                return False  # outside the influence zone: no row
+        rho, gradient = torso_axis_measure(ctx.q, g)  # Eq. 9, or 9' on the 8-axis arm
         s = 1.0 / ctx.length_scale
         sign = 1.0 if rho >= 0 else -1.0
         distance = abs(rho)
@@ -205,3 +192,57 @@ class SingularityDamper:
     def limit(self, ctx: ControlContext, row: int) -> str | None:
         distance = singularity_distance(ctx.q, ctx.geometry)
         return f"slowed: wrist {distance * 1e3:.0f} mm from the torso axis"
+
+
+# -- kernels (hisar.jit) ----------------------------------------------------------------------------
+
+
+@kernel
+def _fulcrum_rows(
+    J_f: NDArray[np.float64], s: float, bound: float, G: NDArray[np.float64], h: NDArray[np.float64]
+) -> None:
+    """G = [s ᶠJ_x; s ᶠJ_y; −s ᶠJ_x; −s ᶠJ_y], h = −bound: |Δx|, |Δy| ≤ bound (Eq. 6's inscribed square)."""
+    for j in range(J_f.shape[1]):
+        x, y = s * J_f[0, j], s * J_f[1, j]
+        G[0, j], G[1, j], G[2, j], G[3, j] = x, y, -x, -y
+    for i in range(4):
+        h[i] = -bound
+
+
+@kernel
+def _insertion_rows(
+    J_f: NDArray[np.float64],
+    s: float,
+    lower: float,
+    upper: float,
+    recovery: float,
+    G: NDArray[np.float64],
+    h: NDArray[np.float64],
+) -> None:
+    """λ_min − λ̂ ≤ ᶠJ_z Δq ≤ λ_max − λ̂ as two rows; found outside, at most ``recovery`` back (as
+    :func:`_joint_bounds`)."""
+    for j in range(J_f.shape[1]):
+        z = s * J_f[2, j]
+        G[0, j], G[1, j] = z, -z
+    h[0] = s * min(lower, recovery)
+    h[1] = s * -max(upper, -recovery)
+
+
+@kernel
+def _joint_bounds(
+    lower: NDArray[np.float64],
+    upper: NDArray[np.float64],
+    q: NDArray[np.float64],
+    recovery: float,
+    lb: NDArray[np.float64],
+    ub: NDArray[np.float64],
+) -> None:
+    """lb = lower − q, ub = upper − q: bounds on a displacement from (target range − current value).
+
+    Inside the range they are the range. Outside it (second-order prediction error creeps a value
+    past a limit that the linear model holds exactly), they ask for a step of at most ``recovery``
+    back towards it rather than one large jump, and never allow going further out.
+    """
+    for i in range(len(q)):
+        lb[i] = min(lower[i] - q[i], recovery)
+        ub[i] = max(upper[i] - q[i], -recovery)

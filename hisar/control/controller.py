@@ -11,8 +11,6 @@ A solve that fails, or returns something that does not satisfy the constraints, 
 from __future__ import annotations
 
 import functools
-import math
-import operator
 import time
 from collections.abc import Sequence
 from typing import NamedTuple
@@ -23,7 +21,7 @@ import qpsolvers
 from numpy.typing import NDArray
 
 from hisar.control.context import ControlContext
-from hisar.control.tableau import Binding, Tableau, Term
+from hisar.control.tableau import CROSSED_BOUNDS, NON_FINITE_PROBLEM, Binding, Tableau, Term
 from hisar.geometry import N_JOINTS  # the default arm's
 
 QP_OK = "ok"
@@ -106,12 +104,10 @@ class Controller:
     def solve_tableau(self, tableau: Tableau) -> QPResult:
         """Solve the tableau as its terms last filled it; an ok answer says which terms bind."""
         zero = _still(tableau.n)  # Δq of every failed solve: hold still
-        if not tableau.finite():
+        problem = tableau.problem  # (found as the tableau was filled)
+        if problem == NON_FINITE_PROBLEM:
             return QPResult(zero, QP_NON_FINITE, 0.0, np.inf, "the problem contains NaN or inf")
-        lb, ub = tableau.lb.tolist(), tableau.ub.tolist()
-        if not all(map(operator.le, lb, ub)):  # fails on NaN too; infinite bounds are allowed
-            if any(map(math.isnan, lb)) or any(map(math.isnan, ub)):
-                return QPResult(zero, QP_NON_FINITE, 0.0, np.inf, "the problem contains NaN or inf")
+        if problem == CROSSED_BOUNDS:  # (infinite bounds are allowed)
             return QPResult(zero, QP_INFEASIBLE, 0.0, np.inf, "joint bounds cross (lb > ub)")
         start = time.perf_counter()
         try:
@@ -123,9 +119,9 @@ class Controller:
         elapsed = time.perf_counter() - start
         if dq is None:
             return QPResult(zero, QP_INFEASIBLE, elapsed, np.inf, f"{self.solver} found no solution")
-        if not math.isfinite(sum(dq.tolist())):  # (a NaN or an inf survives the sum)
+        violation = tableau.violation(dq)  # (NaN when dq is not finite)
+        if violation != violation:
             return QPResult(zero, QP_NON_FINITE, elapsed, np.inf, f"{self.solver} returned non-finite values")
-        violation = tableau.violation(dq)
         if violation > FEASIBILITY_TOLERANCE:
             return QPResult(
                 zero, QP_VIOLATION, elapsed, violation, f"residual {violation:.2e} exceeds {FEASIBILITY_TOLERANCE:.0e}"

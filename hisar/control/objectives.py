@@ -11,6 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hisar.control.context import ControlContext
 from hisar.control.tableau import JOINT_OBJECTIVE, OBJECTIVE, Kind, Term
+from hisar.jit import kernel
 from hisar.singularity import wrist_in_linkage_frame
 
 # An objective is any term of kind OBJECTIVE or JOINT_OBJECTIVE (see tableau.Term).
@@ -75,9 +76,7 @@ class TaskFrameObjective:
         return f"task frame {{{self.frame}}}"
 
     def fill(self, ctx: ControlContext, E: NDArray[np.float64], f: NDArray[np.float64]) -> bool:
-        ws = np.multiply(self.weights, ctx.task_scale(), out=f)  # W_f S, then f = W_f S Δx_d
-        np.multiply(ws[:, None], ctx.jacobian(self.frame), out=E)
-        f *= self.delta_x_d
+        _weighted_rows(self.weights, ctx.scale, ctx.jacobian(self.frame), self.delta_x_d, E, f)
         return True
 
 
@@ -216,3 +215,20 @@ class TorsoAxisClearance:
         np.multiply((x_side * dx + y * dy) / math.hypot(x_side, y), s, out=E[0])
         f[0] = s * wanted
         return True
+
+
+@kernel
+def _weighted_rows(
+    weights: NDArray[np.float64],
+    scale: NDArray[np.float64],
+    J: NDArray[np.float64],
+    delta_x_d: NDArray[np.float64],
+    E: NDArray[np.float64],
+    f: NDArray[np.float64],
+) -> None:
+    """E = W_f S ᶠJ and f = W_f S Δᶠx_d (Eq. 1; S the rows' scaling, PAPER_LENGTH_UNIT)."""
+    for i in range(6):
+        w = weights[i] * scale[i]
+        for j in range(J.shape[1]):
+            E[i, j] = w * J[i, j]
+        f[i] = w * delta_x_d[i]

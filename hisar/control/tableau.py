@@ -34,9 +34,7 @@ that is the panel's "blocked by".
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from enum import Enum
-from functools import partial
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -44,6 +42,7 @@ from numpy.typing import NDArray
 
 from hisar.control.context import ControlContext
 from hisar.geometry import N_JOINTS  # the default arm's
+from hisar.jit import kernel
 
 Vector = NDArray[np.float64]
 
@@ -125,41 +124,38 @@ class Tableau:
             placement.append((term.kind, counts[term.kind], term.rows))
             counts[term.kind] += term.rows
         self.n = n
-        m, k, rows = counts[CONSTRAINT], counts[JOINT_OBJECTIVE], counts[OBJECTIVE]
-        # The cost's rows, stacked: the task-frame objectives' (E, f), then one n x n block per joint
-        # objective, diag(w) with w ⊙ Δq_d in f (ʲJ = I, Section 2), so that P = E'ᵀE' and c = −E'ᵀf'
-        # are two products (summing EᵀE and the W² terms apart took nine numpy calls).
-        self._E_all, self._f_all = np.zeros((rows + k * n, n)), np.zeros(rows + k * n)
-        self.E, self.f = self._E_all[:rows], self._f_all[:rows]
-        # W[j] is the diagonal of joint objective j's block (a strided view: the terms write into it).
-        self.W = np.lib.stride_tricks.as_strided(
-            self._E_all[rows:], shape=(k, n), strides=(n * n * self._E_all.itemsize, (n + 1) * self._E_all.itemsize)
-        )
-        self.delta_q_d = np.zeros((k, n))
-        self._weighted_targets = self._f_all[rows:].reshape(k, n)  # w ⊙ Δq_d, per joint objective
-        self.bound_lb, self.bound_ub = np.zeros((counts[BOUND], n)), np.zeros((counts[BOUND], n))
-        # What the solver reads: the cost ½ Δqᵀ P Δq + cᵀ Δq and lower ≤ A Δq ≤ upper, A = [I; G]
-        # (daqp's form: the box lb ≤ Δq ≤ ub, the intersection of the bound terms', then
-        # h ≤ G Δq ≤ NO_UPPER). P, c, A and lower share one buffer, so that one sum tells whether
-        # all of them are finite; G, lb, ub and h are views.
-        numbers = np.zeros(n * n + n + (n + m) * n + n + m)
+        m, k, rows, nb = counts[CONSTRAINT], counts[JOINT_OBJECTIVE], counts[OBJECTIVE], counts[BOUND]
+        self._shape = (n, rows, k, nb, m)
+        # What the terms write, in one buffer (the kernels are handed one array, not six): the
+        # objectives' (E, f), the joint objectives' (W, Δq_d), the bound terms' (lb, ub) rows.
+        sizes = (rows * n, rows, k * n, k * n, nb * n, nb * n)
+        rows_buffer = np.zeros(sum(sizes))
+        self._rows = rows_buffer
+        E, f, W, delta_q_d, bound_lb, bound_ub = np.split(rows_buffer, np.cumsum(sizes)[:-1])
+        self.E, self.f = E.reshape(rows, n), f
+        self.W, self.delta_q_d = W.reshape(k, n), delta_q_d.reshape(k, n)
+        self.bound_lb, self.bound_ub = bound_lb.reshape(nb, n), bound_ub.reshape(nb, n)
+        # What the solver reads, in one buffer too: the cost ½ Δqᵀ P Δq + cᵀ Δq and lower ≤ A Δq ≤
+        # upper, A = [I; G] (daqp's form: the box lb ≤ Δq ≤ ub, the intersection of the bound terms',
+        # then h ≤ G Δq ≤ NO_UPPER); G, lb, ub and h are views.
+        sizes = (n * n, n, (n + m) * n, n + m, n + m)
+        numbers = np.zeros(sum(sizes))
         self._numbers = numbers
-        self.P = numbers[: n * n].reshape(n, n)
-        self.c = numbers[n * n : n * n + n]
-        self.A = numbers[n * n + n : n * n + n + (n + m) * n].reshape(n + m, n)
+        P, c, A, lower, upper = np.split(numbers, np.cumsum(sizes)[:-1])
+        self.P, self.c, self.A, self.lower, self.upper = P.reshape(n, n), c, A.reshape(n + m, n), lower, upper
         self.A[:n] = np.eye(n)
         self.G = self.A[n:]
-        self.lower, self.upper = numbers[n * n + n + (n + m) * n :], np.full(n + m, NO_UPPER)
-        self.lower[:n], self.upper[:n] = -np.inf, np.inf
+        self.lower[:n], self.upper[:n], self.upper[n:] = -np.inf, np.inf, NO_UPPER
         self.lb, self.ub, self.h = self.lower[:n], self.upper[:n], self.lower[n:]
         self.sense = np.zeros(n + m, dtype=np.intc)  # all plain inequalities
         self.residual = np.zeros((2, n + m))  # lower − A Δq, A Δq − upper of the last answer
-        self._A_dq = np.zeros(n + m)
         # A residual at or above this binds; +inf where nothing is to be reported: G's upper side
         # (NO_UPPER) and the rows of terms that do not report their limits.
         self._binds_at = np.full((2, n + m), -BINDING_TOLERANCE)
         self._binds_at[1, n:] = np.inf
-        self._binds = np.zeros((2, n + m), dtype=bool)  # the last answer's binding rows
+        self._binds = np.zeros((2, n + m), dtype=np.bool_)  # the last answer's binding rows
+        self._any_binding = False
+        self.problem = 0  # what the last fill found wrong: 0, NON_FINITE_PROBLEM or CROSSED_BOUNDS
         # This cycle's active flags, term by term. True before the first fill, so that a term inactive
         # from the start writes its inactive rows once (they then stay as written until it is active).
         self.active = [True] * len(terms)
@@ -188,8 +184,6 @@ class Tableau:
         for row, (t, _) in enumerate(self.constraint_owner):
             if not getattr(terms[t], "reports", True):
                 self._binds_at[0, n + row] = np.inf
-        # The fold of the bound terms' boxes, one ufunc call per row.
-        self._box_steps = _fold(np.maximum, self.bound_lb, self.lb) + _fold(np.minimum, self.bound_ub, self.ub)
         self.filled_by: tuple[ControlContext, tuple[Term, ...]] | None = None  # the last fill's (ctx, terms)
 
     def fill(self, ctx: ControlContext, terms: tuple[Term, ...]) -> None:
@@ -206,26 +200,11 @@ class Tableau:
             if not on and active[i]:
                 A[...], b[...] = _INACTIVE[term.kind]
             active[i] = on
-        for step in self._box_steps:  # lb ≤ Δq ≤ ub: the intersection of the bound terms' boxes
-            step()
-        self._cost()
-
-    def _cost(self) -> None:
-        """P = EᵀE + Σ W_j² and c = −(Eᵀf + Σ W_j² Δq_d): the QP ½ Δqᵀ P Δq + cᵀ Δq, as P = E'ᵀE' and
-        c = −E'ᵀf' over the stacked rows (the joint objectives' blocks diag(w), w ⊙ Δq_d)."""
-        E_all, c = self._E_all, self.c
-        np.multiply(self.W, self.delta_q_d, out=self._weighted_targets)
-        np.matmul(E_all.T, E_all, out=self.P)
-        np.matmul(E_all.T, self._f_all, out=c)
-        np.negative(c, out=c)
+        self.problem = _finish(self._rows, self._numbers, *self._shape)
 
     def finite(self) -> bool:
-        """Whether P, c, G and h are free of NaN and inf (and so E, f and every term's rows)."""
-        # Their sum is finite only if every entry is (a NaN or an inf survives any sum); only a sum
-        # that is not (overflow, or lb = −inf when no term bounds Δq) is looked at entry by entry.
-        if math.isfinite(self._numbers.sum()):
-            return True
-        return all(np.isfinite(a).all() for a in (self.P, self.c, self.G, self.h))
+        """Whether P, c, G, h and the box of the last fill are free of NaN (and, but for the box, of inf)."""
+        return self.problem != NON_FINITE_PROBLEM
 
     def active_rows(self) -> tuple[Vector, Vector]:
         """(G, h) without the inactive rows (copies): for backends that would warn about 0 Δq ≥ FREE_ROW."""
@@ -240,30 +219,29 @@ class Tableau:
         """A snapshot of this cycle's problem (the arrays copied), e.g. to solve it again later; not fillable."""
         other = object.__new__(Tableau)
         other.__dict__.update(self.__dict__)
-        n = self.n
-        other._numbers = numbers = self._numbers.copy()
-        other.P = numbers[: n * n].reshape(n, n)
-        other.c = numbers[n * n : n * n + n]
-        other.A = numbers[n * n + n : n * n + n + self.A.size].reshape(self.A.shape)
+        n, rows, k, nb, m = self._shape
+        other._rows, other._numbers = self._rows.copy(), self._numbers.copy()
+        sizes = (rows * n, rows, k * n, k * n, nb * n, nb * n)
+        E, f, W, delta_q_d, bound_lb, bound_ub = np.split(other._rows, np.cumsum(sizes)[:-1])
+        other.E, other.f = E.reshape(rows, n), f
+        other.W, other.delta_q_d = W.reshape(k, n), delta_q_d.reshape(k, n)
+        other.bound_lb, other.bound_ub = bound_lb.reshape(nb, n), bound_ub.reshape(nb, n)
+        sizes = (n * n, n, (n + m) * n, n + m, n + m)
+        P, c, A, lower, upper = np.split(other._numbers, np.cumsum(sizes)[:-1])
+        other.P, other.c, other.A, other.lower, other.upper = P.reshape(n, n), c, A.reshape(n + m, n), lower, upper
         other.G = other.A[n:]
-        other.lower, other.upper = numbers[n * n + n + self.A.size :], self.upper.copy()
         other.lb, other.ub, other.h = other.lower[:n], other.upper[:n], other.lower[n:]
-        for key in ("W", "delta_q_d", "bound_lb", "bound_ub", "residual", "_A_dq", "_binds", "_E_all", "_f_all"):
-            setattr(other, key, getattr(self, key).copy())
-        rows = len(self.E)
-        other.E, other.f = other._E_all[:rows], other._f_all[:rows]
-        other.views = other._box_steps = ()
+        other.residual, other._binds = self.residual.copy(), self._binds.copy()
+        other.views = ()
         other.active = list(self.active)
         return other
 
     def violation(self, dq: Vector) -> float:
-        """The largest constraint residual of dq (0 when all hold), in the QP's scaled units."""
-        A_dq, r = self._A_dq, self.residual
-        np.matmul(self.A, dq, out=A_dq)
-        np.subtract(self.lower, A_dq, out=r[0])
-        np.subtract(A_dq, self.upper, out=r[1])
-        np.greater_equal(r, self._binds_at, out=self._binds)
-        return max(0.0, *r.ravel().tolist())  # Python's max over a list: numpy's reductions cost ~1 µs each
+        """The largest constraint residual of dq (0 when all hold; inf for a NaN), in the QP's scaled units."""
+        n, _, _, _, m = self._shape
+        worst = _residuals(self._numbers, dq, self.residual, self._binds_at, self._binds, n, m)
+        self._any_binding = _any(self._binds)
+        return worst
 
     def binding(self, dq: Vector) -> tuple[Binding, ...]:
         """The terms whose rows hold ``dq`` (the answer :meth:`violation` was last given), with what binds.
@@ -272,9 +250,9 @@ class Tableau:
         the bound terms whose own side it is (the box is their intersection).
         """
         n = self.n
-        tight = np.flatnonzero(self._binds).tolist()
-        if not tight or self.filled_by is None:
+        if not self._any_binding or self.filled_by is None:
             return ()
+        tight = np.flatnonzero(self._binds).tolist()
         ctx, terms = self.filled_by
         rows = n + len(self.constraint_owner)
         found = []
@@ -297,14 +275,104 @@ class Tableau:
         return tuple(out)
 
 
-def _fold(ufunc: np.ufunc, rows: Vector, out: Vector) -> tuple[Callable[[], object], ...]:
-    """Steps that make out = ufunc(...ufunc(rows[0], rows[1])..., rows[-1]), in this order, in place.
+# -- kernels (hisar.jit): the cost, the box and the residuals, each one call instead of a dozen --------
 
-    One ufunc call per row: a numpy reduction costs several times more on a few short rows. No rows,
-    no steps (out keeps its initial value).
-    """
-    if len(rows) == 0:
-        return ()
-    if len(rows) == 1:
-        return (partial(np.copyto, out, rows[0]),)
-    return (partial(ufunc, rows[0], rows[1], out=out), *(partial(ufunc, out, row, out=out) for row in rows[2:]))
+
+NON_FINITE_PROBLEM = 1  # Tableau.problem: NaN or inf in P, c, G or h, or NaN in the box
+CROSSED_BOUNDS = 2  # ... the box is empty: lb > ub somewhere
+
+
+@kernel
+def _finish(rows: Vector, numbers: Vector, n: int, m_rows: int, k: int, nb: int, m: int) -> int:
+    """P = EᵀE + Σ_j diag(w_j²), c = −(Eᵀf + Σ_j w_j² Δq_d,j) (Eq. 4 with the joint objectives'
+    ʲJ = I), the box lb ≤ Δq ≤ ub as the intersection of the bound terms' (NaN kept), from the terms'
+    rows; what is wrong with the problem (0: nothing, NON_FINITE_PROBLEM, CROSSED_BOUNDS)."""
+    E = rows[: m_rows * n].reshape((m_rows, n))
+    o = m_rows * n
+    f = rows[o : o + m_rows]
+    o += m_rows
+    W = rows[o : o + k * n].reshape((k, n))
+    o += k * n
+    target = rows[o : o + k * n].reshape((k, n))
+    o += k * n
+    bound_lb = rows[o : o + nb * n].reshape((nb, n))
+    o += nb * n
+    bound_ub = rows[o : o + nb * n].reshape((nb, n))
+    P = numbers[: n * n].reshape((n, n))
+    c = numbers[n * n : n * n + n]
+    o = n * n + n
+    A = numbers[o : o + (n + m) * n].reshape((n + m, n))
+    o += (n + m) * n
+    lower = numbers[o : o + n + m]
+    upper = numbers[o + n + m : o + 2 * (n + m)]
+    finite, crossed = True, False
+    for a in range(n):
+        for b in range(a, n):
+            total = 0.0
+            for r in range(m_rows):
+                total += E[r, a] * E[r, b]
+            P[a, b] = total
+            P[b, a] = total
+        diagonal, linear = 0.0, 0.0
+        for j in range(k):
+            w2 = W[j, a] * W[j, a]
+            diagonal += w2
+            linear += w2 * target[j, a]
+        P[a, a] += diagonal
+        total = 0.0
+        for r in range(m_rows):
+            total += E[r, a] * f[r]
+        c[a] = -(total + linear)
+        lo, hi = -math.inf, math.inf
+        for j in range(nb):
+            x, y = bound_lb[j, a], bound_ub[j, a]
+            if x > lo or x != x:  # np.maximum: a NaN wins
+                lo = x if lo == lo else lo
+            if y < hi or y != y:
+                hi = y if hi == hi else hi
+        lower[a], upper[a] = lo, hi
+        crossed = crossed or lo > hi
+        finite = finite and lo == lo and hi == hi
+        for b in range(n):
+            finite = finite and math.isfinite(P[a, b])
+        finite = finite and math.isfinite(c[a])
+    for i in range(n, n + m):
+        finite = finite and math.isfinite(lower[i])
+        for b in range(n):
+            finite = finite and math.isfinite(A[i, b])
+    return 0 if finite and not crossed else (NON_FINITE_PROBLEM if not finite else CROSSED_BOUNDS)
+
+
+@kernel
+def _residuals(numbers: Vector, dq: Vector, residual: Vector, binds_at: Vector, binds: Vector, n: int, m: int) -> float:
+    """residual = (lower − A Δq, A Δq − upper), binds = residual ≥ binds_at; the largest residual (≥ 0,
+    inf if any is NaN; NaN if Δq itself is not finite)."""
+    for j in range(n):
+        if not math.isfinite(dq[j]):
+            return math.nan
+    o = n * n + n
+    A = numbers[o : o + (n + m) * n].reshape((n + m, n))
+    o += (n + m) * n
+    lower, upper = numbers[o : o + n + m], numbers[o + n + m : o + 2 * (n + m)]
+    worst = 0.0
+    for i in range(n + m):
+        total = 0.0
+        for j in range(n):
+            total += A[i, j] * dq[j]
+        below, above = lower[i] - total, total - upper[i]
+        residual[0, i], residual[1, i] = below, above
+        binds[0, i] = below >= binds_at[0, i]
+        binds[1, i] = above >= binds_at[1, i]
+        if below != below or above != above:
+            worst = math.inf
+        worst = max(worst, below, above)
+    return worst
+
+
+@kernel
+def _any(flags: Vector) -> bool:
+    for row in flags:
+        for flag in row:
+            if flag:
+                return True
+    return False
