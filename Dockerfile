@@ -26,7 +26,11 @@ RUN python -c "import tomllib; deps = tomllib.load(open('pyproject.toml', 'rb'))
 COPY hisar ./hisar
 COPY app ./app
 COPY assets ./assets
-RUN pip install --no-deps . && python -c "import hisar.robot, app.server; hisar.robot.Robot()"
+# The control cycle's numba kernels (hisar.jit) compile on first use and are cached here: the cycle
+# exercised once at build time (hisar.calibration), so that the server starts without compiling.
+ENV NUMBA_CACHE_DIR=/opt/hisar/numba-cache
+RUN pip install --no-deps . && python -c "import app.server; from hisar.calibration import exercise; exercise()" \
+    && chown -R hisar "$NUMBA_CACHE_DIR"
 
 RUN mkdir -p /opt/hisar/recordings && chown hisar /opt/hisar/recordings  # the Record button writes here
 USER hisar

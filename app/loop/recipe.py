@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 from app.loop.control_loop import ControlLoop
 from hisar.arm import DEFAULT_ARM
+from hisar.calibration import ensure_ready
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.geometry import Geometry
 from hisar.monitor import InvariantMonitor
@@ -52,4 +53,7 @@ class LoopRecipe:
         if self.record:
             loop.record(self.record)
         loop.monitor = InvariantMonitor()
+        # Before the loop's first cycle: the kernels compiled or loaded, on a scratch teleoperator
+        # (a first cycle that compiled them would stall for seconds, and the watchdog would stop it).
+        ensure_ready(loop.geometry)
         return loop
