@@ -16,26 +16,29 @@ from numpy.typing import NDArray
 
 from app.scene import meshes
 from app.scene.arm_view import ArmFrame, ArmView, arm_frame
+from hisar.anatomy import Anatomy, load_anatomy
 from hisar.geometry import Geometry
 from hisar.robot import Robot
 from hisar.teleop import TeleopReport
 
-# Where the patient lies (see hisar.geometry: the port is the apex of the abdomen).
+# Where the patient lies (see hisar.geometry: the port is the apex of the abdomen, whose meshes are
+# hisar.anatomy's; these place the head and the drapes around it).
 ABDOMEN_RADII = (0.30, 0.18, 0.22)  # m, x (head-foot), y (left-right), z (up)
 TABLE_TOP = -1.03  # m in {b}
 FLOOR = -1.95  # m in {b}
-CAVITY_FLOOR = -0.995  # m, the posterior abdominal wall inside the insufflated abdomen
 
 PORT_COLOR = (40, 190, 90)
 SINGULARITY_COLOR = (220, 50, 50)
 
 
-def cavity(port: NDArray[np.float64]) -> list[tuple[str, trimesh.Trimesh, meshes.Color | None]]:
-    """What the scope sees inside the abdomen below ``port``, in {b}: the textured floor (no colour)
+def cavity(
+    port: NDArray[np.float64], anatomy: Anatomy | None = None
+) -> list[tuple[str, trimesh.Trimesh, meshes.Color | None]]:
+    """What the scope sees inside the abdomen below ``port``, in {b}: the opaque parts of the anatomy
+    (hisar.anatomy; the default patient if None), placed at ``port``: the textured floor (no colour)
     and the organs on it. The scene and the server's scope renderer (app.monitor.render) both draw this."""
-    floor_center = np.array([port[0], port[1], CAVITY_FLOOR])
-    disc = meshes.textured_disc((ABDOMEN_RADII[0] * 0.85, ABDOMEN_RADII[1] * 0.85), meshes.tissue_texture())
-    return [("cavity_floor", disc.apply_translation(floor_center), None), *meshes.organs(floor_center)]
+    placed = (anatomy or load_anatomy()).placed_at(port)
+    return [(p.name, p.mesh, p.color) for p in placed.parts if p.opacity >= 1.0]
 
 
 Point = tuple[float, float, float]  # in {b}, m: what a click centres (hisar.commands.CentreOn)
@@ -45,9 +48,16 @@ class SceneView:
     """Owns the scene nodes; only the publisher thread calls :meth:`update`."""
 
     def __init__(
-        self, server: viser.ViserServer, geometry: Geometry, port: NDArray[np.float64], shared_arm: bool = True
+        self,
+        server: viser.ViserServer,
+        geometry: Geometry,
+        port: NDArray[np.float64],
+        shared_arm: bool = True,
+        anatomy: Anatomy | None = None,
     ) -> None:
+        """The room and the patient (``anatomy``, the default one if None, placed at ``port``) in ``server``."""
         self.server = server
+        self.anatomy = (anatomy or load_anatomy()).placed_at(port)
         # The publisher's own model: pinocchio data must not be shared with the control loop.
         self.robot = Robot(geometry)
         self.geometry = geometry
@@ -111,21 +121,6 @@ class SceneView:
     def _add_patient(self) -> None:
         scene = self.server.scene
         center = np.array([self.port[0], self.port[1], self.port[2] - ABDOMEN_RADII[2]])
-        skin = meshes.ellipsoid(ABDOMEN_RADII, subdivisions=4)
-        keep = skin.vertices[:, 2] > TABLE_TOP - center[2] - 0.02  # the part above the table
-        skin.update_faces(np.all(keep[skin.faces], axis=1))
-        skin.remove_unreferenced_vertices()
-        # Front faces only: from inside, through the scope, the wall above is not drawn.
-        scene.add_mesh_simple(
-            "/patient/abdomen",
-            skin.vertices,
-            skin.faces,
-            color=(236, 190, 160),
-            opacity=0.38,
-            side="front",
-            position=center,
-            cast_shadow=False,
-        )
         scene.add_icosphere(
             "/patient/head", radius=0.11, color=(236, 190, 160), position=center + np.array([-0.52, 0, 0.0])
         )
@@ -133,15 +128,20 @@ class SceneView:
         scene.add_box(
             "/patient/drape_chest", (60, 130, 140), (0.22, 0.5, 0.2), position=center + np.array([-0.3, 0, 0.05])
         )
-        self.cavity = cavity(self.port)  # (the server's scope renderer draws the same meshes)
+        self.cavity = cavity(self.port, self.anatomy)  # (the server's scope renderer draws the same meshes)
         self._tissue = []
-        for name, mesh, color in self.cavity:
-            if color is None:  # the textured floor
-                handle = scene.add_mesh_trimesh(f"/patient/{name}", mesh, receive_shadow=True)
-            else:
-                handle = scene.add_mesh_simple(
-                    f"/patient/{name}", mesh.vertices, mesh.faces, color=color, flat_shading=False
+        for part in self.anatomy.parts:
+            name, mesh = f"/patient/{part.name}", part.mesh
+            if part.opacity < 1.0:  # the abdominal wall: seen through, and from inside not at all
+                color = part.color or (200, 200, 200)  # (a translucent mesh is drawn in one colour)
+                scene.add_mesh_simple(
+                    name, mesh.vertices, mesh.faces, color=color, opacity=part.opacity, side="front", cast_shadow=False
                 )
+                continue
+            if part.textured:  # the cavity floor
+                handle = scene.add_mesh_trimesh(name, mesh, receive_shadow=True)
+            else:
+                handle = scene.add_mesh_simple(name, mesh.vertices, mesh.faces, color=part.color, flat_shading=False)
             self._tissue.append((handle, mesh))
 
     def on_tissue_click(self, callback: Callable[[int, Point], None]) -> None:
