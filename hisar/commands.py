@@ -128,6 +128,23 @@ class SetPortModel:
     model: str
 
 
+@dataclass(frozen=True)
+class AddNoGo:
+    """A region the scope must not enter (hisar.nogo), m in {b}: a ``"sphere"`` of size (radius,) about
+    ``centre`` (a click on tissue, then a radius), or a ``"box"``, axis-aligned, of size its half extents."""
+
+    shape: Literal["sphere", "box"]
+    centre: tuple[float, float, float]
+    size: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class ClearNoGo:
+    """Remove the no-go region numbered ``number`` (1, 2, ... as the status names them), or all of them."""
+
+    number: int | None = None
+
+
 Command = (
     SetMode
     | Jog
@@ -144,4 +161,6 @@ Command = (
     | StoreView
     | GoToView
     | SetPortModel
+    | AddNoGo
+    | ClearNoGo
 )

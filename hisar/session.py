@@ -71,7 +71,7 @@ def command_from_json(data: dict[str, Any]) -> cmd.Command:
     names = {f.name for f in dataclasses.fields(cls)}
     if not set(args) <= names:
         raise ValueError(f"{kind} has no field(s) {sorted(set(args) - names)}")
-    for key in ("direction", "position", "wxyz", "port", "tip"):
+    for key in ("direction", "position", "wxyz", "port", "tip", "centre", "size"):
         if key in args:
             args[key] = tuple(args[key])
     if cls is cmd.SetMode:

@@ -9,12 +9,14 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from hisar.control.clearance import ClearanceReading
 from hisar.control.context import PAPER_LENGTH_UNIT as LENGTH
 from hisar.control.context import ControlContext
 from hisar.control.controller import DEFAULT_SOLVER, QP_OK, Controller, QPResult
 from hisar.estimator import ESTIMATORS, Axis, Estimator, EstimatorUpdate, FulcrumEstimator, make_estimator
 from hisar.geometry import Geometry
 from hisar.jit import kernel
+from hisar.keep_clear import DEFAULT_ANATOMY, DEFAULT_TISSUE_CLEARANCE, KeepClear
 from hisar.plant import Plant, PlantStep
 from hisar.port import PortOptions
 from hisar.robot import Kinematics, Robot
@@ -36,6 +38,7 @@ class CycleReport(NamedTuple):
     # perf_counter (s) at the start of the step and at the end of each of STAGES (the QP's solve
     # includes its checks; QPResult.solve_time is the backend call alone)
     stamps: tuple[float, ...] = ()
+    clearance: ClearanceReading | None = None  # the scope's nearest tissue, and what the clearance did (issue 22)
 
     @property
     def q(self) -> NDArray[np.float64]:
@@ -50,6 +53,8 @@ class SimulationOptions:
     encoder_noise: float = 0.0  # rad, σ of each joint reading
     estimator: str = FulcrumEstimator.name  # the one the controller reads
     watch: tuple[str, ...] = ()  # run alongside, for comparison
+    anatomy: str = DEFAULT_ANATOMY  # the patient (hisar.anatomy): a folder, "default" or "none"
+    tissue_clearance: float | None = DEFAULT_TISSUE_CLEARANCE  # m the scope keeps from tissue; None: none
 
     def simulation(
         self,
@@ -70,6 +75,8 @@ class SimulationOptions:
             watch=self.watch,
             port_options=self.port,
             encoder_noise=self.encoder_noise,
+            anatomy=self.anatomy,
+            tissue_clearance=self.tissue_clearance,
         )
 
 
@@ -124,6 +131,8 @@ class Simulation:
         port_options: PortOptions | None = None,
         encoder_noise: float = 0.0,
         noise_seed: int = 0,
+        anatomy: str = DEFAULT_ANATOMY,
+        tissue_clearance: float | None = DEFAULT_TISSUE_CLEARANCE,
     ) -> None:
         if not (np.isfinite(encoder_noise) and encoder_noise >= 0):
             raise ValueError(f"encoder noise must be finite and ≥ 0 rad, got {encoder_noise}")
@@ -144,6 +153,8 @@ class Simulation:
         still = np.zeros(self.geometry.n_joints)
         still.setflags(write=False)
         self._holding_still = QPResult(still, QP_OK, 0.0, 0.0, HOLDING_STILL)  # Δq = 0 exactly, no QP
+        # The tissue clearance and the no-go regions (issue 22): every task's answer slowed near them.
+        self.keep_clear = KeepClear(self.geometry, self.plant.port, anatomy, tissue_clearance)
 
     def _read(self) -> Kinematics:
         """The kinematics of the joints as the encoders read them (with their noise, if any)."""
@@ -172,7 +183,7 @@ class Simulation:
             controller = self.controller
             tableau = controller.fill(ctx, task.terms)
             built = clock()
-            qp = controller.solve_tableau(tableau)
+            qp = self.keep_clear.clearance.scale(ctx, controller.solve_tableau(tableau))  # slowed near tissue
         solved = clock()
         plant_step = self.plant.step(qp.dq)
         stepped = clock()
@@ -185,9 +196,9 @@ class Simulation:
         read = clock()
         estimate = self.estimator.update(after)
         watched = tuple((name, other.update(after)) for name, other in self.watched.items()) if self.watched else ()
-        return CycleReport(
-            kinematics, ctx, qp, plant_step, estimate, after, watched, (started, built, solved, stepped, read, clock())
-        )
+        clearance = self.keep_clear.reading(kinematics, ctx.lambda_hat, qp.binding)
+        stamps = (started, built, solved, stepped, read, clock())
+        return CycleReport(kinematics, ctx, qp, plant_step, estimate, after, watched, stamps, clearance)
 
     def _ideal_port(self) -> bool:
         return self.plant.port_model.options.model == "ideal"

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from hisar import commands as cmd
 from hisar import hold
+from hisar.control.clearance import Clearance, ClearanceReading
 from hisar.control.constraints import SingularityDamper
 from hisar.follow import FOLLOW, FollowLaw, Instrument, TipInImage, follow_mode, follow_task, tip_in_image
 from hisar.jit import kernel
@@ -84,6 +85,7 @@ class TeleopReport(NamedTuple):
     instrument: Instrument | None = None  # the second instrument (hisar.follow), if there is one
     instrument_view: TipInImage | None = None  # its tip in the image, from the plant's true joints
     gaze_distance: float = GAZE_DISTANCE  # m, of the geometry: where {g} sits on the optical axis
+    tissue: ClearanceReading | None = None  # the scope's nearest tissue and the clearance's status (issue 22)
 
     @property
     def row_errors(self) -> tuple[float, float, float]:
@@ -116,6 +118,7 @@ class Teleoperator:
         self.stopped: str | None = None  # why motion is latched off until Resume, if it is
         self._drag_cancelled: str | None = None  # why the current drag was ended before its release
         self._near_singularity = False
+        self._holding: str | None = None  # what the clearance held the scope at last cycle, if it did
         self.instrument: Instrument | None = None  # the second instrument, as last placed
         self._follow = FollowLaw()
         self._tasks: dict[tuple[Mode, bool, float, Weights], LiveTask] = {}  # see mode_task
@@ -133,6 +136,7 @@ class Teleoperator:
             "stopped": self.stopped,
             # Only a run with a second instrument has it, so that every other session is as it was.
             **({"instrument": [self.instrument.port, self.instrument.tip]} if self.instrument else {}),
+            "clearance": self.sim.keep_clear.settings(),
         }
 
     def apply_settings(self, settings: dict[str, Any]) -> None:
@@ -147,11 +151,13 @@ class Teleoperator:
         self.home_q = np.array(settings["home_q"], dtype=float)
         self.views = {int(k): np.array(v, dtype=float) for k, v in settings["views"].items()}
         self.stopped = settings["stopped"]
+        self.sim.keep_clear.apply_settings(settings.get("clearance"))  # (none: recorded before it, issue 22)
 
     def end_motion(self) -> None:
         """End any motion now (no latch) and forget how the last one ended: a recording starts here."""
         self._end_motion()
         self._drag_cancelled = None
+        self.sim.keep_clear.clearance.reset()  # its memory of past states, which a replay starts without
 
     # -- commands ---------------------------------------------------------------------------
 
@@ -324,6 +330,9 @@ class Teleoperator:
         drag.last_update = self.cycle_index
         return None
 
+    def _no_go(self, command: cmd.AddNoGo | cmd.ClearNoGo) -> str | None:
+        return self.sim.keep_clear.command(command, self.sim.kinematics(), self.sim.estimator.lambda_hat)
+
     HANDLERS: ClassVar[dict[type, Callable[[Teleoperator, Any], str | None]]] = {
         cmd.Stop: _stop,
         cmd.Resume: _resume,
@@ -340,6 +349,8 @@ class Teleoperator:
         cmd.Home: _home,
         cmd.StoreView: _store_view,
         cmd.GoToView: _go_to_view,
+        cmd.AddNoGo: _no_go,
+        cmd.ClearNoGo: _no_go,
     }
 
     def _project_target(self, start: Mat, target: Mat) -> Mat:
@@ -488,6 +499,16 @@ class Teleoperator:
         if slowing and not self._near_singularity and refusal is None:
             refusal = "approaching the torso-axis singularity (Eq. 9): motion slowed"
         self._near_singularity = bool(slowing)
+        tissue = report.clearance
+        holding = tissue.status if tissue is not None and tissue.holding else None
+        if holding and not self._holding and refusal is None:
+            refusal = holding  # "holding: clearance reached (10 mm to the liver)", once as it begins
+            if isinstance(self.active, (JointGoal, CentreGoal)):  # a goal goes no further: it ends here
+                refusal = f"{self.active.name} stopped at the clearance: {holding}"
+                self._end_motion()
+        self._holding = holding
+        # The clearance slows, then holds: news whenever it binds, as the singularity damper's.
+        slowing += tuple(b.limit for b in binding if b.term == Clearance.name)
         if self._pending_refusal and refusal is None:
             refusal = self._pending_refusal
         self._pending_refusal = None
@@ -511,6 +532,7 @@ class Teleoperator:
             instrument=self.instrument,
             instrument_view=self._true_view(report),
             gaze_distance=self.gaze_distance,
+            tissue=tissue,
         )
         self.cycle_index += 1
         return out

@@ -13,6 +13,8 @@ import trimesh
 
 from hisar.anatomy import MANIFEST, AnatomyError, default_anatomy_dir, load_anatomy
 from hisar.geometry import Geometry
+from hisar.proximity import MeshObstacle, mesh_bvh
+from hisar.simulation import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -73,6 +75,32 @@ def one_sphere(directory: Path, centre: tuple[float, float, float], radius: floa
     manifest = {"format": "hisar-anatomy", "version": 1, "port": list(Geometry().port), "meshes": [entry]}
     (directory / MANIFEST).write_text(json.dumps(manifest))
     return directory
+
+
+def test_another_patient_in_a_folder_is_kept_clear_of(tmp_path: Path) -> None:
+    """A user's anatomy: one sphere 40 mm in front of the lens; a zoom-in stops 10 mm from it."""
+    from hisar import commands as cmd
+    from hisar.modes import Mode
+    from hisar.teleop import Teleoperator
+
+    home = Simulation(dt=0.002, tissue_clearance=None).kinematics().poses["c"]
+    centre = home[:3, 3] + 0.055 * home[:3, 2]  # on the line of sight, 55 mm away: 40 mm to its surface
+    folder = one_sphere(tmp_path / "patient", tuple(centre), 0.015)
+    teleop = Teleoperator(Simulation(dt=0.002, anatomy=str(folder)))
+    assert [o.label for o in teleop.sim.keep_clear.clearance.obstacles] == ["ball"]
+    teleop.submit(cmd.SetMode(Mode.ZOOM_GAZE))
+    teleop.submit(cmd.SetSpeed(1.0))
+    obstacle = MeshObstacle("ball", mesh_bvh(load_anatomy(folder).parts[0].mesh), 0.01)
+    for i in range(2500):
+        if i % 50 == 0:
+            teleop.submit(cmd.Jog((1.0,)))
+        report = teleop.cycle()
+        c = report.cycle_report.kinematics_after.poses
+        lens = tuple(c["c"][:3, 3].tolist())
+        assert obstacle.nearest(lens, lens).distance >= 0.01
+    assert report.tissue is not None and report.tissue.tissue == "ball"
+    assert report.tissue.distance == pytest.approx(0.0105, abs=5e-4)
+    assert report.tissue.status == "holding: clearance reached (10 mm to the ball)"
 
 
 @pytest.mark.parametrize(

@@ -97,7 +97,8 @@ def test_weights_follow_appendix_one():
 
 
 def test_insertion_limits_stop_a_straight_scope_at_both_ends():
-    sim = Simulation(geometry=Geometry(view_angle=0.0), dt=0.01)
+    # Without the patient: all the way in, the tissue clearance would stop the scope first (issue 22).
+    sim = Simulation(geometry=Geometry(view_angle=0.0), dt=0.01, tissue_clearance=None)
     lo, hi = sim.geometry.lambda_range
     for direction in (1.0, -1.0):  # all the way in, then all the way out
         for _ in range(600):  # 300 mm commanded at 50 mm/s

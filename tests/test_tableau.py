@@ -237,7 +237,8 @@ def test_pushing_into_a_joint_limit_names_that_term_in_blocked_by(joint: int) ->
 
 
 def test_zooming_in_to_the_end_says_the_scope_is_fully_inserted() -> None:
-    teleop = Teleoperator(Simulation(geometry=Geometry(view_angle=0.0), dt=0.01))
+    # Without the patient: the tissue clearance would stop the zoom first (issue 22).
+    teleop = Teleoperator(Simulation(geometry=Geometry(view_angle=0.0), dt=0.01, tissue_clearance=None))
     teleop.submit(cmd.SetMode(Mode.ZOOM_GAZE))
     teleop.speed_fraction = 1.0
     lo, _ = teleop.sim.geometry.lambda_range
