@@ -27,9 +27,11 @@ from app.server import (
     print_ready,
     serve_loop,
 )
+from hisar.anatomy import AnatomyError, load_anatomy
 from hisar.arm import ARMS, DEFAULT_ARM
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.estimator import ESTIMATORS
+from hisar.keep_clear import DEFAULT_TISSUE_CLEARANCE, NO_ANATOMY
 from hisar.port import IDEAL, PORT_MODELS
 from hisar.script import ScriptError
 from hisar.session import SessionFormatError
@@ -170,6 +172,22 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         help="run every fulcrum estimator side by side on the same readings and show each one's estimate "
         "(costs a third of a control cycle; default: only the one the controller reads)",
     )
+    patient = parser.add_argument_group("the patient (see docs/anatomy.md)")
+    patient.add_argument(
+        "--anatomy",
+        metavar="DIR",
+        default=None,
+        help="the patient's anatomy: a folder with anatomy.json and its meshes, in the base frame, metres "
+        "(default: assets/anatomy), or 'none'",
+    )
+    patient.add_argument(
+        "--tissue-clearance-mm",
+        type=float,
+        default=DEFAULT_TISSUE_CLEARANCE * 1e3,
+        metavar="MM",
+        help=f"the lens and the shaft inside the body stay this far from tissue (default "
+        f"{DEFAULT_TISSUE_CLEARANCE * 1e3:.0f} mm; 0: no tissue clearance, the no-go regions still hold)",
+    )
     sessions = parser.add_argument_group("sessions (see docs/sessions.md: record, replay, scripts, exports)")
     sessions.add_argument("--record", metavar="FILE", help="record the session (JSON Lines) from the first cycle")
     sessions.add_argument(
@@ -209,6 +227,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         parser.error("--watchdog-stop-ms must be positive")
     if args.duration is not None and not args.duration > 0:
         parser.error("--duration must be positive")
+    if not (math.isfinite(args.tissue_clearance_mm) and 0 <= args.tissue_clearance_mm <= 100):
+        parser.error("--tissue-clearance-mm must be between 0 and 100")
+    if args.anatomy not in (None, NO_ANATOMY):
+        try:
+            load_anatomy(args.anatomy)
+        except AnatomyError as error:
+            parser.error(f"--anatomy: {error}")
     return args
 
 

@@ -22,7 +22,7 @@ CSV_COLUMNS = (
     + [f"q{i}" for i in range(1, 8)]
     + [f"gaze_{k}" for k in ("x", "y", "z", "rx", "ry", "rz")]
     + [f"desired_{k}" for k in ("x", "y", "z", "rx", "ry", "rz")]
-    + ["lambda_hat", "lambda_true", "port_distance", "qp_status"]
+    + ["lambda_hat", "lambda_true", "port_distance", "qp_status", "tissue_distance"]
 )
 
 
@@ -31,7 +31,8 @@ def _pose6(T: np.ndarray) -> list[float]:
 
 
 class CsvExporter:
-    """Per-cycle rows, sampled at ``sample_hz``: time, q, gaze pose, desired gaze pose, λ̂, port distance."""
+    """Per-cycle rows, sampled at ``sample_hz``: time, q, gaze pose, desired gaze pose, λ̂, port distance,
+    the QP's status and the scope's distance to the nearest tissue (nan without a tissue clearance)."""
 
     def __init__(self, path: Path | str, rate_hz: float, sample_hz: float = 50.0) -> None:
         self.path = Path(path)
@@ -52,11 +53,13 @@ class CsvExporter:
             self._desired = self._desired @ make_pose(rotation_from_vector(d[3:]), d[:3])
         if report.cycle % self.every:
             return
+        tissue = report.tissue.distance if report.tissue is not None else None
         self._writer.writerow(
             [f"{report.cycle * self.dt:.4f}"]
             + [repr(float(v)) for v in [*cycle.q, *_pose6(actual), *_pose6(self._desired)]]
             + [repr(float(v)) for v in (cycle.estimator.lambda_hat, cycle.plant.lambda_true, cycle.plant.port_distance)]
             + [cycle.qp.status if cycle.plant.status == "ok" else f"plant_{cycle.plant.status}"]
+            + [repr(float("nan") if tissue is None else tissue)]  # m, the scope to the nearest tissue
         )
 
     def close(self) -> None:

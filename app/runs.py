@@ -17,6 +17,7 @@ from app.loop.rings import RingBuffer, stage_times
 from app.server import DemoConfig
 from hisar.estimator import ESTIMATORS
 from hisar.geometry import Geometry
+from hisar.keep_clear import DEFAULT_ANATOMY
 from hisar.monitor import InvariantMonitor
 from hisar.port import PortOptions
 from hisar.replay import CommandSource, SessionPlayer, replay_headless, run_offline, scripted_simulation, teleop_for
@@ -29,10 +30,18 @@ EXPORT_TAIL_S = 1.0  # a script's export runs this long after its last step, to 
 
 
 def simulation_options(args: argparse.Namespace) -> SimulationOptions:
-    """The port model, encoder noise and estimator of ``hisar-demo``'s options. The other estimators run
-    alongside only with --compare-estimators: side by side they took a third of the demo's cycle."""
+    """The port model, encoder noise, estimator and patient of ``hisar-demo``'s options. The other
+    estimators run alongside only with --compare-estimators: side by side they took a third of the demo's cycle."""
     watch = tuple(ESTIMATORS) if args.compare_estimators else ()
-    return SimulationOptions(PortOptions(args.port_model), math.radians(args.encoder_noise), args.estimator, watch)
+    clearance = args.tissue_clearance_mm / 1e3 if args.tissue_clearance_mm > 0 else None
+    return SimulationOptions(
+        PortOptions(args.port_model),
+        math.radians(args.encoder_noise),
+        args.estimator,
+        watch,
+        anatomy=args.anatomy or DEFAULT_ANATOMY,
+        tissue_clearance=clearance,
+    )
 
 
 def recipe_for(args: argparse.Namespace, config: DemoConfig) -> LoopRecipe:

@@ -13,6 +13,8 @@ One step per line; ``#`` starts a comment; times in seconds, lengths in mm, angl
     home                          # go home and wait until there (at most 20 s)
     store 1                       # store view 1; "goto 1" goes back to it and waits
     tool 30 0 -10 1.5             # move the second instrument's tip by (x y z mm, in {b}) over 1.5 s
+    nogo sphere 0 440 -972 15     # a no-go region (hisar.nogo): centre x y z and radius, mm in {b};
+    nogo box 0 400 -980 20 10 5   # or a box, centre and half extents; "nogo clear" removes them all
 
 Three setup lines may come before the first step: they set up the run instead of driving it, and
 the server and the headless runner read them (:class:`ScriptSetup`) when they build the simulation
@@ -41,6 +43,7 @@ from hisar import hold
 from hisar.follow import Instrument, follow_mode
 from hisar.geometry import Geometry
 from hisar.modes import Mode, by_script_name
+from hisar.nogo import NoGoRegion
 from hisar.transforms import make_pose, quat_wxyz, rotation_from_vector
 
 HOLD_PERIOD = 1 / hold.BUTTON_HOLD_HZ  # s, as the browser's hold-to-move messages
@@ -140,12 +143,28 @@ def _check(step: Step, mode: Mode) -> Mode:
         _instrument(step)
     elif verb in SETUP_VERBS:
         _numbers(step, 3)
+    elif verb == "nogo":
+        _no_go(step)
     elif verb in ("stop", "resume", "home"):
         if args:
             raise ValueError(f"{verb} takes no arguments")
     else:
         raise ValueError(f"unknown step {verb!r}")
     return mode
+
+
+def _no_go(step: Step) -> cmd.AddNoGo | cmd.ClearNoGo:
+    """``nogo sphere X Y Z R``, ``nogo box X Y Z HX HY HZ`` (mm, in {b}) or ``nogo clear [N]``."""
+    shape, numbers = (step.args[0], step.args[1:]) if step.args else ("", ())
+    if shape == "clear" and len(numbers) <= 1:
+        return cmd.ClearNoGo(int(numbers[0]) if numbers else None)
+    counts = {"sphere": 4, "box": 6}
+    if shape not in counts or len(numbers) != counts[shape]:
+        raise ValueError("nogo takes sphere X Y Z R, box X Y Z HX HY HZ (mm) or clear [N]")
+    values = _numbers(Step(step.line, step.verb, numbers), counts[shape])
+    command = cmd.AddNoGo(shape, tuple(v * 1e-3 for v in values[:3]), tuple(v * 1e-3 for v in values[3:]))  # type: ignore[arg-type]
+    NoGoRegion.of(command)  # (ValueError: a size or place no region has)
+    return command
 
 
 def _instrument(step: Step) -> Instrument:
@@ -243,6 +262,8 @@ class ScriptRunner:
                 yield [cmd.Resume()]
             elif verb == "store":
                 yield [cmd.StoreView(int(args[0]))]
+            elif verb == "nogo":
+                yield [_no_go(step)]
             elif verb == "wait":
                 for _ in range(self._cycles(float(args[0])) if float(args[0]) > 0 else 0):
                     yield []
