@@ -127,4 +127,5 @@ class KeepClear:
 
     def reading(self, kinematics: Kinematics, lambda_hat: float, binding: tuple[Binding, ...] = ()) -> ClearanceReading:
         """The nearest tissue at this state and what the clearance did (``binding``: the cycle's QP answer's)."""
-        return self.clearance.reading(kinematics, lambda_hat, binding)
+        reading = self.clearance.reading(kinematics, lambda_hat, binding)
+        return reading._replace(regions=self.regions) if self.regions else reading

@@ -7,6 +7,7 @@ as it can and compares every checkpoint bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
 from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -68,9 +69,12 @@ class ReplayResult:
 def scripted_simulation(
     steps: list[Step], geometry: Geometry, dt: float, solver: str, options: SimulationOptions | None = None
 ) -> Simulation:
-    """The simulation a script runs in: the geometry's arm, with the script's trocar and start pose if it sets them."""
+    """The simulation a script runs in: the geometry's arm, with the script's trocar, start pose and tissue
+    clearance if it sets them."""
     setup = ScriptSetup.of(steps)
     options = options or SimulationOptions()
+    if setup.clearance is not None:
+        options = dataclasses.replace(options, tissue_clearance=setup.clearance or None)
     return options.simulation(dt, solver, geometry=geometry, port=setup.port, q0=setup.q0(geometry))
 
 

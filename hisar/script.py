@@ -16,7 +16,7 @@ One step per line; ``#`` starts a comment; times in seconds, lengths in mm, angl
     nogo sphere 0 440 -972 15     # a no-go region (hisar.nogo): centre x y z and radius, mm in {b};
     nogo box 0 400 -980 20 10 5   # or a box, centre and half extents; "nogo clear" removes them all
 
-Three setup lines may come before the first step: they set up the run instead of driving it, and
+Four setup lines may come before the first step: they set up the run instead of driving it, and
 the server and the headless runner read them (:class:`ScriptSetup`) when they build the simulation
 (the instrument is placed at the first cycle)::
 
@@ -24,6 +24,7 @@ the server and the headless runner read them (:class:`ScriptSetup`) when they bu
     start 0 45 -70                # θ1 θ2 θ3 (deg) of the start pose (θu = 0, θ6, θ7 as at home)
     instrument 120 600 -854 15 560 -962   # a second instrument: its port and tip in {b} (mm);
                                   # the run then has the Follow mode (hisar.follow), "mode follow"
+    clearance 0                   # the tissue clearance, mm (hisar.keep_clear; 0: none), instead of the run's
 
 The runner turns steps into the same commands the browser sends (hold messages at the browser's
 10 Hz, gizmo updates at 30 Hz), counted in control cycles, so a script runs identically every time.
@@ -49,7 +50,7 @@ from hisar.transforms import make_pose, quat_wxyz, rotation_from_vector
 HOLD_PERIOD = 1 / hold.BUTTON_HOLD_HZ  # s, as the browser's hold-to-move messages
 GIZMO_PERIOD = 1 / hold.DRAG_UPDATE_HZ  # s, as the browser's drag updates
 ARRIVAL_TIMEOUT = 20.0  # s, for home and goto
-SETUP_VERBS = ("port", "start", "instrument")
+SETUP_VERBS = ("port", "start", "instrument", "clearance")
 
 
 class ScriptError(ValueError):
@@ -141,6 +142,9 @@ def _check(step: Step, mode: Mode) -> Mode:
             raise ValueError("tool needs a positive duration")
     elif verb == "instrument":
         _instrument(step)
+    elif verb == "clearance":
+        if not 0 <= _numbers(step, 1)[0] <= 100:
+            raise ValueError("clearance takes the tissue clearance in mm, 0 (none) to 100")
     elif verb in SETUP_VERBS:
         _numbers(step, 3)
     elif verb == "nogo":
@@ -180,6 +184,7 @@ class ScriptSetup:
     port: NDArray[np.float64] | None = None  # m, in {b}
     start: tuple[float, float, float] | None = None  # rad, θ1 θ2 θ3
     instrument: Instrument | None = None  # the second instrument at the start (placed at the first cycle)
+    clearance: float | None = None  # m, the run's tissue clearance (0: none); None: the simulation's own
 
     @classmethod
     def of(cls, steps: list[Step]) -> ScriptSetup:
@@ -187,7 +192,8 @@ class ScriptSetup:
         port = np.array(values["port"]) * 1e-3 if "port" in values else None
         start = tuple(np.deg2rad(values["start"]).tolist()) if "start" in values else None
         instrument = next((_instrument(s) for s in steps if s.verb == "instrument"), None)
-        return cls(port, start, instrument)  # type: ignore[arg-type]
+        clearance = values["clearance"][0] * 1e-3 if "clearance" in values else None
+        return cls(port, start, instrument, clearance)  # type: ignore[arg-type]
 
     def q0(self, geometry: Geometry) -> NDArray[np.float64] | None:
         """The arm's start pose (None: home): the geometry's home with θ1, θ2, θ3 replaced; the plant

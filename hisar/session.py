@@ -10,7 +10,8 @@ that a crash loses at most the line being written and a partial file is still re
     {"type": "command", "cycle": 1234, "command": {"kind": "Jog", "direction": [1, 0], "phase": "hold"}}
     {"type": "command", "cycle": 1300, "command": {"kind": "SetWeights",
      "weights": {"H": 1.0, "M": 0.1, "L": 0.05, "smooth": 3.0}}}
-    {"type": "checkpoint", "cycle": 1500, "q": [7 angles], "lambda_hat": 0.2015}
+    {"type": "checkpoint", "cycle": 1500, "q": [7 angles], "lambda_hat": 0.2015, "tissue_distance": 0.0421}
+    (tissue_distance: m, the scope to the nearest tissue, issue 22; absent without a tissue clearance)
     {"type": "end", "cycle": 4000}
 
 ``cycle`` is the control cycle at whose start the loop applied the command (the teleoperator counts
@@ -24,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import math
 import time
 import typing
 from collections.abc import Iterator
@@ -149,6 +151,7 @@ class Session:
     header: SessionHeader
     commands: list[tuple[int, cmd.Command]] = field(default_factory=list)
     checkpoints: list[tuple[int, NDArray[np.float64], float]] = field(default_factory=list)  # cycle, q, λ̂
+    tissue_distances: dict[int, float] = field(default_factory=dict)  # m, at the checkpoints that have one
     end_cycle: int | None = None  # None: the file was cut short (a crash); it is still usable
 
     @property
@@ -175,10 +178,16 @@ class SessionWriter:
         with contextlib.suppress(TypeError, ValueError):
             self._write({"type": "command", "cycle": cycle, "command": command_to_json(command)})
 
-    def cycle_done(self, cycle: int, q: NDArray[np.float64], lambda_hat: float) -> None:
-        """Call after each cycle; writes a checkpoint of the state after it when one is due."""
+    def cycle_done(
+        self, cycle: int, q: NDArray[np.float64], lambda_hat: float, tissue_distance: float | None = None
+    ) -> None:
+        """Call after each cycle; writes a checkpoint of the state after it when one is due (with the
+        scope's distance to the nearest tissue, m, when there is one: for reading, not compared)."""
         if (cycle + 1) % self.checkpoint_every == 0:
-            self._write({"type": "checkpoint", "cycle": cycle, "q": q.tolist(), "lambda_hat": lambda_hat})
+            record = {"type": "checkpoint", "cycle": cycle, "q": q.tolist(), "lambda_hat": lambda_hat}
+            if tissue_distance is not None and math.isfinite(tissue_distance):
+                record["tissue_distance"] = tissue_distance
+            self._write(record)
 
     def close(self, cycle: int) -> None:
         if not self._file.closed:
@@ -213,6 +222,8 @@ def read_session(path: Path | str) -> Session:
                 if q.shape != (n,):
                     raise ValueError(f"a checkpoint's q has {n} angles (the {session.header.geometry.arm} arm)")
                 session.checkpoints.append((int(record["cycle"]), q, float(record["lambda_hat"])))
+                if "tissue_distance" in record:
+                    session.tissue_distances[int(record["cycle"])] = float(record["tissue_distance"])
             elif kind == "end":
                 session.end_cycle = int(record["cycle"])
             else:

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from hisar import commands as cmd
 from hisar import hold
-from hisar.control.clearance import Clearance, ClearanceReading
+from hisar.control.clearance import HOLDING, Clearance, ClearanceReading
 from hisar.control.constraints import SingularityDamper
 from hisar.follow import FOLLOW, FollowLaw, Instrument, TipInImage, follow_mode, follow_task, tip_in_image
 from hisar.jit import kernel
@@ -504,7 +504,9 @@ class Teleoperator:
         if holding and not self._holding and refusal is None:
             refusal = holding  # "holding: clearance reached (10 mm to the liver)", once as it begins
             if isinstance(self.active, (JointGoal, CentreGoal)):  # a goal goes no further: it ends here
-                refusal = f"{self.active.name} stopped at the clearance: {holding}"
+                what = holding.removeprefix(HOLDING).strip()  # "clearance reached (10 mm to the liver)"
+                centring = isinstance(self.active, CentreGoal)
+                refusal = f"cannot centre on that point: {what}" if centring else f"{self.active.name} stopped: {what}"
                 self._end_motion()
         self._holding = holding
         # The clearance slows, then holds: news whenever it binds, as the singularity damper's.

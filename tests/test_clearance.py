@@ -154,7 +154,7 @@ def test_a_joint_space_goal_into_the_clearance_stops_at_it_with_a_refusal() -> N
             break
     assert not watch.inside, watch.inside
     assert watch.least[0] == pytest.approx(0.020 + STOP_MARGIN, abs=3e-4)
-    assert said == ["view 1 stopped at the clearance: holding: clearance reached (20 mm to the bowel)"]
+    assert said == ["view 1 stopped: clearance reached (20 mm to the bowel)"]
     assert report.motion == "idle"
 
 
@@ -195,3 +195,23 @@ def test_the_reading_is_the_nearest_tissue_as_the_scope_moves() -> None:
             assert report.tissue.distance == pytest.approx(exact, abs=1e-4 if exact < 0.03 else 1e-3)
             compared += exact < 0.03
     assert compared > 100  # (some of it near tissue)
+
+
+def test_the_distance_is_recorded_at_the_checkpoints(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from hisar.session import SessionHeader, SessionWriter, read_session
+
+    t = teleop()
+    sim = t.sim
+    header = SessionHeader(1 / DT, "daqp", sim.geometry, sim.plant.port, sim.snapshot(), t.settings())
+    writer = SessionWriter(tmp_path / "s.jsonl", header, checkpoint_every=100)
+    t.submit(cmd.SetSpeed(1.0))
+    seen = {}
+    for report in drive(t, Mode.ZOOM_GAZE, (1.0,), 1.0):
+        cycle = report.cycle_report
+        writer.cycle_done(report.cycle, cycle.q, cycle.estimator.lambda_hat, report.tissue.distance)
+        seen[report.cycle] = report.tissue.distance
+    writer.close(report.cycle)
+    session = read_session(tmp_path / "s.jsonl")
+    assert sorted(session.tissue_distances) == [c for c, _, _ in session.checkpoints] == list(range(99, 500, 100))
+    assert all(session.tissue_distances[c] == seen[c] for c in session.tissue_distances)
+    assert session.tissue_distances[499] < session.tissue_distances[99]  # (zooming in)

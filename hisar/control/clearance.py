@@ -66,6 +66,7 @@ class ClearanceReading(NamedTuple):
     part: str | None  # "lens" or "shaft": which of the scope is nearest
     status: str | None = None  # "near tissue: slowing (14 mm to the liver)", "holding: ...", None
     clearance: float | None = None  # m, d_min (None: no tissue clearance)
+    regions: tuple = ()  # the no-go regions in force (hisar.nogo.NoGoRegion), for the page to draw
 
     @property
     def holding(self) -> bool:
@@ -253,8 +254,7 @@ def _bound(memory: _Memory) -> float:
 
 def _frame(kinematics: Kinematics) -> list[float]:
     """ᵇT_r's top three rows, as 12 floats (scalar arithmetic on them is cheaper than numpy's on 3-vectors)."""
-    (a, b, c, d), (e, f, g, h), (i, j, k, l) = kinematics.poses["r"][:3].tolist()
-    return [a, b, c, d, e, f, g, h, i, j, k, l]
+    return kinematics.poses["r"][:3].ravel().tolist()  # (the rows of a 4x4: a view, then one list)
 
 
 def _ends(frame: list[float], lambda_hat: float, lens_in_r: Point) -> tuple[Point, Point]:
