@@ -171,22 +171,26 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m bench.clearance", description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", type=int, default=3000, help="cycles per mode from home (default 3000)")
     args = parser.parse_args(argv)
-    header = (
-        f"{'scenario':30s} {'cycle with':>16s} {'cycle without':>16s} {'clearance own':>22s} "
-        f"{'queries':>9s} {'all exact':>10s} {'nearest':>8s}"
-    )
-    print(header)
     print(
-        f"{'':30s} {'median / p99 µs':>16s} {'median / p99 µs':>16s} {'median / mean / p99 µs':>22s} "
-        f"{'per 1000':>9s} {'µs':>10s} {'mm':>8s}"
+        f"{'scenario':30s} {'cycle with':>16s} {'cycle without':>16s} {'added':>7s} {'clearance own':>22s} "
+        f"{'own/cycle':>9s} {'queries':>8s} {'all exact':>9s} {'nearest':>8s}"
+    )
+    print(
+        f"{'':30s} {'median / p99 µs':>16s} {'median / p99 µs':>16s} {'µs':>7s} {'median / mean / p99 µs':>22s} "
+        f"{'median':>9s} {'/1000':>8s} {'µs':>9s} {'mm':>8s}"
     )
     for name, teleops, driver, cycles in scenarios(args.cycles):
         r = run(name, teleops, driver, cycles)
         print(
             f"{r['scenario']:30s} {r['with_median']:7.1f} / {r['with_p99']:6.1f} {r['without_median']:7.1f} / "
-            f"{r['without_p99']:6.1f} {r['own_median']:6.1f} / {r['own_mean']:5.1f} / {r['own_p99']:6.1f} "
-            f"{r['queries_per_1000']:9.1f} {r['exact_median']:10.1f} {r['nearest_mm']:8.2f}"
+            f"{r['without_p99']:6.1f} {r['with_median'] - r['without_median']:7.1f} {r['own_median']:6.1f} / "
+            f"{r['own_mean']:5.1f} / {r['own_p99']:6.1f} {r['own_median'] / r['without_median']:9.1%} "
+            f"{r['queries_per_1000']:8.1f} {r['exact_median']:9.1f} {r['nearest_mm']:8.2f}"
         )
+    print(
+        "own: the clearance's scale and reading per cycle, timed inside the run with it; queries: exact ones it "
+        "asked; all exact: asking every obstacle exactly, once, at the same states (what its memory saves)"
+    )
 
 
 if __name__ == "__main__":

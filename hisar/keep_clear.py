@@ -68,7 +68,7 @@ class KeepClear:
         if tissue_clearance is not None and not (np.isfinite(tissue_clearance) and 0 < tissue_clearance <= 0.1):
             raise ValueError(f"the tissue clearance must be in (0, 100] mm, got {tissue_clearance * 1e3:g} mm")
         if anatomy not in (DEFAULT_ANATOMY, NO_ANATOMY):
-            anatomy = str(Path(anatomy))
+            anatomy = str(Path(anatomy).resolve())  # (as a session records it: wherever the replay runs)
         self.anatomy, self.tissue_clearance = anatomy, tissue_clearance
         tissue = () if anatomy == NO_ANATOMY or tissue_clearance is None else _tissue(anatomy, self.port)
         self._tissue: tuple[Obstacle, ...] = tuple(

@@ -205,8 +205,8 @@ class Clearance:
                 scale, limiting, at = allowed / approach, memory, d
         if limiting is None:
             return qp
-        binding = (Binding(self.name, _status(limiting, at)),)
-        return qp._replace(dq=qp.dq * scale, binding=binding)
+        # What held Δq* still says what shaped its direction; the clearance says what slowed it.
+        return qp._replace(dq=qp.dq * scale, binding=(*qp.binding, Binding(self.name, _status(limiting, at))))
 
     # -- for people -----------------------------------------------------------------------------------
 
