@@ -208,3 +208,36 @@ def test_a_recorded_session_with_regions_near_tissue_replays_bit_for_bit(tmp_pat
     result = replay_headless(session, on_cycle=lambda r: held.append(r.blocked_by))
     assert result.identical, result.mismatches
     assert any(b and b[0].startswith("holding:") for b in held)  # (it did hold at something)
+
+
+def test_home_and_a_stored_view_stop_at_a_region_on_their_way_with_a_refusal() -> None:
+    """Home from a panned-away pose, with a sphere where the lens passes on the way back (found by a
+    trial without it): it stops at the sphere's edge and says so; a stored view likewise."""
+    for goal in (cmd.Home(), cmd.GoToView(1)):
+        trial = teleop()
+        trial.submit(cmd.StoreView(1))
+        run(trial, MOTIONS["pan"], 600)
+        away = trial.sim.plant.q
+        path = []
+        trial.submit(goal)
+        while trial.motion != "idle":
+            trial.cycle()
+            path.append(lens(trial))
+        assert np.linalg.norm(path[-1] - path[0]) > 0.02
+        centre = path[len(path) // 2]
+        t = teleop()
+        t.submit(cmd.StoreView(1))
+        run(t, MOTIONS["pan"], 600)
+        assert np.array_equal(t.sim.plant.q, away)  # (the same start as the trial's)
+        assert t.submit(cmd.AddNoGo("sphere", tuple(centre), (RADIUS,))) is None
+        region = SphereObstacle("", tuple(centre), RADIUS, SCOPE_RADIUS)
+        assert t.submit(goal) is None
+        said = []
+        for _ in range(3000):
+            report = t.cycle()
+            assert region.nearest(*true_scope(t.sim)).distance >= SCOPE_RADIUS
+            said += [report.refusal] if report.refusal else []
+            if report.motion == "idle":
+                break
+        name = "home" if isinstance(goal, cmd.Home) else "view 1"
+        assert said == [f"{name} stopped: no-go sphere 1 reached (5 mm)"]
