@@ -246,7 +246,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.replay and args.headless:
             return runs.replay_headless_command(args)
         return run(args)
-    except (SessionFormatError, ScriptError) as error:
+    except (SessionFormatError, ScriptError, AnatomyError) as error:  # (a session's anatomy folder, gone)
         print(f"hisar-demo: {error}", file=sys.stderr)
         return 2
 

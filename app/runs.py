@@ -100,6 +100,9 @@ def summary(loop: ControlLoop, monitor: InvariantMonitor) -> dict[str, Any]:
         "velocity_violations": monitor.velocity_violations,
         "final_lambda_error_m": monitor.final_lambda_error_m(),
         "min_singularity_distance_m": monitor.min_singularity_distance_m,
+        "min_tissue_distance_m": monitor.min_tissue_distance_m
+        if math.isfinite(monitor.min_tissue_distance_m)
+        else None,
         "final_gaze_error_m": monitor.final_gaze_error_m(),
         "instrument_in_view_fraction": monitor.instrument_in_view_fraction(),
         "instrument_in_central_third_fraction": monitor.instrument_in_central_third_fraction(),

@@ -4,11 +4,11 @@ Checked every cycle: joints within limits, |Δq| within the velocity limits of o
 port on the instrument axis (≤ 1e-9 m), the commanded step's fulcrum x, y motion within ε_f (Eq. 6,
 the linear bound the QP enforces), nothing non-finite. The fulcrum point's measured motion is
 reported too: it adds the linearisation's second-order error (up to ~2e-7 m per cycle when pivoting
-at full speed), which Eq. 6 does not bound. Two figures of how well the run went, not invariants:
-the wrist's closest approach to the torso axis (Eq. 9, 9'), and the gaze error the operator's
-Cartesian commands (jogs and drags) were left with. And, for a run with a second instrument (hisar.follow),
-how often its tip was in the scope's view (the 70° cone) and in the image's central third, from the
-plant's true joints, and how far the camera travelled.
+at full speed), which Eq. 6 does not bound. Three figures of how well the run went, not invariants:
+the wrist's closest approach to the torso axis (Eq. 9, 9'), the scope's to tissue (issue 22), and the
+gaze error the operator's Cartesian commands (jogs and drags) were left with. And, for a run with a
+second instrument (hisar.follow), how often its tip was in the scope's view (the 70° cone) and in
+the image's central third, from the plant's true joints, and how far the camera travelled.
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ class InvariantMonitor:
     velocity_violations: int = 0  # cycles whose |Δq| exceeded the velocity limits of one period
     non_finite: int = 0
     min_singularity_distance_m: float = float("inf")  # the wrist's closest approach to the torso axis
+    min_tissue_distance_m: float = float("inf")  # the scope's closest approach to tissue (the clearance's reading)
     # Σ (Δᵍx − Δᵍx_d) over the cycles of jogs and drags, each cycle's shortfall in its own gaze frame
     # (as TeleopReport.tracking_error, which restarts with every motion): the commanded motion not delivered.
     gaze_shortfall: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -86,6 +87,8 @@ class InvariantMonitor:
         self.velocity_violations += bool(too_fast)
         self.max_joint_limit_excess_rad = max(self.max_joint_limit_excess_rad, excess)
         self.min_singularity_distance_m = min(self.min_singularity_distance_m, report.singularity_distance)
+        if report.tissue is not None and report.tissue.distance is not None:
+            self.min_tissue_distance_m = min(self.min_tissue_distance_m, report.tissue.distance)
         lens = cycle.kinematics_after.poses["c"][:3, 3].tolist()
         if self._last_lens is not None:
             self.camera_path_m += math.dist(lens, self._last_lens)

@@ -161,6 +161,10 @@ def test_every_shipped_script_passes_as_a_headless_smoke_run(script: Path, tmp_p
         assert key in summary
     assert summary["steps"] > 500 and summary["qp_failures"] == 0
     assert summary["max_port_distance_m"] <= 1e-9 and summary["max_joint_limit_excess_rad"] == 0
+    tissue = summary["min_tissue_distance_m"]  # (issue 22; None for a run without a tissue clearance)
+    assert tissue is None or tissue >= 0.010
+    if script.stem == "clearance":  # its zoom reaches the clearance
+        assert tissue == pytest.approx(0.0105, abs=2e-4)
 
 
 def test_every_shipped_script_parses() -> None:
