@@ -76,7 +76,18 @@ class ClearanceReading(NamedTuple):
 class _Memory:
     """What the last exact query of one obstacle found, and when to ask again."""
 
-    __slots__ = ("at_lens", "budget", "distance", "normal", "obstacle", "odometer", "on_obstacle", "point", "stop")
+    __slots__ = (
+        "at_lens",
+        "budget",
+        "distance",
+        "normal",
+        "obstacle",
+        "odometer",
+        "on_obstacle",
+        "point",
+        "reach",
+        "stop",
+    )
 
     def __init__(self, obstacle: Obstacle) -> None:
         self.obstacle = obstacle
@@ -88,6 +99,7 @@ class _Memory:
         self.on_obstacle: Point = (0.0, 0.0, 0.0)  # {b}
         self.point: Point = (0.0, 0.0, 0.0)  # the scope's witness, in {r}
         self.at_lens = True  # whether that is the lens (else a point of the shaft)
+        self.reach = 0.0  # m, ‖point‖: how fast {r}'s turning moves it
 
     @property
     def near(self) -> bool:
@@ -191,7 +203,13 @@ class Clearance:
         v0, v1, v2, w0, w1, w2 = (ctx.jacobian("r") @ qp.dq).tolist()  # {r}'s twist, in {r}
         r00, r01, r02, _, r10, r11, r12, _, r20, r21, r22, _ = frame
         scale, limiting, at = 1.0, None, 0.0
+        # A witness p moves by at most ‖v‖ + ‖ω‖ ‖p‖; where that is within what the damper allows at
+        # the distance's lower bound (d0 − the motion since), it cannot be approached too fast.
+        speed, spin = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2), math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+        gain, odometer = self.approach_speed * ctx.dt / INFLUENCE, self._odometer
         for memory in near:
+            if speed + spin * memory.reach <= gain * (memory.distance - (odometer - memory.odometer) - memory.stop):
+                continue
             nx, ny, nz = memory.normal
             m0, m1, m2 = r00 * nx + r10 * ny + r20 * nz, r01 * nx + r11 * ny + r21 * nz, r02 * nx + r12 * ny + r22 * nz
             px, py, pz = memory.point
@@ -299,6 +317,7 @@ def _query(memory: _Memory, odometer: float, frame: list[float], top: Point, len
     x, y, z = sx - ox, sy - oy, sz - oz
     memory.point = (r00 * x + r10 * y + r20 * z, r01 * x + r11 * y + r21 * z, r02 * x + r12 * y + r22 * z)
     memory.at_lens = sum((a - b) ** 2 for a, b in zip(memory.point, lens_in_r, strict=True)) < 1e-12
+    memory.reach = math.sqrt(sum(a * a for a in memory.point))
     # Near: asked again before the motion could bring it within d_min (or for the plane's accuracy);
     # far: before it could enter the zone.
     memory.budget = min(d - obstacle.clearance, ACCURACY) if memory.near else min(d - memory.stop - ZONE, FAR_ACCURACY)
