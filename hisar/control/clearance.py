@@ -21,8 +21,9 @@ its x and y), where a surgeon expects the zoom to stop. Moving away from an obst
 never slowed; away from tissue nothing changes, bit for bit.
 
 What it costs. An exact query (hisar.proximity) takes 10-40 µs for a mesh, a QP solve's worth: too
-dear for every obstacle every cycle. So each obstacle has a memory of its last query (:class:`_Memory`)
-and an odometer of the scope's motion since (each cycle adds the larger of its two ends'
+dear for every obstacle every cycle. So each obstacle has a memory of its last query (a row of a
+table, hisar.control.clearance_kernels, whose kernels do a cycle's arithmetic) and an odometer of
+the scope's motion since (each cycle adds the larger of its two ends'
 displacements, which bounds every point of the segment's). A distance is 1-Lipschitz, so the
 distance now is at least d0 − (the motion since):
 
@@ -41,6 +42,9 @@ import math
 from collections.abc import Sequence
 from typing import ClassVar, NamedTuple
 
+import numpy as np
+
+from hisar.control import clearance_kernels as k
 from hisar.control.context import ControlContext
 from hisar.control.controller import QPResult
 from hisar.control.tableau import Binding
@@ -73,39 +77,6 @@ class ClearanceReading(NamedTuple):
         return self.status is not None and self.status.startswith(HOLDING)
 
 
-class _Memory:
-    """What the last exact query of one obstacle found, and when to ask again."""
-
-    __slots__ = (
-        "at_lens",
-        "budget",
-        "distance",
-        "normal",
-        "obstacle",
-        "odometer",
-        "on_obstacle",
-        "point",
-        "reach",
-        "stop",
-    )
-
-    def __init__(self, obstacle: Obstacle) -> None:
-        self.obstacle = obstacle
-        self.stop = obstacle.clearance + STOP_MARGIN  # d_s
-        self.odometer = -math.inf  # never queried: due at once
-        self.budget = 0.0  # m of motion after the query before the next
-        self.distance = math.inf  # m, d0
-        self.normal: Point = (0.0, 0.0, 1.0)  # unit, from the obstacle towards the scope, {b}
-        self.on_obstacle: Point = (0.0, 0.0, 0.0)  # {b}
-        self.point: Point = (0.0, 0.0, 0.0)  # the scope's witness, in {r}
-        self.at_lens = True  # whether that is the lens (else a point of the shaft)
-        self.reach = 0.0  # m, ‖point‖: how fast {r}'s turning moves it
-
-    @property
-    def near(self) -> bool:
-        return self.distance < self.stop + ZONE + LOOKAHEAD_FLOOR
-
-
 class Clearance:
     """Slows each cycle's answer near the obstacles (the anatomy's tissue, the no-go regions).
 
@@ -123,108 +94,81 @@ class Clearance:
     ) -> None:
         """``lens_in_r``: the lens (the origin of {c}) in {r}, m: the end of the scope's segment."""
         self.lens_in_r = lens_in_r
+        self._lens_in_r = np.array(lens_in_r, dtype=float)
         self.approach_speed = approach_speed
-        self._memories: list[_Memory] = []
+        self._obstacles: tuple[Obstacle, ...] = ()
+        self._table = np.zeros((0, k.COLUMNS))
+        self._out = np.zeros(5)  # damp's: σ, its row, its distance, the nearest tissue's distance and row
+        self._state = np.zeros(k.STATE)
         self.set_obstacles(obstacles)
         self.reset()
 
     @property
     def obstacles(self) -> tuple[Obstacle, ...]:
-        return tuple(m.obstacle for m in self._memories)
+        return self._obstacles
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         """What to keep clear of from now on (the memories of obstacles kept are kept)."""
-        kept = {id(m.obstacle): m for m in self._memories}
-        self._memories = [kept.get(id(o)) or _Memory(o) for o in obstacles]
-        self._tissue = [m for m in self._memories if m.obstacle.tissue]
-        self._due = -math.inf  # the new ones are due at once
-        self._by_bound: list[_Memory] = []  # the tissue, nearest first by the lower bound
-        self._near: list[_Memory] = []  # within the zone at their last query (and not touching)
+        rows = {id(o): self._table[i] for i, o in enumerate(self._obstacles)}
+        self._obstacles = tuple(obstacles)
+        table = np.zeros((len(self._obstacles), k.COLUMNS))
+        for i, obstacle in enumerate(self._obstacles):
+            kept = rows.get(id(obstacle))
+            table[i] = kept if kept is not None else _unasked(obstacle)
+        self._table, self._due = table, np.zeros(len(table))
+        self._state[k.DUE] = -math.inf  # the new ones are due at once
+        self._seen_damp: Kinematics | None = None
 
     def reset(self) -> None:
         """Forget every query and the motion: the next cycle queries every obstacle afresh."""
-        obstacles = self.obstacles
-        self._memories = []
-        self.set_obstacles(obstacles)
+        for i, obstacle in enumerate(self._obstacles):
+            self._table[i] = _unasked(obstacle)
+        self._state[:] = 0.0
+        self._state[k.DUE] = -math.inf
         self._seen: Kinematics | None = None
-        self._frame: list[float] = []  # the state seen's
-        self._ends: tuple[float, ...] | None = None
-        self._odometer = self._last_step = 0.0
+        self._seen_damp = None
 
     # -- the scope and its memories, once per state ---------------------------------------------------
 
     def scope(self, kinematics: Kinematics, lambda_hat: float) -> tuple[Point, Point]:
         """The scope's segment inside the body, in {b}: its top (the fulcrum at λ̂) and the lens."""
-        return _ends(_frame(kinematics), lambda_hat, self.lens_in_r)
+        ends = np.empty(6)
+        k.scope_ends(kinematics.poses["r"], lambda_hat, self._lens_in_r, ends)
+        top, lens = ends.tolist()[:3], ends.tolist()[3:]
+        return (top[0], top[1], top[2]), (lens[0], lens[1], lens[2])
 
-    def update(self, kinematics: Kinematics, lambda_hat: float) -> list[float]:
-        """Advance the odometer to this state and query what is due; {r}'s top 3 rows, as 12 floats."""
+    def update(self, kinematics: Kinematics, lambda_hat: float) -> None:
+        """Advance the odometer to this state and ask the obstacles that are due."""
         if kinematics is self._seen:
-            return self._frame
-        frame = self._frame = _frame(kinematics)
+            return
         self._seen = kinematics
-        top, lens = _ends(frame, lambda_hat, self.lens_in_r)
-        ends = (*top, *lens)
-        if self._ends is not None:
-            a, b = self._ends, ends
-            step = max(
-                math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2),
-                math.sqrt((a[3] - b[3]) ** 2 + (a[4] - b[4]) ** 2 + (a[5] - b[5]) ** 2),
-            )
-            self._odometer += step
-            self._last_step = step
-        self._ends = ends
-        odometer, lookahead = self._odometer, 2.0 * self._last_step + LOOKAHEAD_FLOOR
-        if odometer + lookahead > self._due:
-            due = math.inf
-            for memory in self._memories:
-                moved = odometer - memory.odometer
-                if moved > 0 and moved + lookahead > memory.budget:
-                    _query(memory, odometer, frame, top, lens, self.lens_in_r)
-                due = min(due, memory.odometer + memory.budget)
-            self._due = due
-            # The tissue by the lower bound d0 − (odometer − its odometer): in the order of d0 + its
-            # odometer, which only a query changes.
-            self._by_bound = sorted(self._tissue, key=_bound)
-            self._near = [m for m in self._memories if m.near and m.distance > 0]
-        return frame
+        pose = kinematics.poses["r"]
+        if k.advance(pose, lambda_hat, self._lens_in_r, self._state, self._table, LOOKAHEAD_FLOOR, self._due):
+            top, lens = self.scope(kinematics, lambda_hat)
+            frame = pose[:3].ravel().tolist()
+            odometer = float(self._state[k.TRAVELLED])
+            for i in np.flatnonzero(self._due).tolist():
+                self._table[i] = _asked(self._obstacles[i], top, lens, frame, odometer, self.lens_in_r)
+            k.settle(self._table, self._state)
 
     # -- the damper -----------------------------------------------------------------------------------
 
     def scale(self, ctx: ControlContext, qp: QPResult) -> QPResult:
         """The answer slowed along its own direction so that no obstacle is approached faster than its
         damper allows (σ Δq*, σ ∈ [0, 1]); ``qp`` itself when nothing needs slowing."""
-        if not self._memories or not qp.ok:
+        if not self._obstacles or not qp.ok:
             return qp
-        frame = self.update(ctx.kinematics, ctx.lambda_hat)
-        near = self._near
-        if not near:
+        kinematics = ctx.kinematics
+        self.update(kinematics, ctx.lambda_hat)
+        out, gain = self._out, self.approach_speed * ctx.dt / INFLUENCE
+        k.damp(kinematics.poses["r"], ctx.jacobian("r"), qp.dq, self._table, self._state[k.TRAVELLED], gain, out)
+        self._seen_damp = kinematics  # (out[3:] is this state's nearest tissue, for the reading)
+        scale, row, at = out[:3].tolist()
+        if row < 0:
             return qp
-        v0, v1, v2, w0, w1, w2 = (ctx.jacobian("r") @ qp.dq).tolist()  # {r}'s twist, in {r}
-        r00, r01, r02, _, r10, r11, r12, _, r20, r21, r22, _ = frame
-        scale, limiting, at = 1.0, None, 0.0
-        # A witness p moves by at most ‖v‖ + ‖ω‖ ‖p‖; where that is within what the damper allows at
-        # the distance's lower bound (d0 − the motion since), it cannot be approached too fast.
-        speed, spin = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2), math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-        gain, odometer = self.approach_speed * ctx.dt / INFLUENCE, self._odometer
-        for memory in near:
-            if speed + spin * memory.reach <= gain * (memory.distance - (odometer - memory.odometer) - memory.stop):
-                continue
-            nx, ny, nz = memory.normal
-            m0, m1, m2 = r00 * nx + r10 * ny + r20 * nz, r01 * nx + r11 * ny + r21 * nz, r02 * nx + r12 * ny + r22 * nz
-            px, py, pz = memory.point
-            # −ḋ dt = −m · (v + ω × p): how much nearer the witness point p (in {r}) comes.
-            approach = -(m0 * (v0 + w1 * pz - w2 * py) + m1 * (v1 + w2 * px - w0 * pz) + m2 * (v2 + w0 * py - w1 * px))
-            if approach <= 0:
-                continue  # moving away, or along
-            d = _plane_distance(memory, frame)
-            allowed = max(0.0, self.approach_speed * ctx.dt * (d - memory.stop) / INFLUENCE)
-            if allowed < scale * approach:
-                scale, limiting, at = allowed / approach, memory, d
-        if limiting is None:
-            return qp
+        text = _status(self._obstacles[int(row)], at, float(self._table[int(row), k.STOP]))
         # What held Δq* still says what shaped its direction; the clearance says what slowed it.
-        return qp._replace(dq=qp.dq * scale, binding=(*qp.binding, Binding(self.name, _status(limiting, at))))
+        return qp._replace(dq=qp.dq * scale, binding=(*qp.binding, Binding(self.name, text)))
 
     # -- for people -----------------------------------------------------------------------------------
 
@@ -235,18 +179,15 @@ class Clearance:
             if b.term == self.name:
                 status = b.limit
                 break
-        frame = self.update(kinematics, lambda_hat)
-        nearest, distance = None, math.inf
-        for memory in self._by_bound:  # the estimate of each, until the next one's bound is beyond the least
-            if memory.distance - (self._odometer - memory.odometer) >= distance:
-                break
-            estimate = _plane_distance(memory, frame)
-            if estimate < distance:
-                nearest, distance = memory, estimate
-        if nearest is None:
+        if kinematics is not self._seen_damp:  # (a cycle that held still: no damp of this state)
+            self.update(kinematics, lambda_hat)
+            k.nearest_tissue(kinematics.poses["r"], self._table, self._out)
+        distance, row = self._out[3:].tolist()
+        if row < 0:
             return ClearanceReading(None, None, None, status)
-        part = "lens" if nearest.at_lens else "shaft"
-        obstacle = nearest.obstacle
+        i = int(row)
+        part = "lens" if self._table[i, k.AT_LENS] else "shaft"
+        obstacle = self._obstacles[i]
         return ClearanceReading(distance, obstacle.label, part, status, obstacle.clearance)
 
 
@@ -254,10 +195,9 @@ def _mm(distance: float) -> str:
     return f"{math.floor(distance * 1e3 + 1e-9):.0f} mm"  # rounded down: "at least"
 
 
-def _status(memory: _Memory, d: float) -> str:
+def _status(obstacle: Obstacle, d: float, stop: float) -> str:
     """What the clearance does, for people: "near tissue: slowing (14 mm to the liver)", "holding: ..."."""
-    obstacle = memory.obstacle
-    held = d - memory.stop < HOLD_BAND
+    held = d - stop < HOLD_BAND
     if obstacle.tissue:
         what = f"{_mm(d)} to the {obstacle.label}"
         return f"{HOLDING} clearance reached ({what})" if held else f"near tissue: slowing ({what})"
@@ -266,58 +206,39 @@ def _status(memory: _Memory, d: float) -> str:
     return f"near {obstacle.label}: slowing ({_mm(d)})"
 
 
-def _bound(memory: _Memory) -> float:
-    return memory.distance + memory.odometer
+def _unasked(obstacle: Obstacle) -> list[float]:
+    """The memory of an obstacle never asked: due at once."""
+    row = [0.0] * k.COLUMNS
+    row[k.DISTANCE], row[k.ODOMETER] = math.inf, -math.inf
+    row[k.NORMAL + 2] = 1.0
+    row[k.STOP] = obstacle.clearance + STOP_MARGIN  # d_s
+    row[k.TISSUE], row[k.AT_LENS], row[k.CLEARANCE] = float(obstacle.tissue), 1.0, obstacle.clearance
+    return row
 
 
-def _frame(kinematics: Kinematics) -> list[float]:
-    """ᵇT_r's top three rows, as 12 floats (scalar arithmetic on them is cheaper than numpy's on 3-vectors)."""
-    return kinematics.poses["r"][:3].ravel().tolist()  # (the rows of a 4x4: a view, then one list)
-
-
-def _ends(frame: list[float], lambda_hat: float, lens_in_r: Point) -> tuple[Point, Point]:
-    """The fulcrum at λ̂ ({f} = {r} T(z, −λ̂), Eq. 7) and the lens, in {b}."""
-    r00, r01, r02, ox, r10, r11, r12, oy, r20, r21, r22, oz = frame
-    lx, ly, lz = lens_in_r
-    top = (ox - lambda_hat * r02, oy - lambda_hat * r12, oz - lambda_hat * r22)
-    lens = (
-        ox + r00 * lx + r01 * ly + r02 * lz,
-        oy + r10 * lx + r11 * ly + r12 * lz,
-        oz + r20 * lx + r21 * ly + r22 * lz,
-    )
-    return top, lens
-
-
-def _plane_distance(memory: _Memory, frame: list[float]) -> float:
-    """nᵀ (x − o0): the scope's witness point, where {r} now puts it, from the obstacle's witness plane."""
-    if memory.distance <= 0:
-        return 0.0
-    r00, r01, r02, ox, r10, r11, r12, oy, r20, r21, r22, oz = frame
-    px, py, pz = memory.point
-    (nx, ny, nz), (qx, qy, qz) = memory.normal, memory.on_obstacle
-    x = ox + r00 * px + r01 * py + r02 * pz - qx
-    y = oy + r10 * px + r11 * py + r12 * pz - qy
-    z = oz + r20 * px + r21 * py + r22 * pz - qz
-    return nx * x + ny * y + nz * z
-
-
-def _query(memory: _Memory, odometer: float, frame: list[float], top: Point, lens: Point, lens_in_r: Point) -> None:
-    """Ask the obstacle for the exact nearest points now, and decide when to ask again."""
-    obstacle = memory.obstacle
+def _asked(
+    obstacle: Obstacle, top: Point, lens: Point, frame: list[float], odometer: float, lens_in_r: Point
+) -> list[float]:
+    """Ask the obstacle for the exact nearest points now; the memory of it, and when to ask again."""
+    row = _unasked(obstacle)
     nearest = obstacle.nearest(top, lens)
     d = nearest.distance
-    memory.odometer, memory.distance = odometer, d
+    row[k.DISTANCE], row[k.ODOMETER] = d, odometer
+    stop = row[k.STOP]
+    near = d < stop + ZONE + LOOKAHEAD_FLOOR
+    row[k.NEAR] = float(near)
     if d <= 0:  # touching or inside: no normal to keep; asked again as soon as the scope moves
-        memory.budget = 0.0
-        return
+        return row
     (sx, sy, sz), (qx, qy, qz) = nearest.on_scope, nearest.on_obstacle
-    memory.normal = ((sx - qx) / d, (sy - qy) / d, (sz - qz) / d)
-    memory.on_obstacle = nearest.on_obstacle
+    row[k.NORMAL : k.NORMAL + 3] = [(sx - qx) / d, (sy - qy) / d, (sz - qz) / d]
+    row[k.ON_OBSTACLE : k.ON_OBSTACLE + 3] = [qx, qy, qz]
     r00, r01, r02, ox, r10, r11, r12, oy, r20, r21, r22, oz = frame
     x, y, z = sx - ox, sy - oy, sz - oz
-    memory.point = (r00 * x + r10 * y + r20 * z, r01 * x + r11 * y + r21 * z, r02 * x + r12 * y + r22 * z)
-    memory.at_lens = sum((a - b) ** 2 for a, b in zip(memory.point, lens_in_r, strict=True)) < 1e-12
-    memory.reach = math.sqrt(sum(a * a for a in memory.point))
+    point = (r00 * x + r10 * y + r20 * z, r01 * x + r11 * y + r21 * z, r02 * x + r12 * y + r22 * z)
+    row[k.POINT : k.POINT + 3] = point
+    row[k.REACH] = math.sqrt(sum(a * a for a in point))
+    row[k.AT_LENS] = float(sum((a - b) ** 2 for a, b in zip(point, lens_in_r, strict=True)) < 1e-12)
     # Near: asked again before the motion could bring it within d_min (or for the plane's accuracy);
-    # far: before it could enter the zone.
-    memory.budget = min(d - obstacle.clearance, ACCURACY) if memory.near else min(d - memory.stop - ZONE, FAR_ACCURACY)
+    # far: before it could enter the zone (or for the reading's accuracy).
+    row[k.BUDGET] = min(d - obstacle.clearance, ACCURACY) if near else min(d - stop - ZONE, FAR_ACCURACY)
+    return row
