@@ -176,7 +176,7 @@ def test_regions_are_plain_data_in_session_files_and_settings() -> None:
 
 
 def test_a_recorded_session_with_regions_near_tissue_replays_bit_for_bit(tmp_path: Path) -> None:
-    from app.loop import ControlLoop
+    from app.loop.control_loop import ControlLoop
     from hisar.replay import replay_headless
     from hisar.script import ScriptRunner, parse_script
     from hisar.session import read_session
