@@ -21,6 +21,7 @@ from app.scene.meshes import Color
 from hisar.follow import Instrument
 from hisar.geometry import Geometry
 from hisar.modes import Mode
+from hisar.nogo import NoGoRegion
 from hisar.transforms import Mat
 
 log = logging.getLogger("hisar.demo")
@@ -28,7 +29,8 @@ log = logging.getLogger("hisar.demo")
 MAX_HZ = 12.0  # images per second at most while the arm moves: the issue's 10 with a margin (at 10, the
 # feed's own timing sent 9.0-10.0 a second); a page without a GPU shows them with a light overview
 
-FeedKey = tuple[bytes, Mode, bytes, "Instrument | None"]  # the scope's pose, the mode, the joints, the instrument
+# The scope's pose, the mode, the joints, the instrument, the overlay's note (the distance to tissue), the no-go regions
+FeedKey = tuple[bytes, Mode, bytes, "Instrument | None", str, tuple[NoGoRegion, ...]]
 
 
 class FedMonitor(Protocol):
@@ -82,9 +84,18 @@ class ScopeFeed:
             if monitor in self._monitors:
                 self._monitors.remove(monitor)
 
-    def show(self, c: Mat, mode: Mode, scene: bytes, instrument: Instrument | None) -> None:
-        """The state to show (publisher thread): the scope camera's pose c, the mode, the joint angles."""
-        key: FeedKey = (c.tobytes(), mode, scene, instrument)
+    def show(
+        self,
+        c: Mat,
+        mode: Mode,
+        scene: bytes,
+        instrument: Instrument | None,
+        note: str = "",
+        regions: tuple[NoGoRegion, ...] = (),
+    ) -> None:
+        """The state to show (publisher thread): the scope camera's pose c, the mode, the joint angles,
+        the second instrument, the overlay's ``note`` ("10.4 mm to the bowel") and the no-go regions."""
+        key: FeedKey = (c.tobytes(), mode, scene, instrument, note, regions)
         wanted = self._wanted
         if wanted is None or wanted[0] != key:
             self._wanted = (key, c.copy())
@@ -123,11 +134,11 @@ class ScopeFeed:
                 if latest is None or latest[0] != key:
                     view = View(c, self.geometry.angle_of_view, scope=True)
                     try:
-                        image = renderer.render(c, view.fov, key[3])
+                        image = renderer.render(c, view.fov, key[3], key[5])
                     except (EOFError, OSError) as error:
                         self._fail(f"the render process stopped ({error!r})")
                         return
-                    image = overlaid(image, view, key[1], self.geometry, self.mode_label)
+                    image = overlaid(image, view, key[1], self.geometry, self.mode_label, key[4])
                     latest = self._latest = (key, jpeg_base64(image))
                     self.renders += 1
                     self.render_seconds += time.monotonic() - started

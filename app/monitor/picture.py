@@ -77,10 +77,17 @@ def look_at_pose(position: NDArray[np.float64], look_at: NDArray[np.float64], up
 
 
 def overlaid(
-    image: NDArray[np.uint8], view: View, mode: Mode, geometry: Geometry, mode_label: Callable[[Mode], str]
+    image: NDArray[np.uint8],
+    view: View,
+    mode: Mode,
+    geometry: Geometry,
+    mode_label: Callable[[Mode], str],
+    note: str = "",
 ) -> NDArray[np.uint8]:
-    """The monitor's picture: the scope's image with its crosshair, horizon and the mode's directions."""
+    """The monitor's picture: the scope's image with its crosshair, horizon and the mode's directions,
+    and its caption: the mode and the ``note`` (the distance to tissue, "10.4 mm to the bowel")."""
     if view.scope:
         glyphs = mode_glyphs(mode.spec, geometry.gaze_distance)
-        return draw_overlay(image, view.pose[:3, :3], glyphs, caption=f"{mode_label(mode)} mode")
+        caption = f"{mode_label(mode)} mode" + (f" · {note}" if note else "")
+        return draw_overlay(image, view.pose[:3, :3], glyphs, caption=caption)
     return draw_overlay(image, None, [], caption="overview")

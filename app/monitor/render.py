@@ -10,6 +10,7 @@ Mesa's llvmpipe where there is none), and each page only shows a 320x240 JPEG.
 The cavity is the one the scene draws (app.scene.cavity: the textured floor and the organs), plus the
 second instrument when a run has one, lit as a laparoscope lights it: by its own light at the lens,
 falling off with distance, a little wet sheen, a little ambient. Colours are sRGB, lit in linear light.
+The no-go regions go over them, translucent, in app.scene.nogo_view's colour.
 """
 
 from __future__ import annotations
@@ -26,7 +27,9 @@ from numpy.typing import NDArray
 
 from app.scene.instrument_view import SHAFT_COLOR, SHAFT_LENGTH, SHAFT_RADIUS, TIP_COLOR
 from app.scene.meshes import Color, pose_along
+from app.scene.nogo_view import NOGO_COLOR, NOGO_OPACITY
 from hisar.follow import Instrument
+from hisar.nogo import NoGoRegion
 from hisar.transforms import Mat, inverse
 
 STARTUP_S = 30.0  # for the render process to import, open EGL and load the cavity (~1 s here)
@@ -61,6 +64,7 @@ uniform bool textured;
 uniform sampler2D texture0;   // sRGB texels
 uniform vec3 lens;            // the scope's light, at the lens
 uniform float reach, light, ambient, sheen;
+uniform float alpha;          // 1 but for the translucent no-go regions
 in vec3 position;
 in vec3 normal;
 in vec2 uv;
@@ -77,7 +81,7 @@ void main() {
     float falloff = 1.0 / (1.0 + d2 / (reach * reach));
     float s = facing * facing; s *= s; s *= s; s *= s; s *= s; s *= s;  // facing^64: light and eye coincide
     vec3 lit = base * (ambient + light * falloff * facing) + sheen * falloff * s;
-    colour = vec4(sqrt(clamp(lit, 0.0, 1.0)), 1.0);
+    colour = vec4(sqrt(clamp(lit, 0.0, 1.0)), alpha);
 }
 """
 
@@ -167,8 +171,15 @@ class CavityRenderer:
         self._tip = _Drawable(
             self.ctx, self.program, trimesh.creation.icosphere(subdivisions=2, radius=0.004), TIP_COLOR
         )
+        # The no-go regions: a unit sphere and a unit box, scaled and placed per region.
+        self._shapes = {
+            "sphere": _Drawable(self.ctx, self.program, trimesh.creation.icosphere(subdivisions=3), NOGO_COLOR),
+            "box": _Drawable(self.ctx, self.program, trimesh.creation.box((2.0, 2.0, 2.0)), NOGO_COLOR),
+        }
 
-    def render(self, pose: Mat, fov: float, instrument: Instrument | None = None) -> NDArray[np.uint8]:
+    def render(
+        self, pose: Mat, fov: float, instrument: Instrument | None = None, regions: tuple[NoGoRegion, ...] = ()
+    ) -> NDArray[np.uint8]:
         """The image (height x width x 3, RGB, top row first) of a camera at ``pose`` with angle ``fov``."""
         drawables = list(self._tissue)
         if instrument is not None:
@@ -181,16 +192,32 @@ class CavityRenderer:
         ctx.clear(*BACKGROUND, 1.0)
         program["view_projection"].write(view_projection(pose, fov, self.width / self.height).T.astype("f4").tobytes())
         program["lens"].value = tuple(float(v) for v in pose[:3, 3])
+        program["alpha"].value = 1.0
         for drawable in drawables:
-            program["model"].write(drawable.model.T.astype("f4").tobytes())
-            program["albedo"].value = drawable.albedo
-            program["textured"].value = drawable.texture is not None
-            if drawable.texture is not None:
-                drawable.texture.use(0)
-                program["texture0"].value = 0
-            drawable.vao.render()
+            self._draw(drawable, drawable.model)
+        if regions:  # after the opaque ones, blended over them, hiding nothing behind (no depth written)
+            ctx.enable(ctx.BLEND)
+            ctx.blend_func = ctx.SRC_ALPHA, ctx.ONE_MINUS_SRC_ALPHA
+            self._framebuffer.depth_mask = False
+            program["alpha"].value = NOGO_OPACITY
+            for region in regions:
+                model = np.diag([*(region.size * 3 if region.shape == "sphere" else region.size), 1.0])
+                model[:3, 3] = region.centre
+                self._draw(self._shapes[region.shape], model)
+            self._framebuffer.depth_mask = True
+            ctx.disable(ctx.BLEND)
         pixels = self._framebuffer.read(components=3, alignment=1)
         return np.frombuffer(pixels, dtype=np.uint8).reshape(self.height, self.width, 3)[::-1].copy()
+
+    def _draw(self, drawable: _Drawable, model: NDArray[np.float64]) -> None:
+        program = self.program
+        program["model"].write(model.T.astype("f4").tobytes())
+        program["albedo"].value = drawable.albedo
+        program["textured"].value = drawable.texture is not None
+        if drawable.texture is not None:
+            drawable.texture.use(0)
+            program["texture0"].value = 0
+        drawable.vao.render()
 
     def release(self) -> None:
         self.ctx.release()
@@ -226,9 +253,11 @@ class RenderProcess:
             raise RuntimeError(detail)
         self.renderer: str = detail  # the GL renderer's name
 
-    def render(self, pose: Mat, fov: float, instrument: Instrument | None = None) -> NDArray[np.uint8]:
+    def render(
+        self, pose: Mat, fov: float, instrument: Instrument | None = None, regions: tuple[NoGoRegion, ...] = ()
+    ) -> NDArray[np.uint8]:
         """As :meth:`CavityRenderer.render`; EOFError or OSError if the process is gone."""
-        self._conn.send((pose, fov, instrument))
+        self._conn.send((pose, fov, instrument, regions))
         pixels = self._conn.recv_bytes()
         return np.frombuffer(pixels, dtype=np.uint8).reshape(self.height, self.width, 3)
 

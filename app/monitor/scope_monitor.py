@@ -39,10 +39,13 @@ from app.monitor.feed import MAX_HZ, FeedKey, ScopeFeed
 from app.monitor.picture import CLICK_FRAME, HEIGHT, WIDTH, View, image_ray, jpeg_base64, overlaid, picture_html
 from hisar.geometry import Geometry
 from hisar.modes import Mode
+from hisar.nogo import NoGoRegion
 from hisar.transforms import quat_wxyz
 
 log = logging.getLogger("hisar.demo")
 
+# What a picture shows: the camera's pose, whether it is the scope's, the mode, the joints, the note, the regions
+ShownKey = tuple[bytes, bool, Mode, bytes, str, tuple[NoGoRegion, ...]]
 RENDER_TIMEOUT_S = 10.0  # s without a frame (a hidden tab, software WebGL under load): ask again later
 
 
@@ -75,8 +78,8 @@ class ScopeMonitor:
             self.swap = gui.add_button("Swap: scope in the main view", icon=viser.Icon.ARROWS_EXCHANGE)
             self.swap.on_click(lambda _: on_swap())
         self.panel.float(x=15, y=-15, width=WIDTH + 24)  # bottom left: clear of the control panel
-        self._wanted: tuple[View, Mode, bytes] | None = None
-        self._shown: tuple[bytes, bool, Mode, bytes] | None = None
+        self._wanted: tuple[View, Mode, bytes, str, tuple[NoGoRegion, ...]] | None = None
+        self._shown: ShownKey | None = None
         self._fed: FeedKey | None = None  # the feed's image shown last
         self._wake = threading.Event()
         self._closed = threading.Event()
@@ -99,16 +102,17 @@ class ScopeMonitor:
         if self.feed is not None:
             self.feed.wake()
 
-    def show(self, view: View, mode: Mode, scene: bytes) -> None:
-        """Show this view of the scene in state ``scene`` (the joint angles; publisher thread).
+    def show(self, view: View, mode: Mode, scene: bytes, note: str = "", regions: tuple[NoGoRegion, ...] = ()) -> None:
+        """Show this view of the scene in state ``scene`` (the joint angles; publisher thread), ``note``
+        in the overlay's caption (the distance to tissue), with these no-go regions drawn.
 
         The scope's view comes from the feed; another one (the overview), or the scope's where the
         feed has no OpenGL, this monitor asks its page for, if that differs from what is shown and
         the panel is on.
         """
         previous = self._wanted
-        self._wanted = (view, mode, scene)
-        if self._key(view, mode, scene) == self._shown or not self.panel.visible:
+        self._wanted = (view, mode, scene, note, regions)
+        if self._key(*self._wanted) == self._shown or not self.panel.visible:
             return
         if self._fed_by_feed(view):
             if previous is None or not previous[0].scope:  # back on the scope: the feed's latest will do
@@ -128,8 +132,8 @@ class ScopeMonitor:
         pose = np.frombuffer(key[0]).reshape(4, 4)
         self._picture(jpeg, View(pose, self.geometry.angle_of_view, scope=True))
         self._fed = key
-        pose, mode, scene, _ = key
-        self._shown = (pose, True, mode, scene)
+        pose, mode, scene, _, note, regions = key
+        self._shown = (pose, True, mode, scene, note, regions)
         self.frames += 1
 
     def _picture(self, jpeg: str, view: View) -> None:
@@ -152,8 +156,8 @@ class ScopeMonitor:
         return view.scope and self.feed is not None and not self.feed.failed
 
     @staticmethod
-    def _key(view: View, mode: Mode, scene: bytes) -> tuple[bytes, bool, Mode, bytes]:
-        return (view.pose.tobytes(), view.scope, mode, scene)
+    def _key(view: View, mode: Mode, scene: bytes, note: str, regions: tuple[NoGoRegion, ...]) -> ShownKey:
+        return (view.pose.tobytes(), view.scope, mode, scene, note, regions)
 
     def swapped(self, scope_in_main_view: bool) -> None:
         """Label the panel and its button for the layout: the monitor shows the other view."""
@@ -197,7 +201,7 @@ class ScopeMonitor:
                 continue
             self._closed.wait(max(0.0, period - (time.monotonic() - started)))
 
-    def _render(self, view: View, mode: Mode, scene: bytes) -> None:
+    def _render(self, view: View, mode: Mode, scene: bytes, note: str, regions: tuple[NoGoRegion, ...]) -> None:
         """The page's own render of ``view`` (the overview; the scope's where the server has no OpenGL)."""
         T = view.pose
         image = self.client.get_render(
@@ -211,7 +215,8 @@ class ScopeMonitor:
         )
         if image.size == 0:
             raise RuntimeError("the page sent an empty render")
-        self._picture(jpeg_base64(overlaid(image, view, mode, self.geometry, self.mode_label)), view)
-        self._shown = self._key(view, mode, scene)
+        # (the no-go regions are in the page's scene: app.scene.nogo_view)
+        self._picture(jpeg_base64(overlaid(image, view, mode, self.geometry, self.mode_label, note)), view)
+        self._shown = self._key(view, mode, scene, note, regions)
         self._fed = None
         self.frames += 1

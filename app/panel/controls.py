@@ -23,6 +23,7 @@ from app.loop.served import ServedLoop
 from app.monitor.feed import ScopeFeed
 from app.monitor.scope_monitor import ScopeMonitor
 from app.panel.camera import CameraFolder, SurgeonView
+from app.panel.clearance_rows import tissue_distance_text
 from app.panel.driving import DrivingFolder
 from app.panel.labels import MODE_LABELS
 from app.panel.motion import MotionFolders
@@ -33,6 +34,7 @@ from app.scene.arm_view import ArmFrame, ArmView
 from app.scene.camera_pin import CameraPin
 from app.scene.decorations import ViewDecorations
 from app.scene.meshes import set_pose
+from app.scene.nogo_view import regions_of
 from hisar import commands as cmd
 from hisar.modes import Mode
 from hisar.port import PORT_MODELS
@@ -206,7 +208,8 @@ class ClientControls:
             self._last_q = q
             self.port_switch.show(report.cycle_report)
             self.motion.show_stopped(report.motion == "stopped")
-            self.monitor.show(self.view.monitor_view(poses["c"]), self.mode, q)
+            note = tissue_distance_text(report.tissue)  # the distance to tissue, in the overlay's caption
+            self.monitor.show(self.view.monitor_view(poses["c"]), self.mode, q, note, regions_of(report))
             self.weights.in_force(self.loop.settings())  # another driver's, a replay's: every browser sees them
             # The overview: the arm, the view cone and the gizmo, at this browser's rate (a light one's is
             # slow); the surgeon's view follows the scope at every state.

@@ -25,11 +25,13 @@ import viser
 from app.input.gamepad import DeviceSource, readout_markdown
 from app.loop.served import ServedLoop
 from app.monitor.feed import ScopeFeed
+from app.panel.clearance_rows import tissue_distance_text
 from app.panel.controls import ClientControls
 from app.panel.notices import RefusalNotices
 from app.panel.plots import plot_data
 from app.panel.session import RecordingPanel
 from app.panel.status import StatusPanel
+from app.scene.nogo_view import regions_of
 from app.scene.overview import SceneView
 from hisar.modes import Mode
 from hisar.teleop import TeleopReport
@@ -130,9 +132,11 @@ class Publisher:
         if q != self._last_q or report.motion != "idle":
             self._last_motion, self._last_q = time.perf_counter(), q
         frame = self.scene.frame(report)
+        regions = regions_of(report)
+        self.scene.no_go.show(regions)  # (only when they changed)
         if self.scope_feed is not None:
             c = report.cycle_report.kinematics_after.poses["c"]
-            self.scope_feed.show(c, self.mode(), q, report.instrument)
+            self.scope_feed.show(c, self.mode(), q, report.instrument, tissue_distance_text(report.tissue), regions)
         for controls in clients:
             controls.update(report, frame)
         # Send the frame now rather than after viser's 1/60 s batching window: the gizmo-to-scene

@@ -9,6 +9,7 @@ import viser
 
 from app.loop.rings import LoopStats
 from app.loop.served import ServedLoop
+from app.panel.clearance_rows import clearance_rows
 from app.panel.labels import MODE_LABELS
 from app.scene.port_view import estimates
 from hisar.geometry import Geometry
@@ -69,6 +70,7 @@ def status_markdown(
         "",
         "| | |",
         "|---|---|",
+        *clearance_rows(report.tissue),  # the distance to tissue and the no-go regions (issue 22)
         f"| rate | {stats.rate_hz:.0f} Hz of {nominal_hz:.0f}, {_overruns(stats)} |",
         f"| scheduling | {priority} |",
         f"| cycle | {stats.cycle_median * 1e6:.0f} µs median, {stats.cycle_p99 * 1e6:.0f} µs p99 |",

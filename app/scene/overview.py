@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from app.scene import meshes
 from app.scene.arm_view import ArmFrame, ArmView, arm_frame
+from app.scene.nogo_view import NoGoView, regions_of
 from hisar.anatomy import Anatomy, load_anatomy
 from hisar.geometry import Geometry
 from hisar.robot import Robot
@@ -69,6 +70,7 @@ class SceneView:
             self._add_room()
             self._add_patient()
             self._add_markers()
+        self.no_go = NoGoView(server)  # the driver's no-go regions, translucent (issue 22)
         # The arm for every browser at once; or none, and each browser has its own (app.panel.controls).
         self.arm = self.arm_view(server) if shared_arm else None
 
@@ -187,3 +189,4 @@ class SceneView:
         """Move the shared arm (a scene without browsers of their own: the exporter's)."""
         if self.arm is not None:
             self.arm.show(self.frame(report))
+        self.no_go.show(regions_of(report))
