@@ -159,7 +159,7 @@ class DemoServer:
         if self.config.monitor_render == "server":  # one image through the scope for every browser's monitor
             self.scope_feed = ScopeFeed(self.scene.cavity, self.loop.geometry, MODE_LABELS.__getitem__)
         # A click on tissue centres it in the image (a driver's click; the seam refuses a watcher's).
-        self.scene.on_tissue_click(lambda client_id, point: self.seam.submit(client_id, cmd.CentreOn(point)))
+        self.scene.on_tissue_click(self._tissue_clicked)
         self.gate.add_route(CLICK_PATH, self._monitor_clicked)  # and a click on the monitor's picture
         self.status = StatusPanel(self.server, self.loop, self.loop.geometry)
         self.recording_panel = RecordingPanel(self.server, self.loop, self.ownership, self.config.record_dir)
@@ -290,8 +290,18 @@ class DemoServer:
         if point is None:
             self.seam.notify(client_id, "Nothing to centre", "There is no tissue at that point of the image.")
         else:
-            self.seam.submit(client_id, cmd.CentreOn(point))
+            self._tissue_clicked(client_id, point)
         return 204
+
+    def _tissue_clicked(self, client_id: int, point: tuple[float, float, float]) -> None:
+        """A click on tissue (the scene's or the monitor's): the centre of a no-go sphere if that browser
+        is picking one (app.panel.nogo), else the point to centre in the image."""
+        with self._clients_lock:
+            controls = self.clients.get(client_id)
+        if controls is not None and controls.no_go.picking and self.ownership.may_drive(client_id):
+            controls.no_go.picked(point)
+        else:
+            self.seam.submit(client_id, cmd.CentreOn(point))
 
     @property
     def replaying(self) -> bool:

@@ -27,6 +27,7 @@ from app.panel.clearance_rows import tissue_distance_text
 from app.panel.driving import DrivingFolder
 from app.panel.labels import MODE_LABELS
 from app.panel.motion import MotionFolders
+from app.panel.nogo import NoGoFolder
 from app.panel.plots import ClientPlots, plot_data
 from app.panel.port_switch import PortSwitch
 from app.panel.weights import WeightControls
@@ -85,8 +86,9 @@ class ClientControls:
                 gui,
                 Weights.from_json(settings["weights"]),
                 self._submit,
-                lambda title, text: client.add_notification(title, text, auto_close_seconds=4.0, color="orange"),
+                self._notify,
             )
+        self.no_go = NoGoFolder(client, self._submit, self._notify)  # the driver's no-go spheres (issue 22)
         self.camera = CameraFolder(client, self._set_surgeon_view, self._monitor_turned, self._light_overview)
         self._open_to_all(gate, *self.camera.handles)  # its own view
         with gui.add_folder("Keyboard", order=2.5, expand_by_default=False):
@@ -129,6 +131,10 @@ class ClientControls:
         if handle is not None and handle.content != text:
             handle.content = text
 
+    def _notify(self, title: str, text: str) -> None:
+        """A refusal in this browser only (a value refused before it became a command)."""
+        self.client.add_notification(title, text, auto_close_seconds=4.0, color="orange")
+
     def _submit(self, command: cmd.Command) -> bool:
         """Hand a command to the input seam (it passes only the driver's, and says why not)."""
         return self.seam.submit(self.client.client_id, command)
@@ -151,6 +157,7 @@ class ClientControls:
             self.motion.enable(robot)
             self.port_switch.enable(robot)
             self.weights.enable(robot)
+            self.no_go.enable(robot)
             self._show_gizmos(robot and not self.view.on)
 
     def _show_gizmos(self, shown: bool) -> None:

@@ -16,6 +16,7 @@ import viser
 from app.input.seam import InputSeam
 from app.loop.served import ServedLoop
 from app.panel.status import StatusPanel
+from hisar.control.clearance import HOLDING
 from hisar.hold import HOLD_ECHO_S, LOST_GRACE_S
 from hisar.teleop import DRAG_LOST, HOLD_LOST
 
@@ -67,6 +68,8 @@ class RefusalNotices:
         self._recent = {t: at for t, at in self._recent.items() if now - at < NOTICE_REPEAT_S}
         self._recent[text] = now
         title = "Motion stopped" if text in (HOLD_LOST, DRAG_LOST) else "Motion refused"  # a lost hold
+        if text.startswith(HOLDING):
+            title = "Clearance"  # "holding: clearance reached (10 mm to the bowel)": the scope stopped at it
         for client in list(self.server.get_clients().values()):
             client.add_notification(title, text, auto_close_seconds=4.0, color="orange")
         self.status.show_refusal(text)
