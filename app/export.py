@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import viser
 
-from app.scene.overview import SceneView
+from app.scene.overview import SceneView, drawn_anatomy
 from hisar.teleop import Teleoperator, TeleopReport
 from hisar.transforms import make_pose, rotation_from_vector, rotation_vector
 
@@ -106,7 +106,8 @@ class ViserExporter:
         self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         self.server.scene.set_up_direction("+z")
         sim = teleop.sim
-        self.scene = SceneView(self.server, sim.geometry, sim.plant.port)
+        patient = drawn_anatomy(teleop.settings())  # the one the run kept clear of
+        self.scene = SceneView(self.server, sim.geometry, sim.plant.port, anatomy=patient)
         self.serializer = self.server.get_scene_serializer()
         self.every = max(1, round(rate_hz / fps))
         self.frame_time = self.every / rate_hz

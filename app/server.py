@@ -34,7 +34,7 @@ from app.panel.notices import RefusalNotices
 from app.panel.publisher import Publisher
 from app.panel.session import RecordingPanel
 from app.panel.status import StatusPanel
-from app.scene.overview import SceneView
+from app.scene.overview import SceneView, drawn_anatomy
 from hisar import commands as cmd
 from hisar.arm import DEFAULT_ARM
 from hisar.control.controller import DEFAULT_SOLVER
@@ -155,7 +155,9 @@ class DemoServer:
         self.server.initial_camera.look_at = (-0.22, 0.3, -0.66)
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         # The static scene is every browser's; the arm moves in each browser's own, at its own rate.
-        self.scene = SceneView(self.server, self.loop.geometry, self.loop.port, shared_arm=False)
+        # The patient the loop keeps clear of (--anatomy, a replay's): the scene and the monitor draw it.
+        patient = drawn_anatomy(self.loop.settings())
+        self.scene = SceneView(self.server, self.loop.geometry, self.loop.port, shared_arm=False, anatomy=patient)
         if self.config.monitor_render == "server":  # one image through the scope for every browser's monitor
             self.scope_feed = ScopeFeed(self.scene.cavity, self.loop.geometry, MODE_LABELS.__getitem__)
         # A click on tissue centres it in the image (a driver's click; the seam refuses a watcher's).

@@ -62,7 +62,9 @@ def see(page, text: str) -> None:  # type: ignore[no-untyped-def]
     try:
         page.get_by_text(text).first.wait_for(timeout=CHANGE_MS)
     except PlaywrightError:
-        raise AssertionError(f"the page never showed {text!r}; it shows:\n{page.inner_text('body')}") from None
+        shown = ARTIFACTS / "clearance-page-text.txt"
+        shown.write_text(page.inner_text("body"))
+        raise AssertionError(f"the page never showed {text!r} (what it shows: {shown})") from None
 
 
 def scroll_to(page, text: str) -> None:  # type: ignore[no-untyped-def]

@@ -7,6 +7,7 @@ own scene, at its own rate (:meth:`SceneView.arm_view`, :meth:`SceneView.frame`)
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -19,6 +20,7 @@ from app.scene.arm_view import ArmFrame, ArmView, arm_frame
 from app.scene.nogo_view import NoGoView, regions_of
 from hisar.anatomy import Anatomy, load_anatomy
 from hisar.geometry import Geometry
+from hisar.keep_clear import DEFAULT_ANATOMY, NO_ANATOMY
 from hisar.robot import Robot
 from hisar.teleop import TeleopReport
 
@@ -40,6 +42,13 @@ def cavity(
     and the organs on it. The scene and the server's scope renderer (app.monitor.render) both draw this."""
     placed = (anatomy or load_anatomy()).placed_at(port)
     return [(p.name, p.mesh, p.color) for p in placed.parts if p.opacity >= 1.0]
+
+
+def drawn_anatomy(settings: dict[str, Any]) -> Anatomy | None:
+    """The patient a loop keeps clear of (its settings' anatomy folder), to draw; None: the default one
+    (also drawn for a loop without a patient, or a session recorded before the anatomy was data)."""
+    folder = (settings.get("clearance") or {}).get("anatomy")
+    return None if folder in (None, DEFAULT_ANATOMY, NO_ANATOMY) else load_anatomy(folder)
 
 
 Point = tuple[float, float, float]  # in {b}, m: what a click centres (hisar.commands.CentreOn)
