@@ -11,10 +11,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 MAX_FILE_LINES = 400
 MAX_CLASS_LINES = 250
-# TEMPORARY: the two files over the limits today (the teleoperator, 615 lines, its class 493; the
-# estimators, 403 lines), to be split in issue 21; then delete their lines. An entry that is no
-# longer needed fails the test below, so that this list only ever shrinks.
-OVER_THE_LIMITS_FOR_NOW = frozenset({"hisar/teleop.py", "hisar/estimator.py"})
+# TEMPORARY allowances for files over the limits (none today: the teleoperator's commands moved to
+# hisar/teleop_commands.py, the wall-model estimator to hisar/wall_estimator.py in issue 21). An entry
+# that is no longer needed fails the test below, so that this list only ever shrinks.
+OVER_THE_LIMITS_FOR_NOW: frozenset[str] = frozenset()
 
 
 def oversized(path: Path) -> list[str]:
