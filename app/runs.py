@@ -89,6 +89,8 @@ def summary(loop: ControlLoop, monitor: InvariantMonitor) -> dict[str, Any]:
         "overruns": stats.overruns,
         "cycle_us_median": round(stats.cycle_median * 1e6, 1),
         "cycle_us_p99": round(stats.cycle_p99 * 1e6, 1),
+        # Before the loop started: the moving cycle measured, and the rate it holds (app.loop.rate).
+        "start_holds_hz": loop.calibration.holds_hz if loop.calibration is not None else None,
         # The last STAGE_WINDOW cycles of each kind: a median over moving and resting cycles says little.
         "moving": stage_summary(loop.rings.stages_moving),
         "idle": stage_summary(loop.rings.stages_idle),

@@ -24,6 +24,7 @@ from app.edge.watchdog import STOP_AFTER_S, LoopWatchdog
 from app.input.gamepad import DeviceSource
 from app.input.seam import InputSeam
 from app.loop.control_process import ControlProcess
+from app.loop.rate import START_CHECK_S, start_verdict
 from app.loop.recipe import LoopRecipe
 from app.loop.served import ServedLoop
 from app.monitor.feed import ScopeFeed
@@ -110,6 +111,7 @@ class DemoServer:
         self.ownership = ControlOwnership(config.control_token, on_change=self._control_changed)
         self.seam = InputSeam(self.loop, self.ownership, self.notify, replay=replay)
         self.gate: MessageGate | None = None
+        self._rate_check: threading.Timer | None = None  # the start-up rate check (app.loop.rate)
         self.scope_feed: ScopeFeed | None = None  # the scope monitor's image, rendered here (made in start)
         self.mode = Mode.TRANSLATE_GAZE  # what every panel shows (a device jogs in it); the loop's at start
         devices = config.input_devices
@@ -182,10 +184,15 @@ class DemoServer:
         self.watchdog.start()
         if self.devices is not None:
             self.devices.start()
+        self._rate_check = threading.Timer(START_CHECK_S, self._check_rate)  # the loop's first second, then
+        self._rate_check.daemon = True
+        self._rate_check.start()
         gc.freeze()  # what start-up built lives as long as the server: later collections skip it (Stop's path too)
 
     def stop(self) -> None:
         self._stop.set()
+        if self._rate_check is not None:
+            self._rate_check.cancel()
         if self.devices is not None:
             self.devices.stop()  # first: its hold ends before the loop does
         self.watchdog.stop()
@@ -248,6 +255,18 @@ class DemoServer:
         client = self.server.get_clients().get(client_id)
         if client is not None:
             client.add_notification(title, text, auto_close_seconds=4.0, color=color)
+
+    def _check_rate(self) -> None:
+        """The truth at start: where this machine cannot hold the rate asked for, the log and the page say so."""
+        if self._stop.is_set():
+            return
+        verdict = start_verdict(self.loop.calibration, self.loop.stats(), self.loop.rate_hz)
+        if verdict is None:
+            calibration = self.loop.calibration
+            log.info("the loop holds %.0f Hz (%s)", self.loop.rate_hz, calibration.describe() if calibration else "")
+            return
+        log.warning(verdict)
+        self.status.show_rate(verdict)
 
     def _watchdog_state(self, text: str) -> None:
         self.status.show_watchdog(text)

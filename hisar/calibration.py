@@ -5,12 +5,15 @@ second or more the first time after a change, tens of milliseconds after that. A
 on the robot's first cycles would stall, and the server's watchdog would stop it. So a process that is
 about to run the loop first runs a scratch teleoperator (its own simulation, never the robot's)
 through a jog in each view mode, with the horizon kept and at rest: every kernel of the cycle is
-then ready, and the cycle's time is measured on the way (what the start-up check reports).
+then ready, and the moving cycle's time is measured on the way (:class:`CycleCalibration`: the rate
+this machine can hold, which the server's start-up check compares with the rate asked for).
 """
 
 from __future__ import annotations
 
+import math
 import time
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,7 +25,29 @@ from hisar.monitor import InvariantMonitor
 from hisar.simulation import Simulation
 from hisar.teleop import Teleoperator
 
-_READY: set[str] = set()  # the arms whose cycle this process has exercised
+# A served loop's cycle is the teleoperator's plus its own bookkeeping (commands, report, rings):
+# measured stage medians while moving, 46 of 197 µs (headless pan-square at 1 kHz, 2026-12-20).
+LOOP_OVERHEAD = 1.3
+
+
+class CycleCalibration(NamedTuple):
+    """The teleoperator's moving cycle as measured before the loop starts (s)."""
+
+    cycles: int
+    median: float
+    p99: float
+
+    @property
+    def holds_hz(self) -> float:
+        """The highest rate (Hz, rounded down to 10) at which 99 % of cycles fit their period, with the
+        loop's own bookkeeping (LOOP_OVERHEAD) added."""
+        return 10.0 * math.floor(0.1 / (LOOP_OVERHEAD * self.p99)) if self.p99 > 0 else math.inf
+
+    def describe(self) -> str:
+        return f"moving cycle {self.median * 1e6:.0f} µs median, {self.p99 * 1e6:.0f} µs p99 at start"
+
+
+_READY: dict[str, CycleCalibration] = {}  # per arm: the cycle this process has exercised
 
 
 def exercise(geometry: Geometry | None = None, dt: float = 1e-3, cycles_per_mode: int = 60) -> NDArray[np.float64]:
@@ -46,11 +71,15 @@ def exercise(geometry: Geometry | None = None, dt: float = 1e-3, cycles_per_mode
             teleop.submit(cmd.Jog(direction, "release"))
             for _ in range(5):  # at rest: the cycle without a QP
                 monitor(teleop.cycle())
-    _READY.add(teleop.sim.geometry.arm)
     return np.array(times)
 
 
-def ensure_ready(geometry: Geometry | None = None) -> None:
-    """:func:`exercise` once per process and arm: the kernels compiled (or loaded) before a loop runs."""
-    if (geometry or Geometry()).arm not in _READY:
+def ensure_ready(geometry: Geometry | None = None) -> CycleCalibration:
+    """:func:`exercise` once per process and arm: the kernels compiled (or loaded) before a loop runs.
+    Its measure, from the second pass (the first compiles, or loads the cache)."""
+    arm = (geometry or Geometry()).arm
+    if arm not in _READY:
         exercise(geometry)
+        times = exercise(geometry)
+        _READY[arm] = CycleCalibration(len(times), float(np.median(times)), float(np.percentile(times, 99)))
+    return _READY[arm]

@@ -140,7 +140,11 @@ def child_main(
     gc.collect()
     gc.freeze()
     answerer = _Answerer(loop, conn)
-    conn.send(Ready(loop.geometry, loop.port, loop.rate_hz, loop.replay_length, priority, answerer.readout()))
+    conn.send(
+        Ready(
+            loop.geometry, loop.port, loop.rate_hz, loop.replay_length, priority, answerer.readout(), loop.calibration
+        )
+    )
     loop.service = answerer
     try:
         loop.run_here()

@@ -27,6 +27,7 @@ from app.loop.recorder import LoopRecorder
 from app.loop.rings import LoopRings, LoopStats, timing_stats
 from app.loop.signals import LoopSignals
 from hisar import commands as cmd
+from hisar.calibration import CycleCalibration
 from hisar.geometry import Geometry
 from hisar.monitor import InvariantMonitor
 from hisar.replay import CommandSource, SessionPlayer
@@ -67,6 +68,7 @@ class ControlLoop:
         self.service: Callable[[], None] | None = None
         # The server's watchdog: the invariants checked on every cycle, shown in the status panel.
         self.monitor: InvariantMonitor | None = None
+        self.calibration: CycleCalibration | None = None  # the cycle measured before the loop started
         self.priority = "a thread of the server"  # how the loop is scheduled, for the status panel
         self.commands: queue.SimpleQueue[cmd.Command] = queue.SimpleQueue()
         self.latest: TeleopReport | None = None

@@ -51,6 +51,7 @@ from app.loop.recipe import LoopRecipe
 from app.loop.rings import LoopRings, LoopStats, timing_stats
 from app.loop.signals import LoopSignals
 from hisar import commands as cmd
+from hisar.calibration import CycleCalibration
 from hisar.geometry import Geometry
 from hisar.monitor import InvariantMonitor
 from hisar.teleop import TeleopReport
@@ -102,6 +103,7 @@ class ControlProcess:
         self._speed = 1.0
         self.replay_length: int | None = None
         self.priority = "not started"  # what the scheduler granted the child
+        self.calibration: CycleCalibration | None = None  # the child's cycle, measured before its loop
         self.geometry: Geometry = Geometry()
         self.port: NDArray[np.float64] = self.geometry.port
         # The mirror of the last Readout.
@@ -157,6 +159,7 @@ class ControlProcess:
             raise RuntimeError(f"the control process could not start: {getattr(ready, 'reason', ready)}")
         self.geometry, self.port = ready.geometry, ready.port
         self.replay_length, self.priority = ready.replay_length, ready.priority
+        self.calibration = ready.calibration
         log.info("control loop at %.0f Hz in process %d, %s", ready.rate_hz, self._process.pid, self.priority)
         if ready.rate_hz != self.rate_hz:  # a replay runs at its recording's rate
             self._set_rate(ready.rate_hz)

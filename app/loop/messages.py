@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from app.loop.control_loop import ControlLoop
 from hisar import commands as cmd
+from hisar.calibration import CycleCalibration
 from hisar.geometry import Geometry
 from hisar.monitor import InvariantMonitor
 from hisar.robot import Kinematics
@@ -125,6 +126,7 @@ class Ready:
     replay_length: int | None
     priority: str
     readout: Readout
+    calibration: CycleCalibration | None = None  # the cycle measured before the loop started
 
 
 @dataclass(frozen=True)

@@ -55,5 +55,5 @@ class LoopRecipe:
         loop.monitor = InvariantMonitor()
         # Before the loop's first cycle: the kernels compiled or loaded, on a scratch teleoperator
         # (a first cycle that compiled them would stall for seconds, and the watchdog would stop it).
-        ensure_ready(loop.geometry)
+        loop.calibration = ensure_ready(loop.geometry)
         return loop

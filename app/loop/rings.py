@@ -82,6 +82,9 @@ class LoopStats:
     cycle_p99: float
     qp_median: float
     qp_p99: float
+    # The share of the window's periods that missed their deadline (a skipped deadline makes a period of
+    # two or more): what "overruns lately" means, where the count since start only grows with uptime.
+    recent_overruns: float = 0.0
 
 
 def stage_times(marks: RingBuffer) -> dict[str, NDArray[np.float64]]:
@@ -119,4 +122,5 @@ def timing_stats(rings: LoopRings, cycles: int, overruns: int, nominal_period: f
         cycle_p99=pct(cycle_times, 99),
         qp_median=pct(qps, 50),
         qp_p99=pct(qps, 99),
+        recent_overruns=float(np.mean(finite > 1.5 * nominal_period)) if finite.size else 0.0,
     )

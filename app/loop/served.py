@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 from app.loop.rings import LoopRings, LoopStats
 from app.loop.signals import LoopSignals
 from hisar import commands as cmd
+from hisar.calibration import CycleCalibration
 from hisar.geometry import Geometry
 from hisar.monitor import InvariantMonitor
 from hisar.teleop import TeleopReport
@@ -23,6 +24,7 @@ class ServedLoop(Protocol):
 
     rate_hz: float
     priority: str
+    calibration: CycleCalibration | None  # the moving cycle measured before the loop started
     signals: LoopSignals
     stalled: bool
     rings: LoopRings

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import viser
 
+from app.loop.rate import rate_row
 from app.loop.rings import LoopStats
 from app.loop.served import ServedLoop
 from app.panel.labels import MODE_LABELS
@@ -69,7 +70,7 @@ def status_markdown(
         "",
         "| | |",
         "|---|---|",
-        f"| rate | {stats.rate_hz:.0f} Hz of {nominal_hz:.0f}, {_overruns(stats)} |",
+        rate_row(stats, nominal_hz, _overruns(stats)),
         f"| scheduling | {priority} |",
         f"| cycle | {stats.cycle_median * 1e6:.0f} µs median, {stats.cycle_p99 * 1e6:.0f} µs p99 |",
         f"| QP solve | {_qp_times(stats)} |",
@@ -109,11 +110,15 @@ class StatusPanel:
         gui = server.gui
         with gui.add_folder("Status", order=3):
             self.alarm = gui.add_markdown("")  # the watchdog's: set from its thread, at once
+            self.rate = gui.add_markdown("")  # the start-up check's, if the rate asked for cannot be held
             self.refusal = gui.add_markdown("")
             self.text = gui.add_markdown("starting…")
 
     def show_watchdog(self, text: str) -> None:
         self.alarm.content = text
+
+    def show_rate(self, text: str) -> None:
+        self.rate.content = f"⚠ {text}"
 
     def show_refusal(self, text: str) -> None:
         self.refusal.content = f"⚠ **{text}**" if text else ""
