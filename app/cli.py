@@ -162,7 +162,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--estimator", choices=tuple(ESTIMATORS), default="two-line", help="the fulcrum estimator the controller reads"
     )
     sessions = parser.add_argument_group("sessions (see README: record, replay, scripts, exports)")
-    sessions.add_argument("--record", metavar="FILE", help="record the session (JSON Lines) from the first cycle")
+    sessions.add_argument(
+        "--record",
+        metavar="FILE",
+        help="record the session from the first cycle: JSON Lines, or MCAP for a .mcap path (Foxglove opens it)",
+    )
     sessions.add_argument(
         "--replay", metavar="FILE", help="replay a recorded session: in the browser (with a timeline) or --headless"
     )

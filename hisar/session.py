@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import importlib
 import json
 import time
 import typing
@@ -157,8 +158,39 @@ class Session:
         return self.end_cycle if self.end_cycle is not None else max(cycles, default=0)
 
 
+# Recording formats other than JSON Lines, by file suffix: the writer class and the reader, "module:name".
+FORMATS = {
+    ".mcap": ("hisar.recording.mcap_session:McapSessionWriter", "hisar.recording.mcap_session:read_mcap_session")
+}
+
+
+class FormatUnavailableError(SessionFormatError, OSError):
+    """A format whose library is not installed (an OSError too: the loop refuses to record, and runs on)."""
+
+
+def _format(path: Path | str, which: int) -> Any | None:
+    entry = FORMATS.get(Path(path).suffix.lower())
+    if entry is None:
+        return None
+    module, name = entry[which].split(":")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except ImportError as error:
+        raise FormatUnavailableError(
+            f"{path}: {Path(path).suffix} sessions need {error.name}: pip install 'hisar-teleop[mcap]'"
+        ) from None
+
+
 class SessionWriter:
-    """Writes a session file line by line; every line is flushed (a crash loses at most one)."""
+    """Writes a session file line by line; every line is flushed (a crash loses at most one).
+
+    ``SessionWriter(path, header)`` opens the writer of the path's format (``FORMATS``: an ``.mcap``
+    path gets :class:`hisar.recording.mcap_session.McapSessionWriter`), JSON Lines otherwise.
+    """
+
+    def __new__(cls, path: Path | str, *args: Any, **kwargs: Any) -> SessionWriter:
+        writer = _format(path, 0) if cls is SessionWriter else None
+        return super().__new__(writer or cls)
 
     def __init__(self, path: Path | str, header: SessionHeader, checkpoint_every: int | None = None) -> None:
         self.path = Path(path)
@@ -175,10 +207,18 @@ class SessionWriter:
         with contextlib.suppress(TypeError, ValueError):
             self._write({"type": "command", "cycle": cycle, "command": command_to_json(command)})
 
-    def cycle_done(self, cycle: int, q: NDArray[np.float64], lambda_hat: float) -> None:
-        """Call after each cycle; writes a checkpoint of the state after it when one is due."""
+    def cycle_done(self, cycle: int, q: NDArray[np.float64], lambda_hat: float, report: Any = None) -> None:
+        """Call after each cycle; writes a checkpoint of the state after it when one is due.
+
+        ``report`` (the cycle's TeleopReport) is for formats that hold more than the replay needs."""
         if (cycle + 1) % self.checkpoint_every == 0:
             self._write({"type": "checkpoint", "cycle": cycle, "q": q.tolist(), "lambda_hat": lambda_hat})
+
+    def picture(self, cycle: int, jpeg: bytes) -> None:
+        """The scope monitor's picture at ``cycle``: kept by formats that hold pictures (MCAP), not here."""
+
+    def tissue_distance(self, cycle: int, distance_m: float) -> None:
+        """The scope's clearance from the tissue at ``cycle``: kept by MCAP, not here."""
 
     def close(self, cycle: int) -> None:
         if not self._file.closed:
@@ -187,7 +227,10 @@ class SessionWriter:
 
 
 def read_session(path: Path | str) -> Session:
-    """Read a session file; any problem is a :class:`SessionFormatError` naming the line."""
+    """Read a session file (of its suffix's format); any problem is a :class:`SessionFormatError` naming the line."""
+    reader = _format(path, 1)
+    if reader is not None:
+        return reader(path)
     path = Path(path)
     try:
         lines = path.read_text(encoding="utf-8").splitlines()
