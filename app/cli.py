@@ -170,6 +170,14 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     sessions.add_argument(
         "--replay", metavar="FILE", help="replay a recorded session: in the browser (with a timeline) or --headless"
     )
+    sessions.add_argument(
+        "--foxglove",
+        nargs="?",
+        const=8765,
+        type=int,
+        metavar="PORT",
+        help="also serve the run live to the Foxglove app (ws://HOST:PORT, 8765 by default; needs --loop thread)",
+    )
     sessions.add_argument("--script", metavar="FILE", help="drive the robot from a script (format: hisar.script)")
     sessions.add_argument("--summary", metavar="OUT.json", help="with --headless: write the run's summary as JSON")
     sessions.add_argument(
@@ -204,6 +212,10 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         parser.error("--watchdog-stop-ms must be positive")
     if args.duration is not None and not args.duration > 0:
         parser.error("--duration must be positive")
+    if args.foxglove is not None and not (0 <= args.foxglove <= 65535):
+        parser.error("--foxglove's port must be between 0 and 65535")
+    if args.foxglove is not None and not args.headless and args.loop != "thread":
+        parser.error("--foxglove serves the loop of this process: add --loop thread")
     return args
 
 
@@ -253,10 +265,13 @@ def run(args: argparse.Namespace) -> int:
         loop = runs.loop_for(args, config)
         monitor = loop.monitor
         assert monitor is not None  # (LoopRecipe.build installs it)
+        live = runs.foxglove_live(args, loop)
         loop.start()
         while keep_running(loop.running):
             time.sleep(0.05)
         loop.stop()
+        if live is not None:
+            live.close()
         summary = runs.summary(loop, monitor)
         text = json.dumps(summary, indent=2)
         print(text)
@@ -267,12 +282,15 @@ def run(args: argparse.Namespace) -> int:
         return 1 if loop.error or monitor.broken else 0
 
     loop = serve_loop(runs.recipe_for(args, config), config)
+    live = runs.foxglove_live(args, loop)
     demo = DemoServer(config, loop=loop, replay=args.replay is not None)
     demo.start()
     print_ready(f"http://{'localhost' if args.host == '127.0.0.1' else args.host}:{demo.port}")
     while keep_running(demo.loop.running or demo.replaying):
         time.sleep(0.05)
     demo.stop()
+    if live is not None:
+        live.close()
     if demo.loop.error is not None:
         print(f"control loop failed: {demo.loop.error!r}", file=sys.stderr)
         return 1

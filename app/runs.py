@@ -46,6 +46,23 @@ def recipe_for(args: argparse.Namespace, config: DemoConfig) -> LoopRecipe:
     )
 
 
+def foxglove_live(args: argparse.Namespace, loop: object) -> Any:
+    """With ``--foxglove``: serve the loop's run live to the Foxglove app (hisar.recording.foxglove_live)."""
+    if args.foxglove is None:
+        return None
+    if not isinstance(loop, ControlLoop):
+        raise SystemExit("hisar-demo: --foxglove needs the loop in this process (--loop thread)")
+    try:
+        from hisar.recording.foxglove_live import FoxgloveLive
+    except ImportError as error:
+        raise SystemExit(f"hisar-demo: --foxglove needs {error.name}: pip install 'hisar-teleop[mcap]'") from None
+    sim = loop.teleop.sim
+    live = FoxgloveLive(sim.geometry, sim.plant.port, loop.rate_hz, host=args.host, server_port=args.foxglove)
+    loop.on_cycle = live
+    print(f"hisar-demo: Foxglove live at ws://{args.host}:{live.port}", file=sys.stderr)
+    return live
+
+
 def loop_for(args: argparse.Namespace, config: DemoConfig) -> ControlLoop:
     """The run's control loop as a thread of this process (headless runs, tests)."""
     return recipe_for(args, config).build()

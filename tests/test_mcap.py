@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 
@@ -180,7 +181,7 @@ def test_the_foxglove_layout_names_only_what_a_recording_holds(recorded: Path) -
     import re
 
     from hisar.assets import assets_dir
-    from hisar.recording.mcap_session import _JSON_FIELDS
+    from hisar.recording.foxglove_stream import JSON_FIELDS
 
     layout = json.loads((assets_dir() / "foxglove" / "hisar-layout.json").read_text(encoding="utf-8"))
     panels = layout["configById"]
@@ -199,5 +200,42 @@ def test_the_foxglove_layout_names_only_what_a_recording_holds(recorded: Path) -
                 index = int(re.fullmatch(r"joints\[(\d+)\]\.position", field).group(1))  # type: ignore[union-attr]
                 assert index < n_joints, name
             else:
-                assert field in _JSON_FIELDS[CHANNELS[topic]], (name, field)
+                assert field in JSON_FIELDS[CHANNELS[topic]], (name, field)
     assert topics <= set(CHANNELS) and "/scope/image" in topics
+
+
+def test_a_live_foxglove_server_advertises_the_channels_and_streams_the_gaze() -> None:
+    """--foxglove: a Foxglove client (the WebSocket protocol, as the app speaks it) gets the run live."""
+    from websockets.sync.client import connect
+
+    from app.loop import ControlLoop
+    from hisar.recording.foxglove_live import FoxgloveLive
+
+    loop = ControlLoop(Teleoperator(Simulation(dt=1 / RATE)), RATE)
+    sim = loop.teleop.sim
+    live = FoxgloveLive(sim.geometry, sim.plant.port, RATE, server_port=0)
+    loop.on_cycle = live
+    try:
+        with connect(f"ws://127.0.0.1:{live.port}", subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
+            advertised: dict[str, int] = {}
+            while not {"/tf", "/gaze", "/joint_states", "/arm"} <= set(advertised):
+                message = json.loads(ws.recv(timeout=10))
+                if message["op"] == "advertise":
+                    advertised.update({c["topic"]: c["id"] for c in message["channels"]})
+            assert all(CHANNELS[topic].startswith("foxglove.") for topic in ("/tf", "/gaze", "/joint_states", "/arm"))
+            ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": advertised["/gaze"]}]}))
+            loop.submit(cmd.Jog((1.0, 0.0)))
+            frames = []
+            for _ in range(40):  # the subscription reaches the server while the loop runs
+                loop.run_cycles(10)
+                with contextlib.suppress(TimeoutError):
+                    while True:
+                        data = ws.recv(timeout=0.05)
+                        if isinstance(data, bytes) and data[0] == 1:  # a message data frame
+                            frames.append(data)
+                if len(frames) >= 3:
+                    break
+            assert len(frames) >= 3 and int.from_bytes(frames[0][1:5], "little") == 1  # our subscription's id
+    finally:
+        live.close()
+        loop.stop()
