@@ -42,6 +42,8 @@ import websockets.asyncio.server
 from viser import _messages as vm
 from viser.infra import _infra
 
+from app.delay import NO_DELAY, InjectedDelay, delay_incoming, install_hook
+
 log = logging.getLogger("hisar.demo")
 
 # A browser sends at most ~60 camera updates, ~20 GUI messages and ~60 drag updates per second; a
@@ -142,6 +144,7 @@ class MessageGate:
         self.counts: dict[str, int] = {}  # what was dropped, by reason (tests and the log read it)
         self.port: int | None = None
         self._routes: dict[str, Callable[[str, str], int]] = {}
+        self.delay: InjectedDelay = NO_DELAY  # --delay-ms, each way (app.delay)
 
     # -- which elements are whose -----------------------------------------------------------
 
@@ -343,12 +346,13 @@ async def _gated_consumer(websocket: Any, handle_message: Callable[[Any], None],
         return
     live = gate.server._websock_server._live_connections
     client_id = next((cid for cid, conn in list(live.items()) if conn is websocket), None)
+    deliver = delay_incoming(gate.delay.for_client(client_id), handle_message)  # --delay-ms (app.delay)
     while True:
         raw = await websocket.recv()
         assert isinstance(raw, bytes)
         message = message_class.deserialize(raw)
         if client_id is not None and gate.admit(client_id, message):
-            handle_message(message)
+            deliver(message)
         # Yield after every message (recv() returns without yielding while frames are buffered, so a
         # flooding client would hold the event loop), and read a flooding client no faster than a few
         # times its budget: its socket waits meanwhile, and TCP slows the flood down at its source.
@@ -390,6 +394,7 @@ def _install_hooks() -> None:
         if _INSTALLED:
             return
         _infra._message_consumer = _gated_consumer
+        install_hook(_gate_for)
         server_module = _Namespace(websockets.asyncio.server, serve=_gated_serve)
         _infra.websockets = _Namespace(websockets, asyncio=_Namespace(websockets.asyncio, server=server_module))
         _INSTALLED = True

@@ -147,9 +147,13 @@ class DelayLine:
                 await asyncio.sleep(wait)
                 continue
             self._queue.popleft()
-            result = self._deliver(item)
-            if result is not None:
-                await result
+            try:
+                result = self._deliver(item)
+                if result is not None:
+                    await result
+            except Exception:  # a connection closed meanwhile: the rest has nowhere to go
+                self._queue.clear()
+                return
 
     def close(self) -> None:
         if self._task is not None:
