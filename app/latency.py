@@ -32,7 +32,8 @@ ECHO_PATH = "/latency-echo/"  # + the browser's token + "?" + the stamp: answere
 KINDS = ("picture", "scene")
 WINDOW = 64  # samples kept per kind for the percentiles
 PENDING_S = 10.0  # an input nothing showed within this long is forgotten (refused, or no motion)
-APPLY_MARGIN_S = 0.005  # a state read this long after an input reached the loop includes it (2.5 cycles)
+APPLY_MARGIN_S = 0.040  # a state the server got this long after an input reached the loop shows it (a
+# scene period and some cycles: conservative, a latency is overestimated by up to a picture rather than under)
 
 
 @dataclass

@@ -40,6 +40,7 @@ import viser
 from numpy.typing import NDArray
 from PIL import Image
 
+from app.latency import ECHO_PATH, LatencyMeter
 from app.meshes import Color
 from app.scope_overlay import draw_overlay, mode_glyphs
 from hisar.follow import Instrument
@@ -83,9 +84,11 @@ def jpeg_base64(image: NDArray[np.uint8]) -> str:
     return base64.b64encode(jpeg.getvalue()).decode("ascii")
 
 
-def picture_html(jpeg: str, token: str) -> str:
-    """The monitor's picture as an image map: a click on it loads CLICK_PATH + token + ?x,y, hidden."""
-    return (
+def picture_html(jpeg: str, token: str, stamp: str | None = None) -> str:
+    """The monitor's picture as an image map: a click on it loads CLICK_PATH + token + ?x,y, hidden.
+    With a latency ``stamp``, a 1-pixel image the page fetches as it shows the picture (app.latency)."""
+    echo = f'<img src="{ECHO_PATH}{token}?{stamp}" width="1" height="1" alt="" style="position:absolute;opacity:0">'
+    return (echo if stamp else "") + (
         f'<a href="{CLICK_PATH}{token}" target="{CLICK_FRAME}" draggable="false" style="cursor:crosshair">'
         f'<img ismap src="data:image/jpeg;base64,{jpeg}" width="{WIDTH}" height="{HEIGHT}" draggable="false"'
         ' alt="the image through the scope; click on tissue to centre it"'
@@ -148,8 +151,8 @@ class ScopeFeed:
         self._cavity = cavity
         self._monitors: list[ScopeMonitor] = []
         self._lock = threading.Lock()
-        self._wanted: tuple[FeedKey, Mat] | None = None  # the state's key, and the scope's pose c
-        self._latest: tuple[FeedKey, str] | None = None  # the state's key, its picture as base64 JPEG
+        self._wanted: tuple[FeedKey, Mat, float] | None = None  # the key, the scope's pose c, when it came
+        self._latest: tuple[FeedKey, str, float] | None = None  # the key, its picture (base64 JPEG), when read
         self._wake = threading.Event()
         self._closed = threading.Event()
         self._thread = threading.Thread(target=self._run, name="hisar-scope-feed", daemon=True)
@@ -170,7 +173,7 @@ class ScopeFeed:
         key: FeedKey = (c.tobytes(), mode, scene, instrument)
         wanted = self._wanted
         if wanted is None or wanted[0] != key:
-            self._wanted = (key, c.copy())
+            self._wanted = (key, c.copy(), time.monotonic())  # when the state reached the server
             self._wake.set()
 
     def wake(self) -> None:
@@ -200,7 +203,7 @@ class ScopeFeed:
                     wanting = [m for m in self._monitors if m.wants_scope()]
                 if self._closed.is_set() or wanted is None or not wanting:
                     continue
-                key, c = wanted
+                key, c, state_read = wanted
                 latest = self._latest
                 started = time.monotonic()
                 if latest is None or latest[0] != key:
@@ -211,7 +214,7 @@ class ScopeFeed:
                         self._fail(f"the render process stopped ({error!r})")
                         return
                     image = overlaid(image, view, key[1], self.geometry, self.mode_label)
-                    latest = self._latest = (key, jpeg_base64(image))
+                    latest = self._latest = (key, jpeg_base64(image), state_read)
                     self.renders += 1
                     self.render_seconds += time.monotonic() - started
                 for monitor in wanting:
@@ -266,6 +269,7 @@ class ScopeMonitor:
         self._closed = threading.Event()
         self.frames = 0  # images shown
         self.failures = 0
+        self.latency: LatencyMeter | None = None  # this browser's (app.latency): its pictures are stamped
         self._thread = threading.Thread(target=self._run, name=f"hisar-monitor-{client.client_id}", daemon=True)
         self._thread.start()
         if feed is not None:
@@ -305,19 +309,21 @@ class ScopeMonitor:
         wanted = self._wanted
         return self.panel.visible and wanted is not None and wanted[0].scope and not self._closed.is_set()
 
-    def offer(self, key: FeedKey, jpeg: str) -> None:
-        """The feed's picture (base64 JPEG) of the state ``key`` (the feed's thread); shown unless it is."""
+    def offer(self, key: FeedKey, jpeg: str, state_read: float = math.inf) -> None:
+        """The feed's picture (base64 JPEG) of the state ``key``, which reached the server at
+        ``state_read`` (the feed's thread); shown unless it is."""
         if key == self._fed or not self.wants_scope():
             return
         pose = np.frombuffer(key[0]).reshape(4, 4)
-        self._picture(jpeg, View(pose, self.geometry.angle_of_view, scope=True))
+        self._picture(jpeg, View(pose, self.geometry.angle_of_view, scope=True), state_read)
         self._fed = key
         pose, mode, scene, _ = key
         self._shown = (pose, True, mode, scene)
         self.frames += 1
 
-    def _picture(self, jpeg: str, view: View) -> None:
-        self.image.content = picture_html(jpeg, self.token)
+    def _picture(self, jpeg: str, view: View, state_read: float) -> None:
+        stamp = self.latency.stamp("picture", state_read) if self.latency is not None else None
+        self.image.content = picture_html(jpeg, self.token, stamp)
         self.picture_view = view
 
     def ray_at(self, x: float, y: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
@@ -370,7 +376,7 @@ class ScopeMonitor:
                 continue
             started = time.monotonic()
             try:
-                self._render(*wanted)
+                self._render(*wanted, started)
                 backoff = 1.0
             except Exception:  # no frame in time (a hidden tab, a page still loading), or the browser left
                 self.failures += 1
@@ -381,7 +387,7 @@ class ScopeMonitor:
                 continue
             self._closed.wait(max(0.0, period - (time.monotonic() - started)))
 
-    def _render(self, view: View, mode: Mode, scene: bytes) -> None:
+    def _render(self, view: View, mode: Mode, scene: bytes, state_read: float) -> None:
         """The page's own render of ``view`` (the overview; the scope's where the server has no OpenGL)."""
         T = view.pose
         image = self.client.get_render(
@@ -395,7 +401,7 @@ class ScopeMonitor:
         )
         if image.size == 0:
             raise RuntimeError("the page sent an empty render")
-        self._picture(jpeg_base64(overlaid(image, view, mode, self.geometry, self.mode_label)), view)
+        self._picture(jpeg_base64(overlaid(image, view, mode, self.geometry, self.mode_label)), view, state_read)
         self._shown = self._key(view, mode, scene)
         self._fed = None
         self.frames += 1

@@ -41,8 +41,8 @@ def test_percentiles_and_the_panel_row() -> None:
     for k in range(20):
         t = 100.0 + k
         meter.input(arrived=t, handed=t)
-        clock.now = t + 0.01
-        stamp = meter.stamp("scene", state_read=t + 0.01)
+        clock.now = t + 0.05
+        stamp = meter.stamp("scene", state_read=t + APPLY_MARGIN_S)
         assert stamp is not None and meter.echo(stamp, at=t + 0.1 + 0.01 * k)  # 100 ... 290 ms
     p50, p95, n = meter.percentiles("scene")
     assert n == 20 and p50 == pytest.approx(0.195) and p95 == pytest.approx(0.2805)
@@ -79,3 +79,12 @@ def test_a_delay_line_refuses_a_negative_or_infinite_delay() -> None:
     for bad in (-0.1, math.inf, math.nan):
         with pytest.raises(ValueError):
             DelayLine(bad, print)
+
+
+def test_a_stamped_picture_carries_its_echo_and_an_unstamped_one_none() -> None:
+    from app.latency import ECHO_PATH
+    from app.scope_monitor import picture_html
+
+    stamped, plain = picture_html("AAAA", "tok", "p3"), picture_html("AAAA", "tok")
+    assert f'src="{ECHO_PATH}tok?p3"' in stamped and ECHO_PATH not in plain
+    assert stamped.endswith(plain)  # the picture itself is the same
