@@ -109,6 +109,24 @@ class LatencyMeter:
         return "p50 / p95: " + ", ".join(parts) + injected
 
 
+class Echoes:
+    """The gate's route for the pages' echoes (``MessageGate.add_route(ECHO_PATH, echoes)``): each
+    browser's token names its meter; the request is answered 204 (the 1-pixel image stays empty)."""
+
+    def __init__(self) -> None:
+        self._meters: dict[str, LatencyMeter] = {}
+
+    def add(self, token: str, meter: LatencyMeter) -> None:
+        self._meters[token] = meter
+
+    def remove(self, token: str) -> None:
+        self._meters.pop(token, None)
+
+    def __call__(self, token: str, stamp: str) -> int:
+        meter = self._meters.get(token)
+        return 204 if meter is not None and meter.echo(stamp) else 404
+
+
 def _percentile(ordered: list[float], q: float) -> float:
     """Linear interpolation between closest ranks (numpy's default)."""
     position = (len(ordered) - 1) * q / 100

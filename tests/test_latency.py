@@ -88,3 +88,19 @@ def test_a_stamped_picture_carries_its_echo_and_an_unstamped_one_none() -> None:
     stamped, plain = picture_html("AAAA", "tok", "p3"), picture_html("AAAA", "tok")
     assert f'src="{ECHO_PATH}tok?p3"' in stamped and ECHO_PATH not in plain
     assert stamped.endswith(plain)  # the picture itself is the same
+
+
+def test_the_echo_route_finds_the_browser_s_meter_by_its_token() -> None:
+    from app.latency import Echoes
+
+    clock = Clock()
+    meter, echoes = LatencyMeter(clock), Echoes()
+    echoes.add("tok", meter)
+    meter.input(arrived=100.0, handed=100.0)
+    clock.now = 100.3
+    stamp = meter.stamp("picture", state_read=100.1)
+    assert stamp is not None
+    assert echoes("other", stamp) == 404 and echoes("tok", "p0") == 404  # a stranger's token or stamp
+    assert echoes("tok", stamp) == 204 and meter.percentiles("picture")[2] == 1
+    echoes.remove("tok")
+    assert echoes("tok", stamp) == 404
