@@ -241,8 +241,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
 
-def run(args: argparse.Namespace) -> int:
-    config = DemoConfig(
+def config_for(args: argparse.Namespace) -> DemoConfig:
+    """The server's configuration for a command line (the bench builds the demo's loop from it too)."""
+    return DemoConfig(
         host=args.host,
         port=args.port,
         rate_hz=args.rate,
@@ -257,6 +258,10 @@ def run(args: argparse.Namespace) -> int:
         input_devices=input_devices(args.input_device),
         monitor_render=args.monitor_render,
     )
+
+
+def run(args: argparse.Namespace) -> int:
+    config = config_for(args)
     stop_requested = []
 
     def request_stop(signum: int, _frame: object) -> None:
