@@ -13,7 +13,9 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from app import evdev, runs
+from app import runs
+from app.edge.watchdog import STOP_AFTER_S
+from app.input import evdev
 from app.server import (
     DEFAULT_HOST,
     DEFAULT_PORT,
@@ -25,7 +27,6 @@ from app.server import (
     print_ready,
     serve_loop,
 )
-from app.watchdog import STOP_AFTER_S
 from hisar.arm import ARMS, DEFAULT_ARM
 from hisar.control.controller import DEFAULT_SOLVER
 from hisar.estimator import ESTIMATORS
@@ -50,7 +51,7 @@ def control_token(given: str | None, path: str | None) -> str | None:
 
 
 def input_devices(given: Sequence[str]) -> tuple[str, ...]:
-    """The device paths, with ``auto`` replaced by what app.evdev.discover finds (said if nothing)."""
+    """The device paths, with ``auto`` replaced by what app.input.evdev.discover finds (said if nothing)."""
     paths: list[str] = []
     for path in given:
         found = evdev.discover() if path == "auto" else [path]

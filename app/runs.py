@@ -10,8 +10,10 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from app.control_process import LoopRecipe, default_busy_wait
-from app.loop import ControlLoop, RingBuffer, stage_times
+from app.loop.control_loop import ControlLoop
+from app.loop.control_process import default_busy_wait
+from app.loop.recipe import LoopRecipe
+from app.loop.rings import RingBuffer, stage_times
 from app.server import DemoConfig
 from hisar.estimator import ESTIMATORS
 from hisar.geometry import Geometry

@@ -8,7 +8,7 @@ so the bench times exactly the demo's cycle. Two measures, both ratios taken in 
   commands, the teleoperator, the simulation, the traces and the invariant monitor), then pink's
   ``solve_ik`` at the same joints (bench.pink_compare.PinkIK: one FrameTask on the camera, a posture
   task, daqp with our settings). A busy machine slows both alike. The stages come from the loop's
-  own stage rings (app.loop.LOOP_STAGES), the figures the headless summary reports.
+  own stage rings (app.loop.rings.LOOP_STAGES), the figures the headless summary reports.
 * **the CLI itself**: ``hisar-demo --headless`` run as a process, its summary's moving cycles' median,
   against pink timed alone just before and just after it.
 
@@ -28,7 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from app import cli, runs
-from app.loop import ControlLoop, stage_times
+from app.loop.control_loop import ControlLoop
+from app.loop.rings import stage_times
 from bench.common import Row, percentile, summary
 from bench.pink_compare import PinkIK
 from hisar.assets import asset

@@ -1,4 +1,4 @@
-"""End-to-end latency seen by a client, with and without an injected delay (``--delay-ms``, app.delay).
+"""End-to-end latency seen by a client, with and without an injected delay (``--delay-ms``, app.edge.delay).
 
     python -m bench.latency [--drags 8] [--delay-ms 0 150]
 
@@ -7,7 +7,7 @@ drags the gizmo from rest and times, on its own clock, the drag's message leavin
 window that shows the arm moving: the client's input, the gate, the control loop's cycle, the
 publisher and the way back. With N ms injected each way it should grow by 2N. A real page adds its
 drawing time (hundreds of ms where WebGL runs in software): the panel's latency row measures that
-(app.latency's stamps the page echoes).
+(app.edge.latency's stamps the page echoes).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import asyncio
 
 import numpy as np
 
-from app.delay import InjectedDelay
+from app.edge.delay import InjectedDelay
 from app.server import DemoConfig, DemoServer
 from bench.wsclient import RawClient, run
 

@@ -1,4 +1,4 @@
-"""--delay-ms's mechanism (app.delay): a delay each way on a browser's messages, through the real server."""
+"""--delay-ms's mechanism (app.edge.delay): a delay each way on a browser's messages, through the real server."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import asyncio
 
 import pytest
 
-from app.delay import InjectedDelay
+from app.edge.delay import InjectedDelay
 from bench.wsclient import RawClient, run
 from tests.test_hardening import connected, start
 

@@ -1,4 +1,4 @@
-"""The gamepad and 3D mouse source (app/gamepad.py) fed by a simulated device: a FIFO into which the
+"""The gamepad and 3D mouse source (app/input/gamepad.py) fed by a simulated device: a FIFO into which the
 test writes the kernel's own ``struct input_event`` bytes, read by the real source, through the real
 input seam, into a real control loop stepped cycle by cycle.
 """
@@ -13,22 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app import evdev
-from app.gamepad import (
-    DEAD_ZONE,
-    HOLD_HZ,
-    REL_STALE_S,
-    STICK_DIRECTIONS,
-    DeviceSource,
-    readout_markdown,
-    six_axis_command,
-    stick_command,
-    with_dead_zone,
-)
-from app.loop import ControlLoop
-from app.ownership import ControlOwnership
-from app.seam import InputSeam
+from app.edge.ownership import ControlOwnership
+from app.input import evdev
+from app.input.axes import DEAD_ZONE, STICK_DIRECTIONS, six_axis_command, stick_command, with_dead_zone
+from app.input.gamepad import REL_STALE_S, DeviceSource, readout_markdown
+from app.input.seam import InputSeam
+from app.loop.control_loop import ControlLoop
 from hisar import commands as cmd
+from hisar.hold import DEVICE_HOLD_HZ as HOLD_HZ
 from hisar.modes import Mode, mode_spec
 from hisar.simulation import Simulation
 from hisar.teleop import HOLD_LOST, Teleoperator

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from app.latency import APPLY_MARGIN_S, PENDING_S, DelayLine, LatencyMeter
+from app.edge.latency import APPLY_MARGIN_S, PENDING_S, DelayLine, LatencyMeter
 
 
 class Clock:
@@ -82,8 +82,8 @@ def test_a_delay_line_refuses_a_negative_or_infinite_delay() -> None:
 
 
 def test_a_stamped_picture_carries_its_echo_and_an_unstamped_one_none() -> None:
-    from app.latency import ECHO_PATH
-    from app.scope_monitor import picture_html
+    from app.edge.latency import ECHO_PATH
+    from app.monitor.picture import picture_html
 
     stamped, plain = picture_html("AAAA", "tok", "p3"), picture_html("AAAA", "tok")
     assert f'src="{ECHO_PATH}tok?p3"' in stamped and ECHO_PATH not in plain
@@ -91,7 +91,7 @@ def test_a_stamped_picture_carries_its_echo_and_an_unstamped_one_none() -> None:
 
 
 def test_the_echo_route_finds_the_browser_s_meter_by_its_token() -> None:
-    from app.latency import Echoes
+    from app.edge.latency import Echoes
 
     clock = Clock()
     meter, echoes = LatencyMeter(clock), Echoes()

@@ -1,4 +1,4 @@
-"""The scope image rendered on the server (app.scope_render) and the feed that shares it (app.scope_monitor).
+"""The scope image rendered on the server (app.monitor.render) and the feed that shares it (app.monitor.feed).
 
 The picture must be the camera the controller moves: a point at (x, y, z) in {c} (OpenCV axes) lands
 at the pinhole's pixel for the scope's 70°, nearer things hide farther ones, and the home view shows
@@ -17,9 +17,10 @@ import pytest
 import trimesh
 from PIL import Image
 
-from app.scene import cavity
-from app.scope_monitor import HEIGHT, WIDTH, ScopeFeed
-from app.scope_render import CavityRenderer
+from app.monitor.feed import ScopeFeed
+from app.monitor.picture import HEIGHT, WIDTH
+from app.monitor.render import CavityRenderer
+from app.scene.overview import cavity
 from hisar.follow import Instrument
 from hisar.geometry import Geometry
 from hisar.modes import Mode
@@ -171,7 +172,7 @@ def test_the_feed_renders_once_per_new_state_for_every_monitor_and_nothing_at_re
 
 def test_the_render_process_draws_what_the_renderer_draws_here(camera: np.ndarray) -> None:
     """The server renders in a process of its own (GL holds the GIL): the same pixels, and a clean close."""
-    from app.scope_render import RenderProcess
+    from app.monitor.render import RenderProcess
 
     scene = [ball(camera[:3, 3] + 0.08 * camera[:3, 2], 0.01, WHITE)]
     here = CavityRenderer(scene, WIDTH, HEIGHT)
