@@ -26,7 +26,9 @@ def test_a_delay_is_for_one_browser_or_all() -> None:
 def test_a_150_ms_delay_each_way_makes_a_drag_s_round_trip_at_least_300_ms() -> None:
     """The drag's message waits 150 ms before viser reads it, the scene update 150 ms before it leaves:
     the first window that shows the arm moving comes at least 300 ms after the drag was sent."""
-    server = start()
+    # (the watchdog after a second, as in the page tests: a loaded machine's 100 ms stall latches a
+    # protective stop, and then no drag moves the arm, for a reason this test is not about)
+    server = start(watchdog_stop_s=1.0)
     server.gate.delay = InjectedDelay(0.150)
     try:
 

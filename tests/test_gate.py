@@ -7,13 +7,13 @@ import inspect
 import viser
 from viser.infra import _infra
 
-from app.edge import gate
+from app.edge import viser_hooks
 from app.edge.gate import MessageGate, _host_name, allowed_hosts, value_refusal
 
 
 def test_the_viser_internals_the_gate_wraps_are_still_there() -> None:
     # A viser upgrade that renames or reshapes these must fail here, not silently ungate the server.
-    consumer = gate._original_consumer
+    consumer = viser_hooks._original_consumer
     assert list(inspect.signature(consumer).parameters) == ["websocket", "handle_message", "message_class"]
     assert "_message_consumer(connection, handle_incoming, message_class)" in inspect.getsource(_infra)
     assert "websockets.asyncio.server.serve(" in inspect.getsource(_infra)

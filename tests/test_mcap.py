@@ -208,7 +208,7 @@ def test_a_live_foxglove_server_advertises_the_channels_and_streams_the_gaze() -
     """--foxglove: a Foxglove client (the WebSocket protocol, as the app speaks it) gets the run live."""
     from websockets.sync.client import connect
 
-    from app.loop import ControlLoop
+    from app.loop.control_loop import ControlLoop
     from hisar.recording.foxglove_live import FoxgloveLive
 
     loop = ControlLoop(Teleoperator(Simulation(dt=1 / RATE)), RATE)

@@ -3,7 +3,7 @@
 For studies of teleoperation under delay (Xu et al., 2014: up to ~200 ms is ideal, ~300 ms still
 safe). Each way is a :class:`app.edge.latency.DelayLine`, so messages keep their order and their rate:
 
-- the page's messages: held after the gate admits them (app.gate's consumer), before viser runs any
+- the page's messages: held after the gate admits them (app.edge.viser_hooks's consumer), before viser runs any
   handler. A Stop press is not delayed: the gate acts on it at once, as always (a safety rule, not a
   channel to study);
 - the server's messages: held before they leave, in viser's producer (``_infra._message_producer``,
@@ -84,7 +84,7 @@ async def _delaying_producer(websocket: Any, buffer: Any, client_id: int, *args:
 
 def install_hook(gate_for: Callable[[Any], Any]) -> None:
     """Wrap viser's producer; ``gate_for(connection)`` finds a connection's gate, whose ``delay`` says
-    how long (app.gate's ``install_hooks`` calls this, before a server starts)."""
+    how long (app.edge.viser_hooks calls this, before a server starts)."""
     global _gate_for
     _gate_for = gate_for
     _infra._message_producer = _delaying_producer

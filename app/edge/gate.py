@@ -3,18 +3,13 @@
 viser (1.1.1) gives no hook for this. It accepts every websocket whatever its ``Origin``, serves any
 ``Host``, applies a ``GuiUpdateMessage`` to any property of any element it names (``update_cb`` too),
 buffers uploads of any size, and runs every client's callbacks first come, first served on one event
-loop and one thread pool. So the gate wraps viser at its two narrowest points, in viser's module
-namespace only:
-
-* the websocket handshake (``process_request`` of viser's ``websockets.serve`` call): a request
-  whose ``Host`` is not an address this server answers to, or an upgrade whose ``Origin`` is not
-  this server's page, is refused with 403 before viser sees a connection;
-* the same hook answers the few plain requests of our own (:meth:`MessageGate.add_route`: a click on
-  the scope monitor's image map), for this server's host and from its own page only;
-* the per-connection message consumer (``viser.infra._infra._message_consumer``): each message is
-  judged by :meth:`MessageGate.admit` before viser dispatches it.
-
-A port without a gate (another viser server in the process) passes through unchanged.
+loop and one thread pool. So the gate is put at viser's two narrowest points (app/edge/viser_hooks.py):
+the websocket handshake, where :meth:`MessageGate.check_request` refuses a request whose ``Host`` is
+not an address this server answers to, or an upgrade whose ``Origin`` is not this server's page, and
+:meth:`MessageGate.answer` answers the few plain requests of our own (:meth:`MessageGate.add_route`: a
+click on the scope monitor's image map, a latency stamp's echo), for this server's host and from its
+own page only; and the per-connection message consumer, where :meth:`MessageGate.admit` judges each
+message before viser dispatches it.
 
 The rules, in order: a Stop button press is acted on at once, on the event loop, and goes no
 further (no callback queue can delay it); uploads, forms and share requests are refused; a
@@ -26,7 +21,6 @@ watcher's messages to driver-only elements and the gizmo are dropped.
 
 from __future__ import annotations
 
-import asyncio
 import logging
 import math
 import threading
@@ -37,12 +31,13 @@ from typing import Any
 from urllib.parse import urlsplit
 
 import viser
-import websockets
-import websockets.asyncio.server
 from viser import _messages as vm
-from viser.infra import _infra
 
-from app.edge.delay import NO_DELAY, InjectedDelay, delay_incoming, install_hook
+from app.edge import viser_hooks
+from app.edge.delay import NO_DELAY, InjectedDelay
+from app.edge.viser_hooks import install_hooks
+
+__all__ = ["MessageGate", "allowed_hosts", "install_hooks", "value_refusal"]
 
 log = logging.getLogger("hisar.demo")
 
@@ -145,6 +140,7 @@ class MessageGate:
         self.port: int | None = None
         self._routes: dict[str, Callable[[str, str], int]] = {}
         self.delay: InjectedDelay = NO_DELAY  # --delay-ms, each way (app.edge.delay)
+        self.arrived: dict[int | None, float] = {}  # each client's last admitted message: when it came
 
     # -- which elements are whose -----------------------------------------------------------
 
@@ -286,16 +282,13 @@ class MessageGate:
     # -- installation -----------------------------------------------------------------------
 
     def install(self, port: int) -> None:
-        """Judge every connection to ``port`` from now on."""
-        _install_hooks()
+        """Judge every connection to ``port`` from now on (app.edge.viser_hooks)."""
         self.port = port
-        with _GATES_LOCK:
-            _GATES[port] = self
+        viser_hooks.register(port, self)
 
     def uninstall(self) -> None:
-        with _GATES_LOCK:
-            if self.port is not None and _GATES.get(self.port) is self:
-                del _GATES[self.port]
+        if self.port is not None:
+            viser_hooks.unregister(self.port, self)
 
 
 def value_refusal(handle: Any, value: Any) -> str | None:
@@ -318,88 +311,3 @@ def value_refusal(handle: Any, value: Any) -> str | None:
             return f"{value!r} is not text"
         return None if len(value) <= MAX_TEXT_LENGTH else f"longer than {MAX_TEXT_LENGTH} characters"
     return f"{type(handle).__name__} takes no input here"
-
-
-# -- the hooks in viser's namespace ---------------------------------------------------------
-
-_GATES: dict[int, MessageGate] = {}
-_GATES_LOCK = threading.Lock()
-_INSTALLED = False
-_original_consumer = _infra._message_consumer
-
-
-def _gate_for(connection: Any) -> MessageGate | None:
-    try:
-        port = connection.local_address[1]
-    except (AttributeError, IndexError, TypeError, OSError):
-        return None
-    return _GATES.get(port)
-
-
-async def _gated_consumer(websocket: Any, handle_message: Callable[[Any], None], message_class: type) -> None:
-    gate = _gate_for(websocket)
-    if gate is None:
-        await _original_consumer(websocket, handle_message, message_class)
-        return
-    if gate.server is None:  # a connection before the server is up: refused
-        await websocket.close(1013, "starting")
-        return
-    live = gate.server._websock_server._live_connections
-    client_id = next((cid for cid, conn in list(live.items()) if conn is websocket), None)
-    deliver = delay_incoming(gate.delay.for_client(client_id), handle_message)  # --delay-ms (app.edge.delay)
-    while True:
-        raw = await websocket.recv()
-        assert isinstance(raw, bytes)
-        message = message_class.deserialize(raw)
-        if client_id is not None and gate.admit(client_id, message):
-            deliver(message)
-        # Yield after every message (recv() returns without yielding while frames are buffered, so a
-        # flooding client would hold the event loop), and read a flooding client no faster than a few
-        # times its budget: its socket waits meanwhile, and TCP slows the flood down at its source.
-        await asyncio.sleep(gate.pace(client_id) if client_id is not None else 0.0)
-
-
-def _gated_serve(handler: Any, *args: Any, process_request: Any = None, **kwargs: Any) -> Any:
-    def checked(connection: Any, request: Any) -> Any:
-        gate = _gate_for(connection)
-        if gate is not None:
-            refusal = gate.check_request(request.headers)
-            if refusal is not None:
-                gate._drop("handshake")
-                log.warning("refused a request: %s", refusal)
-                return connection.respond(403, refusal + "\n")
-            answer = gate.answer(request.path, request.headers)
-            if answer is not None:
-                return connection.respond(answer[0], answer[1])
-        return process_request(connection, request) if process_request is not None else None
-
-    return websockets.asyncio.server.serve(handler, *args, process_request=checked, **kwargs)
-
-
-class _Namespace:
-    """A module seen through a few replaced attributes (for viser's ``websockets`` name only)."""
-
-    def __init__(self, real: Any, **replaced: Any) -> None:
-        self._real = real
-        self.__dict__.update(replaced)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._real, name)
-
-
-def _install_hooks() -> None:
-    """Replace viser's consumer and its ``websockets`` name (private points: pyproject pins viser < 1.2)."""
-    global _INSTALLED
-    with _GATES_LOCK:
-        if _INSTALLED:
-            return
-        _infra._message_consumer = _gated_consumer
-        install_hook(_gate_for)
-        server_module = _Namespace(websockets.asyncio.server, serve=_gated_serve)
-        _infra.websockets = _Namespace(websockets, asyncio=_Namespace(websockets.asyncio, server=server_module))
-        _INSTALLED = True
-
-
-def install_hooks() -> None:
-    """Put the hooks in place before a ViserServer starts (its handshake check needs them then)."""
-    _install_hooks()
