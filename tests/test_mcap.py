@@ -97,7 +97,7 @@ def test_with_the_cycle_s_report_the_desired_pose_and_the_qp_status_are_recorded
     writer = SessionWriter(path, session.header)
 
     def record(report: TeleopReport) -> None:
-        writer.cycle_done(report.cycle, report.cycle_report.q, report.cycle_report.estimator.lambda_hat, report)
+        writer.cycle_done(report.cycle, report.cycle_report.q, report.cycle_report.estimator.lambda_hat, report=report)
 
     replay_headless(session, on_cycle=record)
     writer.close(session.last_cycle)

@@ -82,4 +82,6 @@ class LoopRecorder:
     def cycle_done(self, report: TeleopReport) -> None:
         if self.writer is not None:
             cycle = report.cycle_report
-            self.writer.cycle_done(report.cycle - self._start, cycle.q, cycle.estimator.lambda_hat)
+            tissue = report.tissue.distance if report.tissue is not None else None
+            at = report.cycle - self._start
+            self.writer.cycle_done(at, cycle.q, cycle.estimator.lambda_hat, tissue, report=report)

@@ -7,8 +7,9 @@ Channels (``CHANNELS``; Foxglove schemas unless marked JSON):
 - ``/gaze``, ``/gaze/desired`` (foxglove.PoseInFrame: the gaze frame, and the pose the cycle commanded);
 - ``/fulcrum/estimate``, ``/port/true`` (foxglove.Point3InFrame);
 - ``/hisar/fulcrum`` (JSON: λ̂, λ, the estimate's distance from the port), ``/hisar/qp`` (JSON: status);
-- ``/scope/image`` (foxglove.CompressedImage) and ``/hisar/tissue_distance`` (JSON), in a served
-  session: :meth:`FoxgloveStream.picture` and :meth:`FoxgloveStream.tissue_distance`;
+- ``/hisar/tissue_distance`` (JSON: the scope's distance to the nearest tissue, m, issue 22's clearance),
+  at the sample rate when the run has an anatomy;
+- ``/scope/image`` (foxglove.CompressedImage), in a served session: :meth:`FoxgloveStream.picture`;
 - ``/hisar/commands``, ``/hisar/checkpoints`` (JSON), which only a recording writes (hisar.recording.mcap_session).
 
 The state is sampled at ``SAMPLE_RATE_HZ`` (a scene's rate, not every cycle), its channels spread over
@@ -126,11 +127,21 @@ class FoxgloveStream:
         channel.log(json.dumps(record, allow_nan=False).encode(), log_time=self.ns(cycle))
 
     def cycle_done(
-        self, cycle: int, q: NDArray[np.float64], lambda_hat: float, report: TeleopReport | None = None
+        self,
+        cycle: int,
+        q: NDArray[np.float64],
+        lambda_hat: float,
+        report: TeleopReport | None = None,
+        tissue_distance: float | None = None,
     ) -> None:
         """After each cycle: the state's channels when a sample is due (``report`` adds the commanded
-        pose, λ and the QP's status)."""
+        pose, λ and the QP's status; the tissue distance, m, is ``tissue_distance`` or the report's)."""
         phase = cycle % self.sample_every
+        if phase == 0:
+            tissue = getattr(report, "tissue", None) if tissue_distance is None else None
+            distance = tissue.distance if tissue is not None else tissue_distance
+            if distance is not None:
+                self.tissue_distance(cycle, distance)
         if self.sample_every >= len(self._phases):
             if phase < len(self._phases):
                 self._phases[phase](cycle, q, lambda_hat, report)
@@ -190,6 +201,6 @@ class FoxgloveStream:
         self._image.log(message, log_time=ns)
 
     def tissue_distance(self, cycle: int, distance_m: float) -> None:
-        """The scope tip's clearance from the tissue (the hook for the anatomy's distance, when it exists)."""
+        """The scope's distance to the nearest tissue (TeleopReport.tissue, the clearance's reading)."""
         with contextlib.suppress(ValueError):  # a NaN distance: no tissue in reach, nothing to log
             self.log_json("/hisar/tissue_distance", cycle, {"distance_m": float(distance_m)})

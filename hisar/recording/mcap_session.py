@@ -62,12 +62,18 @@ class McapSessionWriter(SessionWriter):
             self.stream.log_json(COMMANDS, cycle, {"cycle": cycle, "command": command_to_json(command)})
 
     def cycle_done(
-        self, cycle: int, q: NDArray[np.float64], lambda_hat: float, report: TeleopReport | None = None
+        self,
+        cycle: int,
+        q: NDArray[np.float64],
+        lambda_hat: float,
+        tissue_distance: float | None = None,
+        report: TeleopReport | None = None,
     ) -> None:
-        """After each cycle: a checkpoint when one is due, the state when a sample is."""
+        """After each cycle: a checkpoint when one is due, the state (and the tissue distance, m, when
+        there is one) when a sample is."""
         if (cycle + 1) % self.checkpoint_every == 0:
             self.stream.log_json(CHECKPOINTS, cycle, {"cycle": cycle, "q": q.tolist(), "lambda_hat": lambda_hat})
-        self.stream.cycle_done(cycle, q, lambda_hat, report)
+        self.stream.cycle_done(cycle, q, lambda_hat, report, tissue_distance)
 
     def picture(self, cycle: int, jpeg: bytes) -> None:
         self.stream.picture(cycle, jpeg)
