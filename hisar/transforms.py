@@ -45,6 +45,14 @@ def make_pose(rotation: ArrayLike, position: ArrayLike) -> Mat:
     return T
 
 
+def pose_along(axis: NDArray[np.float64], origin: NDArray[np.float64]) -> Mat:
+    """A pose at ``origin`` whose z axis is ``axis`` (any roll): a cylinder drawn along an axis."""
+    z = axis / np.linalg.norm(axis)
+    x = np.cross([0.0, 1.0, 0.0] if abs(z[1]) < 0.9 else [1.0, 0.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    return make_pose(np.column_stack([x, np.cross(z, x), z]), origin)
+
+
 def inverse(T: Mat) -> Mat:
     R, p = T[:3, :3], T[:3, 3]
     return make_pose(R.T, -R.T @ p)

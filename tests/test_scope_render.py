@@ -1,4 +1,4 @@
-"""The scope image rendered on the server (app.monitor.render) and the feed that shares it (app.monitor.feed).
+"""The scope image (hisar.render), rendered on the server (app.monitor.render), and the feed that shares it.
 
 The picture must be the camera the controller moves: a point at (x, y, z) in {c} (OpenCV axes) lands
 at the pinhole's pixel for the scope's 70°, nearer things hide farther ones, and the home view shows
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import io
+import math
 import threading
 import time
 
@@ -19,11 +20,10 @@ from PIL import Image
 
 from app.monitor.feed import ScopeFeed
 from app.monitor.picture import HEIGHT, WIDTH
-from app.monitor.render import CavityRenderer
-from app.scene.overview import cavity
 from hisar.follow import Instrument
 from hisar.geometry import Geometry
 from hisar.modes import Mode
+from hisar.render import CavityRenderer, cavity
 from hisar.simulation import Simulation
 from hisar.teleop import Teleoperator
 from hisar.transforms import make_pose, rot
@@ -131,7 +131,7 @@ class Shown:
     def wants_scope(self) -> bool:
         return self.wants
 
-    def offer(self, key: tuple, jpeg: str) -> None:
+    def offer(self, key: tuple, jpeg: str, state_read: float = math.inf) -> None:
         image = np.asarray(Image.open(io.BytesIO(base64.b64decode(jpeg))))  # the picture as the page gets it
         assert image.shape == (HEIGHT, WIDTH, 3)
         if not self.keys or self.keys[-1] != key:

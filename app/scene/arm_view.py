@@ -21,14 +21,13 @@ import trimesh
 import viser
 from numpy.typing import NDArray
 
-from app.scene import meshes
 from app.scene.instrument_view import InstrumentView
 from app.scene.meshes import set_pose
 from app.scene.port_view import PortView
 from hisar.follow import Instrument
 from hisar.geometry import Geometry
 from hisar.simulation import CycleReport
-from hisar.transforms import Mat
+from hisar.transforms import Mat, pose_along
 
 FULCRUM_COLOR = (250, 140, 20)
 LIGHT_OVERVIEW_HZ = 1.0  # a light overview's updates while the arm moves
@@ -138,7 +137,7 @@ def arm_frame(
         fulcrum=fulcrum,
         label=f"port ● ↔ fulcrum estimate ● {distance * 1e3:.2f} mm",
         axis=np.array([r[:3, 3] + 0.12 * axis, tip]),
-        trocar=meshes.pose_along(axis, pivot),
+        trocar=pose_along(axis, pivot),
         camera=poses["c"],
         cycle=cycle,
         instrument=instrument,

@@ -10,14 +10,10 @@ from __future__ import annotations
 import numpy as np
 import viser
 
-from app.scene import meshes
 from app.scene.meshes import set_pose
 from hisar.follow import Instrument
-
-SHAFT_LENGTH = 0.36  # m, drawn back from the tip (the tip stays well within this of its port)
-SHAFT_RADIUS = 0.0025  # m, a 5 mm instrument
-SHAFT_COLOR = (200, 205, 215)
-TIP_COLOR = (235, 60, 60)
+from hisar.render import SHAFT_COLOR, SHAFT_LENGTH, SHAFT_RADIUS, TIP_COLOR
+from hisar.transforms import pose_along
 
 
 class InstrumentView:
@@ -46,6 +42,6 @@ class InstrumentView:
         self.frame.visible = self.port.visible = instrument is not None
         if instrument is not None:
             back = -instrument.direction
-            set_pose(self.frame, meshes.pose_along(back, np.array(instrument.tip)))
-            set_pose(self.port, meshes.pose_along(back, np.array(instrument.port)))
+            set_pose(self.frame, pose_along(back, np.array(instrument.tip)))
+            set_pose(self.port, pose_along(back, np.array(instrument.port)))
         self._sent = instrument  # last: what was sent is on the nodes

@@ -13,7 +13,7 @@ import trimesh
 import viser
 from numpy.typing import ArrayLike, NDArray
 
-from hisar.transforms import Mat, make_pose, quat_wxyz
+from hisar.transforms import Mat, quat_wxyz
 
 Color = tuple[int, int, int]
 
@@ -55,14 +55,6 @@ def set_pose(handle: viser.SceneNodeHandle, T: Mat) -> None:
     """Place a scene node at the 4x4 pose T."""
     handle.position = T[:3, 3]
     handle.wxyz = quat_wxyz(T[:3, :3])
-
-
-def pose_along(axis: NDArray[np.float64], origin: NDArray[np.float64]) -> Mat:
-    """A pose at ``origin`` whose z axis is ``axis`` (any roll)."""
-    z = axis / np.linalg.norm(axis)
-    x = np.cross([0.0, 1.0, 0.0] if abs(z[1]) < 0.9 else [1.0, 0.0, 0.0], z)
-    x /= np.linalg.norm(x)
-    return make_pose(np.column_stack([x, np.cross(z, x), z]), origin)
 
 
 def ray_hit(mesh: trimesh.Trimesh, origin: ArrayLike, direction: ArrayLike) -> NDArray[np.float64] | None:

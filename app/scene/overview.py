@@ -10,7 +10,6 @@ from collections.abc import Callable
 
 import numpy as np
 import pinocchio as pin
-import trimesh
 import viser
 from numpy.typing import NDArray
 
@@ -18,6 +17,7 @@ from app.scene import meshes
 from app.scene.arm_view import ArmFrame, ArmView, arm_frame
 from hisar.anatomy import Anatomy, load_anatomy
 from hisar.geometry import Geometry
+from hisar.render import cavity
 from hisar.robot import Robot
 from hisar.teleop import TeleopReport
 
@@ -29,16 +29,6 @@ FLOOR = -1.95  # m in {b}
 
 PORT_COLOR = (40, 190, 90)
 SINGULARITY_COLOR = (220, 50, 50)
-
-
-def cavity(
-    port: NDArray[np.float64], anatomy: Anatomy | None = None
-) -> list[tuple[str, trimesh.Trimesh, meshes.Color | None]]:
-    """What the scope sees inside the abdomen below ``port``, in {b}: the opaque parts of the anatomy
-    (hisar.anatomy; the default patient if None), placed at ``port``: the textured floor (no colour)
-    and the organs on it. The scene and the server's scope renderer (app.monitor.render) both draw this."""
-    placed = (anatomy or load_anatomy()).placed_at(port)
-    return [(p.name, p.mesh, p.color) for p in placed.parts if p.opacity >= 1.0]
 
 
 Point = tuple[float, float, float]  # in {b}, m: what a click centres (hisar.commands.CentreOn)

@@ -15,7 +15,7 @@ with the passive wrist and the true port, the fulcrum estimator), exactly as the
 
 Each episode starts at the home pose with the tip placed at random in the image (ρ in ``target_radius``,
 seeded by ``reset(seed=)``), at the gaze distance. ``render_mode="rgb_array"`` renders the scope's
-image with the server's renderer (app.scope_render: OpenGL through EGL), which is imported only then.
+image with the demo's scope renderer (hisar.render: OpenGL through EGL), opened at the first picture.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from hisar.follow import Instrument, TipInImage, tip_in_image
 from hisar.modes import Mode, mode_spec
+from hisar.render import CavityRenderer, cavity
 from hisar.simulation import CycleReport, Simulation
 from hisar.tasks import build_task
 from hisar.transforms import quat_wxyz
@@ -78,7 +79,7 @@ class CameraPositioningEnv(gymnasium.Env[NDArray[np.float32], NDArray[np.float32
         self._speed = self.spec_mode.max_speed / RATE_HZ  # full speed, per cycle
         self._instrument: Instrument | None = None
         self._report: CycleReport | None = None
-        self._renderer: Any = None
+        self._renderer: CavityRenderer | None = None
 
     # -- the episode -------------------------------------------------------------------------
 
@@ -155,17 +156,7 @@ class CameraPositioningEnv(gymnasium.Env[NDArray[np.float32], NDArray[np.float32
             self._renderer = None
 
 
-def _scope_renderer(port: NDArray[np.float64]) -> Any:
-    """The server's scope renderer (OpenGL through EGL, with the cavity the scene draws).
-
-    It lives in app/ (it shares the cavity's meshes with the viser scene), so it is imported here
-    only when a picture is asked for: the environment itself needs neither app/ nor viser.
-    """
-    try:
-        from app.scene import cavity
-        from app.scope_render import CavityRenderer
-    except ImportError as error:
-        raise gymnasium.error.DependencyNotInstalled(
-            f"rendering the scope needs the demo's renderer (app/, moderngl): {error}"
-        ) from error
+def _scope_renderer(port: NDArray[np.float64]) -> CavityRenderer:
+    """The scope renderer the demo server's monitor uses (hisar.render: OpenGL through EGL), with the
+    default patient's cavity at ``port`` (the one the simulation keeps clear of)."""
     return CavityRenderer(cavity(port), *RENDER_SIZE)
