@@ -146,6 +146,14 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "or Mesa's llvmpipe; falls back to the browsers where there is none), or each browser (default server)",
     )
     parser.add_argument(
+        "--delay-ms",
+        type=float,
+        default=0.0,
+        metavar="MS",
+        help="add MS milliseconds each way to every browser's messages, for studies of teleoperation under "
+        "delay (the page says so; Stop is never delayed; default 0)",
+    )
+    parser.add_argument(
         "--input-device",
         action="append",
         default=[],
@@ -243,6 +251,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         parser.error("--foxglove's port must be between 0 and 65535")
     if args.foxglove is not None and not args.headless and args.loop != "thread":
         parser.error("--foxglove serves the loop of this process: add --loop thread")
+    if not (math.isfinite(args.delay_ms) and 0 <= args.delay_ms <= 10_000):
+        parser.error("--delay-ms must be between 0 and 10000")
     if not (math.isfinite(args.tissue_clearance_mm) and 0 <= args.tissue_clearance_mm <= 100):
         parser.error("--tissue-clearance-mm must be between 0 and 100")
     if args.anatomy not in (None, NO_ANATOMY):
@@ -283,6 +293,7 @@ def config_for(args: argparse.Namespace) -> DemoConfig:
         arm=args.arm,
         input_devices=input_devices(args.input_device),
         monitor_render=args.monitor_render,
+        delay_s=args.delay_ms / 1e3,
     )
 
 

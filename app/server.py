@@ -18,7 +18,9 @@ from pathlib import Path
 
 import viser
 
+from app.edge.delay import InjectedDelay
 from app.edge.gate import MessageGate, allowed_hosts, install_hooks
+from app.edge.latency import ECHO_PATH, Echoes
 from app.edge.ownership import ControlOwnership
 from app.edge.watchdog import STOP_AFTER_S, LoopWatchdog
 from app.input.gamepad import DeviceSource
@@ -68,6 +70,7 @@ class DemoConfig:
     arm: str = DEFAULT_ARM  # hisar.arm.ARMS: the paper's 7-axis arm or Section 5's 8-axis one
     input_devices: tuple[str, ...] = ()  # evdev paths of gamepads and 3D mice (app.input.gamepad); none: no readout
     monitor_render: str = "server"  # MONITOR_RENDERS: the scope monitor's image, by the server or each browser
+    delay_s: float = 0.0  # --delay-ms: added each way to every browser's messages (app.edge.delay)
 
 
 def serve_loop(recipe: LoopRecipe, config: DemoConfig) -> ServedLoop:
@@ -109,6 +112,9 @@ class DemoServer:
             self.loop.prepare_replay()  # (before the loop starts: still one writer)
         self.ownership = ControlOwnership(config.control_token, on_change=self._control_changed)
         self.seam = InputSeam(self.loop, self.ownership, self.notify, replay=replay)
+        self.seam.on_input = self._input_passed  # each browser's latency meter (app.panel.latency)
+        self.echoes = Echoes()  # the pages' latency echoes, each browser's to its meter
+        self.delay = InjectedDelay(config.delay_s)  # (a bad delay is refused here, before anything starts)
         self.gate: MessageGate | None = None
         self.scope_feed: ScopeFeed | None = None  # the scope monitor's image, rendered here (made in start)
         self.mode = Mode.TRANSLATE_GAZE  # what every panel shows (a device jogs in it); the loop's at start
@@ -161,6 +167,8 @@ class DemoServer:
         # A click on tissue centres it in the image (a driver's click; the seam refuses a watcher's).
         self.scene.on_tissue_click(lambda client_id, point: self.seam.submit(client_id, cmd.CentreOn(point)))
         self.gate.add_route(CLICK_PATH, self._monitor_clicked)  # and a click on the monitor's picture
+        self.gate.add_route(ECHO_PATH, self.echoes)
+        self.gate.delay = self.delay
         self.status = StatusPanel(self.server, self.loop, self.loop.geometry)
         self.recording_panel = RecordingPanel(self.server, self.loop, self.ownership, self.config.record_dir)
         notices = RefusalNotices(self.server, self.loop, self.seam, self.status)
@@ -216,7 +224,9 @@ class DemoServer:
                 self._mode_changed,
                 self.scene.arm_view(client),
                 self.scope_feed,
+                self.delay.seconds,
             )
+            self.echoes.add(controls.monitor.token, controls.latency.meter)
             if self.devices is not None:
                 controls.add_device_readout()
             self.clients[client_id] = controls
@@ -230,12 +240,20 @@ class DemoServer:
                 self._left_early.add(client_id)
             else:
                 controls.close()
+                self.echoes.remove(controls.monitor.token)
             self.ownership.disconnected(client_id)
         if self.publisher is not None:
             self.publisher.clients_left = True
         self.seam.forget(client_id)
         if self.gate is not None:
             self.gate.forget(client_id)
+
+    def _input_passed(self, client_id: int, command: cmd.Command) -> None:
+        """A command of ``client_id``'s reached the loop: its latency meter times what shows it."""
+        controls = self.clients.get(client_id)  # (a device's source is no browser: none)
+        if controls is not None:
+            arrived = self.gate.arrived.get(client_id) if self.gate is not None else None
+            controls.latency.input(command, arrived)
 
     def _clients_now(self) -> list[ClientControls]:
         with self._clients_lock:

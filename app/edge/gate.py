@@ -267,6 +267,7 @@ class MessageGate:
     def forget(self, client_id: int) -> None:
         with self._lock:
             self._budgets.pop(client_id, None)
+        self.arrived.pop(client_id, None)
 
     def _drop(self, reason: str) -> bool:
         self.counts[reason] = self.counts.get(reason, 0) + 1

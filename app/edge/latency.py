@@ -23,6 +23,7 @@ import asyncio
 import collections
 import itertools
 import math
+import threading
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
@@ -51,39 +52,44 @@ class LatencyMeter:
         self.clock = clock
         self._kinds = {kind: _Kind() for kind in KINDS}
         self._ids = itertools.count(1)
+        # Inputs come on viser's pool, stamps from the publisher and the feed, echoes on the event loop.
+        self._lock = threading.Lock()
 
     def input(self, arrived: float, handed: float | None = None) -> None:
         """An input that should show (a jog's first hold, a drag's start, a click...): when its message
         arrived, and when it reached the loop (``handed``, after an injected delay; default: now)."""
         handed = self.clock() if handed is None else handed
-        for kind in self._kinds.values():
-            kind.pending.append(arrived)
-            kind.handed.append(handed)
+        with self._lock:
+            for kind in self._kinds.values():
+                kind.pending.append(arrived)
+                kind.handed.append(handed)
 
     def stamp(self, kind: str, state_read: float) -> str | None:
         """The stamp for a ``kind`` about to be sent, made from a state read at ``state_read``; None
         when it shows no input waiting (no echo needed)."""
         k = self._kinds[kind]
         now = self.clock()
-        self._expire(k, now)
-        shown = [i for i, handed in enumerate(k.handed) if handed + APPLY_MARGIN_S <= state_read]
-        if not shown:
-            return None
-        stamp = f"{kind[0]}{next(self._ids)}"
-        k.stamps[stamp] = (now, [k.pending[i] for i in shown])
-        for i in reversed(shown):
-            del k.pending[i], k.handed[i]
-        return stamp
+        with self._lock:
+            self._expire(k, now)
+            shown = [i for i, handed in enumerate(k.handed) if handed + APPLY_MARGIN_S <= state_read]
+            if not shown:
+                return None
+            stamp = f"{kind[0]}{next(self._ids)}"
+            k.stamps[stamp] = (now, [k.pending[i] for i in shown])
+            for i in reversed(shown):
+                del k.pending[i], k.handed[i]
+            return stamp
 
     def echo(self, stamp: str, at: float | None = None) -> bool:
         """The page showed what ``stamp`` was sent with; False for a stamp this meter did not give."""
         at = self.clock() if at is None else at
-        for k in self._kinds.values():
-            entry = k.stamps.pop(stamp, None)
-            if entry is not None:
-                k.samples.extend(at - arrived for arrived in entry[1])
-                return True
-        return False
+        with self._lock:
+            for k in self._kinds.values():
+                entry = k.stamps.pop(stamp, None)
+                if entry is not None:
+                    k.samples.extend(at - arrived for arrived in entry[1])
+                    return True
+            return False
 
     def _expire(self, k: _Kind, now: float) -> None:
         while k.pending and now - k.pending[0] > PENDING_S:
@@ -94,7 +100,8 @@ class LatencyMeter:
 
     def percentiles(self, kind: str) -> tuple[float, float, int]:
         """(p50, p95, samples) in seconds; NaN without samples."""
-        samples = sorted(self._kinds[kind].samples)
+        with self._lock:
+            samples = sorted(self._kinds[kind].samples)
         if not samples:
             return math.nan, math.nan, 0
         return _percentile(samples, 50), _percentile(samples, 95), len(samples)
@@ -107,6 +114,11 @@ class LatencyMeter:
             parts.append(f"{label} {p50 * 1e3:.0f} / {p95 * 1e3:.0f} ms" if n else f"{label} –")
         injected = f" (+{delay_s * 1e3:.0f} ms each way injected)" if delay_s > 0 else ""
         return "p50 / p95: " + ", ".join(parts) + injected
+
+
+def echo_image(token: str, stamp: str) -> str:
+    """The 1-pixel image whose fetch is a stamp's echo (in a picture's or a row's HTML)."""
+    return f'<img src="{ECHO_PATH}{token}?{stamp}" width="1" height="1" alt="" style="position:absolute;opacity:0">'
 
 
 class Echoes:

@@ -50,6 +50,7 @@ class InputSeam:
         self.replay = replay
         self._last_notice: dict[int, float] = {}
         self.held_at = -1e9  # monotonic s of the driver's last hold or release (a jog, a drag): the page is there
+        self.on_input: Callable[[int, cmd.Command], None] | None = None  # told each command that passed (latency)
 
     def stop(self, source: int, reason: str | None = None) -> None:
         """Halt now, from any source: past the command queue, on the loop's shared signals."""
@@ -62,13 +63,12 @@ class InputSeam:
             return True
         if isinstance(command, (cmd.Jog, cmd.GizmoTarget)) and self.ownership.may_drive(source):
             self.held_at = time.monotonic()
-        if ends_motion_only(command):
-            self.loop.submit(command)
-            return True
-        if self.replay or not self.ownership.may_drive(source):
+        if not ends_motion_only(command) and (self.replay or not self.ownership.may_drive(source)):
             self.refuse_watcher(source)
             return False
         self.loop.submit(command)
+        if self.on_input is not None:
+            self.on_input(source, command)
         return True
 
     def refuse_watcher(self, source: int) -> None:

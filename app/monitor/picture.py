@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 from PIL import Image
 
-from app.edge.latency import ECHO_PATH
+from app.edge.latency import echo_image
 from app.monitor.overlay import draw_overlay, mode_glyphs
 from hisar.geometry import Geometry
 from hisar.modes import Mode
@@ -54,8 +54,7 @@ def jpeg_base64(image: NDArray[np.uint8]) -> str:
 def picture_html(jpeg: str, token: str, stamp: str | None = None) -> str:
     """The monitor's picture as an image map: a click on it loads CLICK_PATH + token + ?x,y, hidden.
     With a latency ``stamp``, a 1-pixel image the page fetches as it shows the picture (app.edge.latency)."""
-    echo = f'<img src="{ECHO_PATH}{token}?{stamp}" width="1" height="1" alt="" style="position:absolute;opacity:0">'
-    return (echo if stamp else "") + (
+    return (echo_image(token, stamp) if stamp else "") + (
         f'<a href="{CLICK_PATH}{token}" target="{CLICK_FRAME}" draggable="false" style="cursor:crosshair">'
         f'<img ismap src="data:image/jpeg;base64,{jpeg}" width="{WIDTH}" height="{HEIGHT}" draggable="false"'
         ' alt="the image through the scope; click on tissue to centre it"'

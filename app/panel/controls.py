@@ -25,6 +25,7 @@ from app.monitor.scope_monitor import ScopeMonitor
 from app.panel.camera import CameraFolder, SurgeonView
 from app.panel.driving import DrivingFolder
 from app.panel.labels import MODE_LABELS
+from app.panel.latency import LatencyRow
 from app.panel.motion import MotionFolders
 from app.panel.plots import ClientPlots, plot_data
 from app.panel.port_switch import PortSwitch
@@ -57,6 +58,7 @@ class ClientControls:
         on_mode: Callable[[Mode], None],
         arm: ArmView,
         scope_feed: ScopeFeed | None = None,
+        delay_s: float = 0.0,
     ) -> None:
         self.client = client
         self.arm = arm  # this browser's own arm and live markers (app.scene.arm_view)
@@ -96,6 +98,8 @@ class ClientControls:
         self.decorations = ViewDecorations(client, loop.geometry)
         self.monitor = ScopeMonitor(client, loop.geometry, self._swap, MODE_LABELS.__getitem__, scope_feed)
         self.gizmo = GazeGizmo(client, self._submit, self.mode)
+        self.latency = LatencyRow(client, self.monitor.token, delay_s)  # (its own folder: app.panel.latency)
+        self.monitor.latency = self.latency.meter  # the monitor's pictures carry its stamps
         self.device_text: viser.GuiMarkdownHandle | None = None
 
     @staticmethod
@@ -211,6 +215,8 @@ class ClientControls:
             # The overview: the arm, the view cone and the gizmo, at this browser's rate (a light one's is
             # slow); the surgeon's view follows the scope at every state.
             shown = self.arm.show(frame)
+            if shown:
+                self.latency.scene_sent()  # (its echo goes in this batch)
             if self.gizmo.snap or (shown and not self.gizmo.dragging):
                 set_pose(self.gizmo.handle, poses["g"])
                 self.gizmo.snap = False

@@ -153,6 +153,8 @@ class Publisher:
             self._show_devices(clients)  # (sent only when it changes)
             self._last_devices = now
         self.notices.show()  # at once, at rest too: a refusal answers what the person just did
+        for controls in clients:
+            controls.latency.show()  # (at most its own rate, when its figures change)
         if now - self._last_plot >= 1.0 / PLOT_HZ and now - self._last_motion <= PLOT_TAIL_S:
             showing = [controls.plots for controls in clients if controls.plots.showing]
             if showing:  # (made only for the browsers that show them)
