@@ -8,6 +8,7 @@ enqueue commands), the watchdog (app/edge/watchdog.py) and any input devices' re
 
 from __future__ import annotations
 
+import base64
 import gc
 import logging
 import secrets
@@ -164,6 +165,7 @@ class DemoServer:
         self.scene = SceneView(self.server, self.loop.geometry, self.loop.port, shared_arm=False)
         if self.config.monitor_render == "server":  # one image through the scope for every browser's monitor
             self.scope_feed = ScopeFeed(self.scene.cavity, self.loop.geometry, MODE_LABELS.__getitem__)
+            self.scope_feed.on_picture = self._picture_made
         # A click on tissue centres it in the image (a driver's click; the seam refuses a watcher's).
         self.scene.on_tissue_click(lambda client_id, point: self.seam.submit(client_id, cmd.CentreOn(point)))
         self.gate.add_route(CLICK_PATH, self._monitor_clicked)  # and a click on the monitor's picture
@@ -247,6 +249,13 @@ class DemoServer:
         self.seam.forget(client_id)
         if self.gate is not None:
             self.gate.forget(client_id)
+
+    def _picture_made(self, jpeg: str) -> None:
+        """The monitor's new picture (base64 JPEG; the feed's thread) to an MCAP recording, the format
+        that keeps pictures (as foxglove.CompressedImage on /scope/image)."""
+        recording = self.loop.recording
+        if recording is not None and recording.suffix == ".mcap":
+            self.loop.record_picture(base64.b64decode(jpeg))
 
     def _input_passed(self, client_id: int, command: cmd.Command) -> None:
         """A command of ``client_id``'s reached the loop: its latency meter times what shows it."""

@@ -239,3 +239,61 @@ def test_a_live_foxglove_server_advertises_the_channels_and_streams_the_gaze() -
     finally:
         live.close()
         loop.stop()
+
+
+class _WatchingMonitor:
+    """A browser's monitor as the feed sees it (no viser): it shows the scope, and takes every picture."""
+
+    def __init__(self) -> None:
+        self.pictures = 0
+
+    def wants_scope(self) -> bool:
+        return True
+
+    def offer(self, key: tuple, jpeg: str, state_read: float = float("inf")) -> None:  # type: ignore[type-arg]
+        self.pictures += 1
+
+    def wake(self) -> None:
+        pass
+
+
+@pytest.mark.slow
+def test_a_served_session_recorded_to_mcap_keeps_the_monitor_s_pictures_and_the_tissue_distance(
+    tmp_path: Path, server_gl: None
+) -> None:
+    """The server's feed renders the scope, the control process (the default) writes the recording:
+    the pictures reach it over the pipe, the tissue distance comes with each cycle's report."""
+    import time
+
+    from app.server import DemoConfig, DemoServer
+
+    server = DemoServer(DemoConfig(port=0, watchdog_stop_s=1.0, record_dir=None))
+    server.start()
+    path = tmp_path / "served.mcap"
+    try:
+        assert server.scope_feed is not None
+        monitor = _WatchingMonitor()
+        server.scope_feed.attach(monitor)
+        server.loop.record(path)
+        deadline = time.monotonic() + 60
+        while monitor.pictures < 5:  # the arm jogs (holds renewed as a page renews them), the feed renders
+            assert time.monotonic() < deadline, f"{monitor.pictures} pictures in 60 s"
+            server.loop.submit(cmd.Jog((1.0, 0.0)))
+            time.sleep(0.05)
+        server.loop.submit(cmd.Jog((0.0, 0.0), "release"))
+        server.loop.stop_recording()
+        while server.loop.recording is not None:
+            assert time.monotonic() < deadline, "the recording never closed"
+            server.loop.refresh()
+            time.sleep(0.05)
+    finally:
+        server.stop()
+    images = _decoded(path, "/scope/image")
+    assert len(images) >= 1 and all(image.data[:2] == b"\xff\xd8" for _, image in images)  # type: ignore[attr-defined]
+    with path.open("rb") as stream:
+        distances = [
+            json.loads(m.data)["distance_m"]
+            for _, _, m in make_reader(stream).iter_messages(["/hisar/tissue_distance"])
+        ]
+    assert distances and all(0.0 < d < 0.5 for d in distances)  # the scope inside the default patient
+    assert read_session(path).end_cycle > 0

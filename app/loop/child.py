@@ -18,6 +18,7 @@ from app.loop.control_loop import ControlLoop
 from app.loop.messages import (
     Answer,
     Failed,
+    Picture,
     Readout,
     Ready,
     Record,
@@ -63,6 +64,7 @@ class _Answerer:
             SetSpeed: lambda m: setattr(loop, "speed", float(m.speed)),
             Record: lambda m: loop.record(m.path),
             StopRecording: lambda m: loop.stop_recording(),
+            Picture: lambda m: loop.record_picture(m.jpeg),
             Shutdown: lambda m: loop.request_stop(),
         }
 

@@ -171,6 +171,11 @@ class ControlLoop:
     def stop_recording(self) -> None:
         self.recorder.request_stop()
 
+    def record_picture(self, jpeg: bytes) -> None:
+        """The scope monitor's picture (JPEG, any thread): the recording keeps it at its next cycle, if
+        its format keeps pictures (MCAP)."""
+        self.recorder.picture(jpeg)
+
     @property
     def recording(self) -> Path | None:
         """The file recorded to (until it is closed, at the next cycle after a stop), or about to be."""

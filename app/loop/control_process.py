@@ -35,6 +35,7 @@ from app.loop.child import child_main
 from app.loop.messages import (
     Answer,
     Failed,
+    Picture,
     Readout,
     Ready,
     Record,
@@ -207,6 +208,9 @@ class ControlProcess:
         self._send(Record(str(path)))
         self._recording = Path(path)  # shown at once; a later answer says whether it started
         self._set_at_want["recording"] = self._wants
+
+    def record_picture(self, jpeg: bytes) -> None:
+        self._send(Picture(jpeg))
 
     def stop_recording(self) -> None:
         self._send(StopRecording())  # ``recording`` is None once an answer says the file is closed

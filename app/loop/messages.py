@@ -66,11 +66,18 @@ class StopRecording:
 
 
 @dataclass(frozen=True)
+class Picture:
+    """The scope monitor's picture (JPEG), for a recording that keeps pictures (MCAP)."""
+
+    jpeg: bytes
+
+
+@dataclass(frozen=True)
 class Shutdown:
     pass
 
 
-ToLoop = Submit | Want | SetPaused | SetSpeed | Record | StopRecording | Shutdown
+ToLoop = Submit | Want | SetPaused | SetSpeed | Record | StopRecording | Picture | Shutdown
 
 
 # -- loop to server ---------------------------------------------------------------------------------

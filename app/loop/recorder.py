@@ -3,6 +3,7 @@ between two cycles (from rest: the motion in progress ends), so that a recording
 
 from __future__ import annotations
 
+import collections
 from collections.abc import Callable
 from pathlib import Path
 
@@ -10,6 +11,8 @@ from hisar import commands as cmd
 from hisar.session import SessionHeader, SessionWriter
 from hisar.teleop import Teleoperator, TeleopReport
 from hisar.weights import PAPER_WEIGHTS
+
+PICTURES_QUEUED = 4  # (a picture comes every 40 ms or more; a cycle takes them all)
 
 
 class LoopRecorder:
@@ -19,6 +22,8 @@ class LoopRecorder:
         self.writer: SessionWriter | None = None
         self._start = 0  # the teleoperator's cycle of the recording's first cycle
         self._request: tuple[str, Path | None] | None = None
+        # The monitor's pictures, from the server's threads or its pipe: written between two cycles.
+        self._pictures: collections.deque[bytes] = collections.deque(maxlen=PICTURES_QUEUED)
 
     def request_start(self, path: Path | str) -> None:
         self._request = ("start", Path(path))
@@ -79,8 +84,14 @@ class LoopRecorder:
         if self.writer is not None:
             self.writer.command(teleop.cycle_index - self._start, command)
 
+    def picture(self, jpeg: bytes) -> None:
+        if self.writer is not None:
+            self._pictures.append(jpeg)
+
     def cycle_done(self, report: TeleopReport) -> None:
         if self.writer is not None:
+            while self._pictures:
+                self.writer.picture(report.cycle - self._start, self._pictures.popleft())
             cycle = report.cycle_report
             tissue = report.tissue.distance if report.tissue is not None else None
             at = report.cycle - self._start

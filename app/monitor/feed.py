@@ -62,6 +62,7 @@ class ScopeFeed:
         self.max_hz = max_hz
         self.failed = False
         self.renders = 0
+        self.on_picture: Callable[[str], None] | None = None  # told each new picture (a recording keeps it)
         self.render_seconds = 0.0  # spent rendering and drawing the overlay (the benchmark's figure)
         self._cavity = cavity
         self._monitors: list[FedMonitor] = []
@@ -131,6 +132,8 @@ class ScopeFeed:
                     image = overlaid(image, view, key[1], self.geometry, self.mode_label)
                     latest = self._latest = (key, jpeg_base64(image), state_read)
                     self.renders += 1
+                    if self.on_picture is not None:
+                        self.on_picture(latest[1])
                     self.render_seconds += time.monotonic() - started
                 for monitor in wanting:
                     monitor.offer(*latest)
