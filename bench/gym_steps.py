@@ -15,9 +15,11 @@ from __future__ import annotations
 import argparse
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
+from bench.common import Row
 from hisar.gym import CameraPositioningEnv
 from hisar.gym import camera_positioning as module
 
@@ -83,6 +85,18 @@ def measure(frame_skip: int, policy: Callable[[np.ndarray], np.ndarray], seconds
         "reset_us_per_step": per_step("reset"),
         "episodes": episodes,
     }
+
+
+def run(seconds: float) -> tuple[list[Row], str, dict[str, Any]]:
+    """bench.run's section: the centring policy's steps a second, one and five cycles a step."""
+    rows, data = [], {}
+    for frame_skip in (1, 5):
+        m = measure(frame_skip, centring, seconds)
+        data[f"frame_skip_{frame_skip}"] = m
+        rows.append(
+            Row("gym", f"steps/s, {frame_skip} cycle(s) a step", m["steps_per_s"], "/s", TARGET_STEPS_PER_S, ">=")
+        )
+    return rows, "", data
 
 
 def main() -> None:

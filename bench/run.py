@@ -3,9 +3,9 @@
     python -m bench.run [--quick] [--loop-seconds S] [--soak-minutes M] [--only NAME ...]
 
 Sections: cycle (the demo's own cycle, stage by stage, against pink's solve_ik), hotspots (per-call
-costs), solvers, load (loop under load, latency, bandwidth), soak. ``--quick`` takes
-about two minutes (fewer cycles, a 10 s load, a 1 min soak). The machine has two cores: run nothing
-heavy beside it, or give ``--wait-quiet S`` to wait (up to S seconds per section) for other processes
+costs), solvers, gym (hisar/CameraPositioning-v0's steps a second), load (loop under load, latency,
+bandwidth), soak. ``--quick`` takes about two minutes (fewer cycles, a 10 s load, a 1 min soak).
+The machine has two cores: run nothing heavy beside it, or give ``--wait-quiet S`` to wait (up to S seconds per section) for other processes
 to go quiet; the background load each section saw is recorded either way.
 """
 
@@ -24,10 +24,10 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from bench import cycle, hotspots, load, solvers
+from bench import cycle, gym_steps, hotspots, load, solvers
 from bench.common import CpuMonitor, Row, background_load, format_table
 
-SECTIONS = ("cycle", "hotspots", "solvers", "load", "soak")
+SECTIONS = ("cycle", "hotspots", "solvers", "gym", "load", "soak")
 RESULTS = Path(__file__).with_name("results.json")
 QUIET_CORES = 0.25  # other processes' load under which the machine counts as quiet
 BUSY_WARNING_CORES = 0.5
@@ -153,6 +153,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         section("hotspots", lambda: hotspots.run(500 if args.quick else 2000))
     if "solvers" in only:
         section("solvers", lambda: solvers.run(solver_cycles))
+    if "gym" in only:
+        section("gym", lambda: gym_steps.run(2.0 if args.quick else 5.0))
     if "load" in only:
         section(
             "load",

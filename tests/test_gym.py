@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
+import gymnasium  # (the test extra installs the gym extra's gymnasium: CI runs these)
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env
 
-gymnasium = pytest.importorskip("gymnasium")
-from gymnasium.utils.env_checker import check_env  # noqa: E402
-
-from hisar.gym import ENV_ID, MAX_EPISODE_STEPS, CameraPositioningEnv  # noqa: E402
+from hisar.gym import ENV_ID, MAX_EPISODE_STEPS, CameraPositioningEnv
 
 
 def centring_policy(observation: np.ndarray) -> np.ndarray:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("foxglove")
+# (the test extra installs the mcap extra's foxglove-sdk and mcap: CI runs these)
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
