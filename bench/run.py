@@ -5,7 +5,8 @@
 Sections: cycle (the demo's own cycle, stage by stage, against pink's solve_ik), hotspots (per-call
 costs), solvers, gym (hisar/CameraPositioning-v0's steps a second), load (loop under load, latency,
 bandwidth), soak. ``--quick`` takes about two minutes (fewer cycles, a 10 s load, a 1 min soak).
-The machine has two cores: run nothing heavy beside it, or give ``--wait-quiet S`` to wait (up to S seconds per section) for other processes
+The machine has two cores: run nothing heavy beside it, or give ``--wait-quiet S`` to wait (up to S
+seconds per section) for other processes
 to go quiet; the background load each section saw is recorded either way.
 """
 
