@@ -146,6 +146,14 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "or Mesa's llvmpipe; falls back to the browsers where there is none), or each browser (default server)",
     )
     parser.add_argument(
+        "--delay-ms",
+        type=float,
+        default=0.0,
+        metavar="MS",
+        help="add MS milliseconds each way to every browser's messages, for studies of teleoperation under "
+        "delay (the page says so; Stop is never delayed; default 0)",
+    )
+    parser.add_argument(
         "--input-device",
         action="append",
         default=[],
@@ -189,9 +197,21 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         f"{DEFAULT_TISSUE_CLEARANCE * 1e3:.0f} mm; 0: no tissue clearance, the no-go regions still hold)",
     )
     sessions = parser.add_argument_group("sessions (see docs/sessions.md: record, replay, scripts, exports)")
-    sessions.add_argument("--record", metavar="FILE", help="record the session (JSON Lines) from the first cycle")
+    sessions.add_argument(
+        "--record",
+        metavar="FILE",
+        help="record the session from the first cycle: JSON Lines, or MCAP for a .mcap path (Foxglove opens it)",
+    )
     sessions.add_argument(
         "--replay", metavar="FILE", help="replay a recorded session: in the browser (with a timeline) or --headless"
+    )
+    sessions.add_argument(
+        "--foxglove",
+        nargs="?",
+        const=8765,
+        type=int,
+        metavar="PORT",
+        help="also serve the run live to the Foxglove app (ws://HOST:PORT, 8765 by default; needs --loop thread)",
     )
     sessions.add_argument("--script", metavar="FILE", help="drive the robot from a script (format: hisar.script)")
     sessions.add_argument("--summary", metavar="OUT.json", help="with --headless: write the run's summary as JSON")
@@ -227,6 +247,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         parser.error("--watchdog-stop-ms must be positive")
     if args.duration is not None and not args.duration > 0:
         parser.error("--duration must be positive")
+    if args.foxglove is not None and not (0 <= args.foxglove <= 65535):
+        parser.error("--foxglove's port must be between 0 and 65535")
+    if args.foxglove is not None and not args.headless and args.loop != "thread":
+        parser.error("--foxglove serves the loop of this process: add --loop thread")
+    if not (math.isfinite(args.delay_ms) and 0 <= args.delay_ms <= 10_000):
+        parser.error("--delay-ms must be between 0 and 10000")
     if not (math.isfinite(args.tissue_clearance_mm) and 0 <= args.tissue_clearance_mm <= 100):
         parser.error("--tissue-clearance-mm must be between 0 and 100")
     if args.anatomy not in (None, NO_ANATOMY):
@@ -267,6 +293,7 @@ def config_for(args: argparse.Namespace) -> DemoConfig:
         arm=args.arm,
         input_devices=input_devices(args.input_device),
         monitor_render=args.monitor_render,
+        delay_s=args.delay_ms / 1e3,
     )
 
 
@@ -288,10 +315,13 @@ def run(args: argparse.Namespace) -> int:
         loop = runs.loop_for(args, config)
         monitor = loop.monitor
         assert monitor is not None  # (LoopRecipe.build installs it)
+        live = runs.foxglove_live(args, loop)
         loop.start()
         while keep_running(loop.running):
             time.sleep(0.05)
         loop.stop()
+        if live is not None:
+            live.close()
         summary = runs.summary(loop, monitor)
         text = json.dumps(summary, indent=2)
         print(text)
@@ -302,12 +332,15 @@ def run(args: argparse.Namespace) -> int:
         return 1 if loop.error or monitor.broken else 0
 
     loop = serve_loop(runs.recipe_for(args, config), config)
+    live = runs.foxglove_live(args, loop)
     demo = DemoServer(config, loop=loop, replay=args.replay is not None)
     demo.start()
     print_ready(f"http://{'localhost' if args.host == '127.0.0.1' else args.host}:{demo.port}")
     while keep_running(demo.loop.running or demo.replaying):
         time.sleep(0.05)
     demo.stop()
+    if live is not None:
+        live.close()
     if demo.loop.error is not None:
         print(f"control loop failed: {demo.loop.error!r}", file=sys.stderr)
         return 1

@@ -8,9 +8,9 @@ enqueue commands), the watchdog (app/edge/watchdog.py) and any input devices' re
 
 from __future__ import annotations
 
+import base64
 import gc
 import logging
-import secrets
 import sys
 import threading
 from dataclasses import dataclass, field
@@ -18,13 +18,15 @@ from pathlib import Path
 
 import viser
 
+from app.edge.delay import InjectedDelay
 from app.edge.gate import MessageGate, allowed_hosts, install_hooks
+from app.edge.latency import ECHO_PATH, Echoes
 from app.edge.ownership import ControlOwnership
 from app.edge.watchdog import STOP_AFTER_S, LoopWatchdog
 from app.input.gamepad import DeviceSource
 from app.input.seam import InputSeam
 from app.loop.control_process import ControlProcess
-from app.loop.rate import START_CHECK_S, start_verdict
+from app.loop.rate import StartRateCheck
 from app.loop.recipe import LoopRecipe
 from app.loop.served import ServedLoop
 from app.monitor.feed import ScopeFeed
@@ -35,6 +37,7 @@ from app.panel.notices import RefusalNotices
 from app.panel.publisher import Publisher
 from app.panel.session import RecordingPanel
 from app.panel.status import StatusPanel
+from app.panel.tissue_clicks import TissueClicks
 from app.scene.overview import SceneView, drawn_anatomy
 from hisar import commands as cmd
 from hisar.arm import DEFAULT_ARM
@@ -69,6 +72,7 @@ class DemoConfig:
     arm: str = DEFAULT_ARM  # hisar.arm.ARMS: the paper's 7-axis arm or Section 5's 8-axis one
     input_devices: tuple[str, ...] = ()  # evdev paths of gamepads and 3D mice (app.input.gamepad); none: no readout
     monitor_render: str = "server"  # MONITOR_RENDERS: the scope monitor's image, by the server or each browser
+    delay_s: float = 0.0  # --delay-ms: added each way to every browser's messages (app.edge.delay)
 
 
 def serve_loop(recipe: LoopRecipe, config: DemoConfig) -> ServedLoop:
@@ -110,8 +114,11 @@ class DemoServer:
             self.loop.prepare_replay()  # (before the loop starts: still one writer)
         self.ownership = ControlOwnership(config.control_token, on_change=self._control_changed)
         self.seam = InputSeam(self.loop, self.ownership, self.notify, replay=replay)
+        self.seam.on_input = self._input_passed  # each browser's latency meter (app.panel.latency)
+        self.echoes = Echoes()  # the pages' latency echoes, each browser's to its meter
+        self.delay = InjectedDelay(config.delay_s)  # (a bad delay is refused here, before anything starts)
         self.gate: MessageGate | None = None
-        self._rate_check: threading.Timer | None = None  # the start-up rate check (app.loop.rate)
+        self._rate_check: StartRateCheck | None = None
         self.scope_feed: ScopeFeed | None = None  # the scope monitor's image, rendered here (made in start)
         self.mode = Mode.TRANSLATE_GAZE  # what every panel shows (a device jogs in it); the loop's at start
         devices = config.input_devices
@@ -162,9 +169,13 @@ class DemoServer:
         self.scene = SceneView(self.server, self.loop.geometry, self.loop.port, shared_arm=False, anatomy=patient)
         if self.config.monitor_render == "server":  # one image through the scope for every browser's monitor
             self.scope_feed = ScopeFeed(self.scene.cavity, self.loop.geometry, MODE_LABELS.__getitem__)
+            self.scope_feed.on_picture = self._picture_made
         # A click on tissue centres it in the image (a driver's click; the seam refuses a watcher's).
-        self.scene.on_tissue_click(self._tissue_clicked)
-        self.gate.add_route(CLICK_PATH, self._monitor_clicked)  # and a click on the monitor's picture
+        clicks = TissueClicks(self._clients_now, self.scene.tissue_hit, self.seam, self.ownership.may_drive)
+        self.scene.on_tissue_click(clicks.tissue_clicked)
+        self.gate.add_route(CLICK_PATH, clicks.monitor_clicked)  # and a click on the monitor's picture
+        self.gate.add_route(ECHO_PATH, self.echoes)
+        self.gate.delay = self.delay
         self.status = StatusPanel(self.server, self.loop, self.loop.geometry)
         self.recording_panel = RecordingPanel(self.server, self.loop, self.ownership, self.config.record_dir)
         notices = RefusalNotices(self.server, self.loop, self.seam, self.status)
@@ -186,9 +197,7 @@ class DemoServer:
         self.watchdog.start()
         if self.devices is not None:
             self.devices.start()
-        self._rate_check = threading.Timer(START_CHECK_S, self._check_rate)  # the loop's first second, then
-        self._rate_check.daemon = True
-        self._rate_check.start()
+        self._rate_check = StartRateCheck(self.loop, self.status.show_rate)  # the loop's first second, then
         gc.freeze()  # what start-up built lives as long as the server: later collections skip it (Stop's path too)
 
     def stop(self) -> None:
@@ -225,7 +234,9 @@ class DemoServer:
                 self._mode_changed,
                 self.scene.arm_view(client),
                 self.scope_feed,
+                self.delay.seconds,
             )
+            self.echoes.add(controls.monitor.token, controls.latency.meter)
             if self.devices is not None:
                 controls.add_device_readout()
             self.clients[client_id] = controls
@@ -239,12 +250,27 @@ class DemoServer:
                 self._left_early.add(client_id)
             else:
                 controls.close()
+                self.echoes.remove(controls.monitor.token)
             self.ownership.disconnected(client_id)
         if self.publisher is not None:
             self.publisher.clients_left = True
         self.seam.forget(client_id)
         if self.gate is not None:
             self.gate.forget(client_id)
+
+    def _picture_made(self, jpeg: str) -> None:
+        """The monitor's new picture (base64 JPEG; the feed's thread) to an MCAP recording, the format
+        that keeps pictures (as foxglove.CompressedImage on /scope/image)."""
+        recording = self.loop.recording
+        if recording is not None and recording.suffix == ".mcap":
+            self.loop.record_picture(base64.b64decode(jpeg))
+
+    def _input_passed(self, client_id: int, command: cmd.Command) -> None:
+        """A command of ``client_id``'s reached the loop: its latency meter times what shows it."""
+        controls = self.clients.get(client_id)  # (a device's source is no browser: none)
+        if controls is not None:
+            arrived = self.gate.arrived.get(client_id) if self.gate is not None else None
+            controls.latency.input(command, arrived)
 
     def _clients_now(self) -> list[ClientControls]:
         with self._clients_lock:
@@ -257,18 +283,6 @@ class DemoServer:
         client = self.server.get_clients().get(client_id)
         if client is not None:
             client.add_notification(title, text, auto_close_seconds=4.0, color=color)
-
-    def _check_rate(self) -> None:
-        """The truth at start: where this machine cannot hold the rate asked for, the log and the page say so."""
-        if self._stop.is_set():
-            return
-        verdict = start_verdict(self.loop.calibration, self.loop.stats(), self.loop.rate_hz)
-        if verdict is None:
-            calibration = self.loop.calibration
-            log.info("the loop holds %.0f Hz (%s)", self.loop.rate_hz, calibration.describe() if calibration else "")
-            return
-        log.warning(verdict)
-        self.status.show_rate(verdict)
 
     def _watchdog_state(self, text: str) -> None:
         self.status.show_watchdog(text)
@@ -293,36 +307,6 @@ class DemoServer:
         self.mode = mode
         for controls in self._clients_now():
             controls.show_mode(mode)
-
-    def _monitor_clicked(self, token: str, query: str) -> int:
-        """A click on a monitor's picture (the image map's ``?x,y``; on viser's event loop): the tissue
-        under it is centred, as a click on it in the scene is. The HTTP status: 204, the page stays."""
-        with self._clients_lock:
-            controls = next((c for c in self.clients.values() if secrets.compare_digest(c.monitor.token, token)), None)
-        if controls is None:
-            return 404
-        try:
-            x, y = (int(v) for v in query.split(","))
-        except ValueError:
-            return 400
-        client_id = controls.client.client_id
-        ray = controls.monitor.ray_at(x, y)
-        point = self.scene.tissue_hit(*ray) if ray is not None else None
-        if point is None:
-            self.seam.notify(client_id, "Nothing to centre", "There is no tissue at that point of the image.")
-        else:
-            self._tissue_clicked(client_id, point)
-        return 204
-
-    def _tissue_clicked(self, client_id: int, point: tuple[float, float, float]) -> None:
-        """A click on tissue (the scene's or the monitor's): the centre of a no-go sphere if that browser
-        is picking one (app.panel.nogo), else the point to centre in the image."""
-        with self._clients_lock:
-            controls = self.clients.get(client_id)
-        if controls is not None and controls.no_go.picking and self.ownership.may_drive(client_id):
-            controls.no_go.picked(point)
-        else:
-            self.seam.submit(client_id, cmd.CentreOn(point))
 
     @property
     def replaying(self) -> bool:

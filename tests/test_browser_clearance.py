@@ -18,9 +18,9 @@ from playwright.sync_api import Error as PlaywrightError
 from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, SURGEON, demo
 from test_browser_console import page, wait_idle
 
-from app.scene.nogo_view import NOGO_COLOR
 from app.server import DemoServer
 from hisar.keep_clear import DEFAULT_TISSUE_CLEARANCE
+from hisar.render import NOGO_COLOR
 from hisar.tasks import Mode
 
 pytestmark = pytest.mark.browser

@@ -56,8 +56,7 @@ def test_the_regions_nodes_follow_the_regions() -> None:
 
 @pytest.mark.usefixtures("server_gl")
 def test_the_scope_picture_shows_a_region_in_front_of_the_lens_and_nothing_else() -> None:
-    from app.monitor.render import CavityRenderer
-    from app.scene.overview import cavity
+    from hisar.render import CavityRenderer, cavity
 
     sim = Simulation()
     c = sim.kinematics().poses["c"]

@@ -25,7 +25,7 @@ MAY_IMPORT: dict[str, frozenset[str]] = {
     "app.loop": frozenset({"hisar"}),
     "app.scene": frozenset({"hisar"}),
     "app.input": frozenset({"app.edge", "hisar"}),
-    "app.monitor": frozenset({"app.scene", "hisar"}),
+    "app.monitor": frozenset({"app.edge", "app.scene", "hisar"}),  # (edge: the latency stamps of its pictures)
     "app.panel": frozenset({"app.edge", "app.input", "app.loop", "app.scene", "app.monitor", "hisar"}),
 }
 # On app's own floor only the entry points, which may import every room.

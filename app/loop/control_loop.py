@@ -83,17 +83,13 @@ class ControlLoop:
         self.source: CommandSource | None = None
         self.stop_when_source_ends = False
         self.pause_when_source_ends = False  # a replay in the browser holds its last state
-        # Replay pacing: cycles per period (2.0 = twice real time) and pause.
-        self.speed = 1.0
-        self.paused = False
+        self.speed, self.paused = 1.0, False  # replay pacing: cycles per period (2.0: twice real time), pause
         self._budget = 0.0  # cycles owed at the replay speed
         self.recorder = LoopRecorder()
         self.signals = LoopSignals()
         self.stalled = False  # the server's watchdog sets it (app/edge/watchdog.py); a thread loop ignores it
         self._stops_taken = 0
-        # The dead-man in seconds (a late loop must not stretch it). Only a timed loop has a clock
-        # that means anything.
-        self._timed = False
+        self._timed = False  # the dead-man counts seconds (a late loop must not stretch it): only a timed loop's
         self._dead_man = DeadMan()
 
     # -- interface for other threads --------------------------------------------------------
@@ -172,6 +168,10 @@ class ControlLoop:
 
     def stop_recording(self) -> None:
         self.recorder.request_stop()
+
+    def record_picture(self, jpeg: bytes) -> None:
+        """The scope monitor's picture (JPEG, any thread), for a recording that keeps pictures (MCAP)."""
+        self.recorder.picture(jpeg)
 
     @property
     def recording(self) -> Path | None:

@@ -8,8 +8,15 @@ panel's rate row turns to a warning while more than OVERRUN_WARNING of the recen
 
 from __future__ import annotations
 
+import logging
+import threading
+from collections.abc import Callable
+
 from app.loop.rings import LoopStats
+from app.loop.served import ServedLoop
 from hisar.calibration import CycleCalibration
+
+log = logging.getLogger("hisar.demo")
 
 OVERRUN_WARNING = 0.01  # of the recent periods: above this the rate row warns
 START_CHECK_S = 1.0  # the loop's first second, then the check
@@ -36,3 +43,26 @@ def rate_row(stats: LoopStats, nominal_hz: float, overruns: str) -> str:
     if stats.recent_overruns > OVERRUN_WARNING:
         return f"| ⚠ rate | **{text}: {100 * stats.recent_overruns:.1f} % of recent cycles overran** |"
     return f"| rate | {text} |"
+
+
+class StartRateCheck:
+    """The truth at start: START_CHECK_S after it is made, where the loop cannot hold the rate asked
+    for, the log and ``show`` (the page's status panel) say so; otherwise the log says what it holds."""
+
+    def __init__(self, loop: ServedLoop, show: Callable[[str], None]) -> None:
+        self.loop, self.show = loop, show
+        self._timer = threading.Timer(START_CHECK_S, self._check)
+        self._timer.daemon = True
+        self._timer.start()
+
+    def cancel(self) -> None:
+        self._timer.cancel()
+
+    def _check(self) -> None:
+        loop, calibration = self.loop, self.loop.calibration
+        verdict = start_verdict(calibration, loop.stats(), loop.rate_hz)
+        if verdict is None:
+            log.info("the loop holds %.0f Hz (%s)", loop.rate_hz, calibration.describe() if calibration else "")
+            return
+        log.warning(verdict)
+        self.show(verdict)

@@ -9,6 +9,7 @@ offers it, as a JPEG, to each monitor that shows the scope.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -37,7 +38,7 @@ class FedMonitor(Protocol):
     """What the feed asks of a monitor (app/monitor/scope_monitor.py's ScopeMonitor)."""
 
     def wants_scope(self) -> bool: ...
-    def offer(self, key: FeedKey, jpeg: str) -> None: ...
+    def offer(self, key: FeedKey, jpeg: str, state_read: float = math.inf) -> None: ...
     def wake(self) -> None: ...
 
 
@@ -63,12 +64,13 @@ class ScopeFeed:
         self.max_hz = max_hz
         self.failed = False
         self.renders = 0
+        self.on_picture: Callable[[str], None] | None = None  # told each new picture (a recording keeps it)
         self.render_seconds = 0.0  # spent rendering and drawing the overlay (the benchmark's figure)
         self._cavity = cavity
         self._monitors: list[FedMonitor] = []
         self._lock = threading.Lock()
-        self._wanted: tuple[FeedKey, Mat] | None = None  # the state's key, and the scope's pose c
-        self._latest: tuple[FeedKey, str] | None = None  # the state's key, its picture as base64 JPEG
+        self._wanted: tuple[FeedKey, Mat, float] | None = None  # the key, the scope's pose c, when it came
+        self._latest: tuple[FeedKey, str, float] | None = None  # the key, its picture (base64 JPEG), when read
         self._wake = threading.Event()
         self._closed = threading.Event()
         self._thread = threading.Thread(target=self._run, name="hisar-scope-feed", daemon=True)
@@ -98,7 +100,7 @@ class ScopeFeed:
         key: FeedKey = (c.tobytes(), mode, scene, instrument, note, regions)
         wanted = self._wanted
         if wanted is None or wanted[0] != key:
-            self._wanted = (key, c.copy())
+            self._wanted = (key, c.copy(), time.monotonic())  # when the state reached the server
             self._wake.set()
 
     def wake(self) -> None:
@@ -128,7 +130,7 @@ class ScopeFeed:
                     wanting = [m for m in self._monitors if m.wants_scope()]
                 if self._closed.is_set() or wanted is None or not wanting:
                     continue
-                key, c = wanted
+                key, c, state_read = wanted
                 latest = self._latest
                 started = time.monotonic()
                 if latest is None or latest[0] != key:
@@ -139,8 +141,10 @@ class ScopeFeed:
                         self._fail(f"the render process stopped ({error!r})")
                         return
                     image = overlaid(image, view, key[1], self.geometry, self.mode_label, key[4])
-                    latest = self._latest = (key, jpeg_base64(image))
+                    latest = self._latest = (key, jpeg_base64(image), state_read)
                     self.renders += 1
+                    if self.on_picture is not None:
+                        self.on_picture(latest[1])
                     self.render_seconds += time.monotonic() - started
                 for monitor in wanting:
                     monitor.offer(*latest)

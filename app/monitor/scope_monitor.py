@@ -26,6 +26,7 @@ The pixel maps back through the camera of the picture shown: the scope's, or the
 from __future__ import annotations
 
 import logging
+import math
 import secrets
 import threading
 import time
@@ -35,6 +36,7 @@ import numpy as np
 import viser
 from numpy.typing import NDArray
 
+from app.edge.latency import LatencyMeter
 from app.monitor.feed import MAX_HZ, FeedKey, ScopeFeed
 from app.monitor.picture import CLICK_FRAME, HEIGHT, WIDTH, View, image_ray, jpeg_base64, overlaid, picture_html
 from hisar.geometry import Geometry
@@ -84,6 +86,7 @@ class ScopeMonitor:
         self._wake = threading.Event()
         self._closed = threading.Event()
         self.frames = 0  # images shown
+        self.latency: LatencyMeter | None = None  # this browser's (app.edge.latency): its pictures are stamped
         self.failures = 0
         self._thread = threading.Thread(target=self._run, name=f"hisar-monitor-{client.client_id}", daemon=True)
         self._thread.start()
@@ -125,19 +128,20 @@ class ScopeMonitor:
         wanted = self._wanted
         return self.panel.visible and wanted is not None and wanted[0].scope and not self._closed.is_set()
 
-    def offer(self, key: FeedKey, jpeg: str) -> None:
+    def offer(self, key: FeedKey, jpeg: str, state_read: float = math.inf) -> None:
         """The feed's picture (base64 JPEG) of the state ``key`` (the feed's thread); shown unless it is."""
         if key == self._fed or not self.wants_scope():
             return
         pose = np.frombuffer(key[0]).reshape(4, 4)
-        self._picture(jpeg, View(pose, self.geometry.angle_of_view, scope=True))
+        self._picture(jpeg, View(pose, self.geometry.angle_of_view, scope=True), state_read)
         self._fed = key
         pose, mode, scene, _, note, regions = key
         self._shown = (pose, True, mode, scene, note, regions)
         self.frames += 1
 
-    def _picture(self, jpeg: str, view: View) -> None:
-        self.image.content = picture_html(jpeg, self.token)
+    def _picture(self, jpeg: str, view: View, state_read: float) -> None:
+        stamp = self.latency.stamp("picture", state_read) if self.latency is not None else None
+        self.image.content = picture_html(jpeg, self.token, stamp)
         self.picture_view = view
 
     def ray_at(self, x: float, y: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
@@ -190,7 +194,7 @@ class ScopeMonitor:
                 continue
             started = time.monotonic()
             try:
-                self._render(*wanted)
+                self._render(*wanted, started)
                 backoff = 1.0
             except Exception:  # no frame in time (a hidden tab, a page still loading), or the browser left
                 self.failures += 1
@@ -201,7 +205,9 @@ class ScopeMonitor:
                 continue
             self._closed.wait(max(0.0, period - (time.monotonic() - started)))
 
-    def _render(self, view: View, mode: Mode, scene: bytes, note: str, regions: tuple[NoGoRegion, ...]) -> None:
+    def _render(
+        self, view: View, mode: Mode, scene: bytes, note: str, regions: tuple[NoGoRegion, ...], state_read: float
+    ) -> None:
         """The page's own render of ``view`` (the overview; the scope's where the server has no OpenGL)."""
         T = view.pose
         image = self.client.get_render(
@@ -216,7 +222,8 @@ class ScopeMonitor:
         if image.size == 0:
             raise RuntimeError("the page sent an empty render")
         # (the no-go regions are in the page's scene: app.scene.nogo_view)
-        self._picture(jpeg_base64(overlaid(image, view, mode, self.geometry, self.mode_label, note)), view)
+        jpeg = jpeg_base64(overlaid(image, view, mode, self.geometry, self.mode_label, note))
+        self._picture(jpeg, view, state_read)
         self._shown = self._key(view, mode, scene, note, regions)
         self._fed = None
         self.frames += 1

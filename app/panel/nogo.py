@@ -17,9 +17,9 @@ from collections.abc import Callable
 
 import viser
 
-from app.scene.nogo_view import NOGO_COLOR
 from hisar import commands as cmd
 from hisar.nogo import MAX_SIZE, MIN_SIZE
+from hisar.render import NOGO_COLOR
 
 Point = tuple[float, float, float]  # in {b}, m
 RADIUS_MM = (2, 50, 15)  # the slider's min, max and first value; hisar.nogo allows 1-250 mm

@@ -2,7 +2,7 @@
 
 The regions come with each reading of the loop (hisar.control.clearance.ClearanceReading.regions);
 the nodes change only when the regions do. The scene is the one the pages render, so a monitor a page
-renders itself shows them too; the server's scope renderer draws them itself (app.monitor.render).
+renders itself shows them too; the server's scope renderer draws them itself (hisar.render).
 """
 
 from __future__ import annotations
@@ -11,10 +11,9 @@ import numpy as np
 import viser
 
 from hisar.nogo import NoGoRegion
+from hisar.render import NOGO_COLOR, NOGO_OPACITY
 from hisar.teleop import TeleopReport
 
-NOGO_COLOR = (235, 60, 200)  # magenta: no tissue is that colour
-NOGO_OPACITY = 0.35
 ROOT = "/nogo"
 
 

@@ -11,7 +11,6 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
-import trimesh
 import viser
 from numpy.typing import NDArray
 
@@ -21,6 +20,7 @@ from app.scene.nogo_view import NoGoView, regions_of
 from hisar.anatomy import Anatomy, load_anatomy
 from hisar.geometry import Geometry
 from hisar.keep_clear import DEFAULT_ANATOMY, NO_ANATOMY
+from hisar.render import cavity
 from hisar.robot import Robot
 from hisar.teleop import TeleopReport
 
@@ -32,16 +32,6 @@ FLOOR = -1.95  # m in {b}
 
 PORT_COLOR = (40, 190, 90)
 SINGULARITY_COLOR = (220, 50, 50)
-
-
-def cavity(
-    port: NDArray[np.float64], anatomy: Anatomy | None = None
-) -> list[tuple[str, trimesh.Trimesh, meshes.Color | None]]:
-    """What the scope sees inside the abdomen below ``port``, in {b}: the opaque parts of the anatomy
-    (hisar.anatomy; the default patient if None), placed at ``port``: the textured floor (no colour)
-    and the organs on it. The scene and the server's scope renderer (app.monitor.render) both draw this."""
-    placed = (anatomy or load_anatomy()).placed_at(port)
-    return [(p.name, p.mesh, p.color) for p in placed.parts if p.opacity >= 1.0]
 
 
 def drawn_anatomy(settings: dict[str, Any]) -> Anatomy | None:
