@@ -18,6 +18,7 @@ import pytest
 from app.server import DemoConfig, DemoServer
 from hisar.tasks import Mode
 from hisar.transforms import pose_displacement
+from tests.waiting import FIRST_CONTENT_S, SETTLE_S
 
 pytestmark = pytest.mark.browser
 
@@ -26,12 +27,12 @@ SURGEON = "Surgeon's view (through the scope)"
 
 # A new page shows our panel only after viser's first camera message, which a page rendering in
 # software sends after its first frame (shadow maps and shaders compiled in SwiftShader). With another
-# page open on this 2-core VM, that took 3-27 s between "connected" and the panel (measured). So the
-# first content of a page gets a minute; a change in a page already shown gets 15 s. Waits end as soon
-# as the text appears: the limits only decide when a test gives up.
-FIRST_CONTENT_MS = 60_000
-CHANGE_MS = 15_000
-CHANGE_S = CHANGE_MS / 1000  # the same for what a page sends the server (a click, its camera)
+# page open on this 2-core VM, that took 3-27 s between "connected" and the panel (measured); a
+# change in a page already shown, or a motion coming to rest, took over 15 s on the loaded VM. Waits end
+# as soon as the text appears: the limits (tests/waiting.py) only decide when a test gives up.
+FIRST_CONTENT_MS = int(FIRST_CONTENT_S * 1000)
+CHANGE_S = SETTLE_S  # what a page sends the server (a click, its camera), and a motion to come to rest
+CHANGE_MS = int(CHANGE_S * 1000)  # the same for a change in the page
 
 
 # These tests are about the page. With two software-rendering pages on this 2-core VM (and other

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +23,7 @@ from app.server import DemoConfig, DemoServer
 from hisar import commands as cmd
 from hisar.modes import Mode
 from hisar.transforms import pose_displacement
+from tests.waiting import until
 
 pytestmark = pytest.mark.browser
 
@@ -101,12 +102,23 @@ def measured_speed(demo: DemoServer, page, pad: SimulatedPad, deflection: float)
 
     A watchdog protective stop during the window (this loaded machine) is resumed and the window taken
     again, after the stick has come back to centre as the source requires."""
+
+    def jogging_for(seconds: float, since: int) -> Callable[[], bool]:  # (or it stopped: checked below)
+        def done() -> bool:
+            report = demo.loop.latest
+            return report.motion != "jog" or report.cycle >= since + seconds * demo.loop.rate_hz
+
+        return done
+
     for _ in range(3):
         wait_idle(demo, page)
         pad.write(stick(deflection))
-        time.sleep(RAMP_S)
+        # The ramp and the window in the loop's time (its cycles): a loaded machine runs it late.
+        until(lambda: demo.loop.latest.motion == "jog" or protective_stop(demo), "the stick never jogged")
+        started = demo.loop.latest.cycle
+        until(jogging_for(RAMP_S, started), "the jog's ramp never ended")
         first = demo.loop.latest
-        time.sleep(WINDOW_S)
+        until(jogging_for(WINDOW_S, first.cycle), "the window never ended")
         last = demo.loop.latest
         pad.write(stick(0.0))
         if first.motion == last.motion == "jog" and not last.blocked_by:

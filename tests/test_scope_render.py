@@ -27,6 +27,7 @@ from hisar.modes import Mode
 from hisar.simulation import Simulation
 from hisar.teleop import Teleoperator
 from hisar.transforms import make_pose, rot
+from tests.waiting import SETTLE_S
 
 pytestmark = pytest.mark.usefixtures("server_gl")
 
@@ -139,7 +140,7 @@ class Shown:
         self.offered.set()
 
 
-def wait_offered(shown: Shown, count: int, timeout: float = 10.0) -> None:
+def wait_offered(shown: Shown, count: int, timeout: float = SETTLE_S) -> None:
     deadline = time.monotonic() + timeout
     while len(shown.keys) < count:
         assert time.monotonic() < deadline, f"{len(shown.keys)} images offered, {count} expected"
@@ -168,6 +169,29 @@ def test_the_feed_renders_once_per_new_state_for_every_monitor_and_nothing_at_re
     finally:
         feed.close()
     assert not feed.failed, "the server has OpenGL (EGL): the feed rendered"
+
+
+class Broken(Shown):
+    """A monitor whose page went wrong: its offer raises (a client that left, a failed send)."""
+
+    def offer(self, key: tuple, jpeg: str) -> None:
+        self.keys.append(key)
+        raise RuntimeError("this page is gone")
+
+
+def test_a_monitor_whose_offer_raises_does_not_stop_the_feed_for_the_others(camera: np.ndarray) -> None:
+    feed = ScopeFeed([], Geometry(), lambda mode: mode.value, max_hz=50.0)
+    broken, watching = Broken(), Shown()
+    try:
+        feed.attach(broken)  # type: ignore[arg-type]  # first: offered before the other, every time
+        feed.attach(watching)  # type: ignore[arg-type]
+        q = np.zeros(7)
+        for k in range(3):  # three new states: the feed's thread must live through three failures
+            feed.show(camera, Mode.TRANSLATE_GAZE, (q + 0.01 * k).tobytes(), None)
+            wait_offered(watching, k + 1)
+        assert len(broken.keys) == 3 and feed._thread.is_alive() and not feed.failed
+    finally:
+        feed.close()
 
 
 def test_the_render_process_draws_what_the_renderer_draws_here(camera: np.ndarray) -> None:

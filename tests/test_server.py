@@ -24,6 +24,7 @@ from hisar.hold import BUTTON_HOLD_HZ, LOST_GRACE_S
 from hisar.tasks import Mode
 from hisar.teleop import HOLD_LOST, TeleopReport
 from hisar.transforms import pose_displacement
+from tests.waiting import SETTLE_S, until
 
 HOLD_PERIOD = 1 / BUTTON_HOLD_HZ  # s, as the browser's on_hold
 
@@ -39,22 +40,25 @@ def demo() -> Iterator[DemoServer]:
         server.stop()
 
 
-def wait_idle(loop: ServedLoop, timeout: float = 5.0) -> TeleopReport:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        report = loop.latest
-        if report is not None and report.motion == "idle":
-            time.sleep(0.02)  # a few cycles at rest
-            return loop.latest
-        time.sleep(0.01)
-    raise AssertionError(f"still moving after {timeout} s: {loop.latest.motion if loop.latest else None}")
+def wait_idle(loop: ServedLoop, timeout: float = SETTLE_S) -> TeleopReport:
+    until(lambda: loop.latest is not None and loop.latest.motion == "idle", "still moving", timeout)
+    time.sleep(0.02)  # a few cycles at rest
+    return loop.latest
+
+
+def holding(loop: ServedLoop, direction: tuple[float, ...]) -> bool:
+    """One hold message, as the browser's on_hold sends them; whether the loop reports the jog."""
+    loop.submit(cmd.Jog(direction, "hold"))
+    time.sleep(HOLD_PERIOD)
+    return loop.latest.motion == "jog"
 
 
 def hold(loop: ServedLoop, direction: tuple[float, ...], seconds: float) -> None:
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        loop.submit(cmd.Jog(direction, "hold"))
-        time.sleep(HOLD_PERIOD)
+    """Hold a jog for ``seconds`` of the loop's time (its cycles), whatever the wall clock: a loaded
+    machine runs the loop late, and the same wall time would be fewer cycles of motion."""
+    until(lambda: holding(loop, direction), "a held jog never moved the arm")
+    end = loop.latest.cycle + round(seconds / loop.period)
+    until(lambda: holding(loop, direction) and loop.latest.cycle >= end, "the jog ended while held", step=0)
     loop.submit(cmd.Jog(direction, "release"))
 
 
@@ -115,24 +119,19 @@ def test_stop_halts_within_a_cycle(demo: DemoServer) -> None:
     loop = demo.loop
     loop.submit(cmd.SetMode(Mode.TRANSLATE_GAZE))
     wait_idle(loop)
-    for _ in range(3):
-        loop.submit(cmd.Jog((0, -1), "hold"))
-        time.sleep(HOLD_PERIOD)
-    moving = loop.latest
-    assert moving.motion == "jog"
+    until(lambda: holding(loop, (0, -1)), "a held jog never moved the arm")
     loop.submit(cmd.Stop())
-    deadline = time.monotonic() + 1.0
-    while loop.latest.motion != "stopped" and time.monotonic() < deadline:
-        time.sleep(0.005)  # the publisher fetches a report every 33 ms
+    until(lambda: loop.latest.motion == "stopped", "Stop did not stop", step=0.005)  # a report every 33 ms
     first = loop.latest
-    assert first.motion == "stopped" and np.all(first.cycle_report.qp.dq == 0)
-    time.sleep(0.1)
+    assert np.all(first.cycle_report.qp.dq == 0)  # the first stopped cycle commands no motion
+    until(lambda: loop.latest.cycle >= first.cycle + 50, "the loop did not run on")  # 0.1 s of its time
     later = loop.latest
-    assert later.cycle >= first.cycle + 25  # (time passed in the loop: 0.1 s is 50 cycles at 500 Hz)
     np.testing.assert_array_equal(later.cycle_report.q, first.cycle_report.q)  # not a nanoradian of creep
-    # The stop is latched: holding a jog button again does nothing until Resume.
+    # The stop is latched: holding a jog button again does nothing until Resume (the hold reached
+    # the loop 50 cycles before the report looked at).
     loop.submit(cmd.Jog((0, -1), "hold"))
-    time.sleep(0.05)
+    held_at = loop.latest.cycle
+    until(lambda: loop.latest.cycle >= held_at + 100, "the loop did not run on")
     assert loop.latest.motion == "stopped" and loop.latest.stopped
     loop.submit(cmd.Resume())
     wait_idle(loop)
@@ -140,11 +139,15 @@ def test_stop_halts_within_a_cycle(demo: DemoServer) -> None:
 
 def test_home_returns_to_the_home_pose(demo: DemoServer) -> None:
     loop = demo.loop
+    home_q = loop.settings()["home_q"]
     loop.submit(cmd.Home())
-    time.sleep(0.05)
-    report = wait_idle(loop, timeout=10.0)
-    assert report.refusal is None or "home" not in report.refusal
-    np.testing.assert_allclose(report.cycle_report.q, loop.settings()["home_q"], atol=2e-4)
+
+    def home() -> bool:
+        report = loop.latest
+        return report.motion == "idle" and np.allclose(report.cycle_report.q, home_q, rtol=0, atol=2e-4)
+
+    until(home, f"the arm did not come to rest at home: {loop.latest.refusal}")
+    assert loop.latest.refusal is None or "home" not in loop.latest.refusal
 
 
 def test_a_jog_without_holds_stops_by_itself(demo: DemoServer) -> None:
@@ -152,17 +155,13 @@ def test_a_jog_without_holds_stops_by_itself(demo: DemoServer) -> None:
     loop.submit(cmd.SetMode(Mode.TRANSLATE_GAZE))
     wait_idle(loop)
     loop.submit(cmd.Jog((1, 0), "hold"))  # and then silence: the browser went away mid-hold
-    time.sleep(0.1)
-    assert loop.latest.motion == "jog"
+    until(lambda: loop.latest.motion == "jog", "the hold did not start a jog", step=0.002)
     started = loop.latest.cycle
-    stopped_after = (wait_idle(loop, timeout=2.0).cycle - started) * loop.period
+    stopped_after = (wait_idle(loop).cycle - started) * loop.period  # the loop's time, whatever its rate
     assert stopped_after < 1.0
     # Why it stopped is in the status panel (and was a notification) once the page has stayed silent
     # for the lost-hold grace: nothing came, so the signal is really lost.
-    deadline = time.monotonic() + LOST_GRACE_S + 1.0
-    while HOLD_LOST not in demo.status.refusal.content:
-        assert time.monotonic() < deadline, f"no reason shown: {demo.status.refusal.content!r}"
-        time.sleep(0.02)
+    until(lambda: HOLD_LOST in demo.status.refusal.content, f"no reason shown: {demo.status.refusal.content!r}")
 
 
 def test_a_late_hold_stops_the_arm_but_warns_nothing(demo: DemoServer) -> None:
@@ -172,9 +171,8 @@ def test_a_late_hold_stops_the_arm_but_warns_nothing(demo: DemoServer) -> None:
     demo.status.show_refusal("")
     wait_idle(loop)
     loop.submit(cmd.Jog((1, 0), "hold"))
-    time.sleep(0.1)
-    assert loop.latest.motion == "jog"
-    wait_idle(loop, timeout=2.0)  # the dead-man stopped it
+    until(lambda: loop.latest.motion == "jog", "the hold did not start a jog", step=0.002)
+    wait_idle(loop)  # the dead-man stopped it
     demo.seam.held_at = time.monotonic()  # what the seam notes when the driver's late hold comes in
     time.sleep(LOST_GRACE_S + 0.5)
     assert HOLD_LOST not in demo.status.refusal.content
@@ -197,10 +195,9 @@ def test_invariants_held_in_every_cycle(demo: DemoServer) -> None:
 def test_the_status_panel_gives_overruns_as_a_share_of_all_cycles(demo: DemoServer) -> None:
     import re
 
-    time.sleep(0.3)  # a fresh status frame (8 Hz)
-    text = demo.status.text.content
-    found = re.search(r"(\d+) overruns \(([\d.e+-]+) % of (\d+) cycles\)", text)
-    assert found, text
+    pattern = r"(\d+) overruns \(([\d.e+-]+) % of (\d+) cycles\)"
+    until(lambda: re.search(pattern, demo.status.text.content), f"no overruns shown: {demo.status.text.content}")
+    found = re.search(pattern, demo.status.text.content)
     overruns, share, cycles = int(found[1]), float(found[2]), int(found[3])
     assert 0 < cycles <= demo.loop.cycles and overruns <= demo.loop.overruns
     assert share == pytest.approx(100 * overruns / cycles, rel=0.05, abs=1e-9)
@@ -222,8 +219,8 @@ def test_the_control_process_runs_at_the_priority_the_status_panel_shows(demo: D
             assert autogroup.split()[-1] == str(CONTROL_NICENESS), autogroup
     else:  # not permitted here (an unprivileged user): as the server
         assert "not permitted" in demo.loop.priority and niceness == os.getpriority(os.PRIO_PROCESS, 0)
-    time.sleep(0.3)  # a fresh status frame
-    assert f"| scheduling | {demo.loop.priority} |" in demo.status.text.content
+    shown = f"| scheduling | {demo.loop.priority} |"
+    until(lambda: shown in demo.status.text.content, f"not shown: {shown}")  # a status frame comes at 8 Hz
 
 
 def test_the_server_listens_on_localhost_only_by_default(caplog) -> None:  # type: ignore[no-untyped-def]

@@ -39,6 +39,14 @@ class FedMonitor(Protocol):
     def wake(self) -> None: ...
 
 
+def _wants_scope(monitor: FedMonitor) -> bool:
+    try:
+        return monitor.wants_scope()
+    except Exception:  # as for an offer that raises: that monitor is skipped, the feed goes on
+        log.exception("scope monitor: asking a monitor failed")
+        return False
+
+
 class ScopeFeed:
     """The image through the scope, rendered on the server once for every browser's monitor.
 
@@ -114,7 +122,7 @@ class ScopeFeed:
                 self._wake.clear()
                 wanted = self._wanted
                 with self._lock:
-                    wanting = [m for m in self._monitors if m.wants_scope()]
+                    wanting = [m for m in self._monitors if _wants_scope(m)]
                 if self._closed.is_set() or wanted is None or not wanting:
                     continue
                 key, c = wanted
@@ -132,7 +140,10 @@ class ScopeFeed:
                     self.renders += 1
                     self.render_seconds += time.monotonic() - started
                 for monitor in wanting:
-                    monitor.offer(*latest)
+                    try:
+                        monitor.offer(*latest)
+                    except Exception:  # one page's fault (a client that left meanwhile): the others still see
+                        log.exception("scope monitor: offering the picture failed")
                 self._closed.wait(max(0.0, period - (time.monotonic() - started)))
         finally:
             renderer.close()
