@@ -103,6 +103,19 @@ def wait_idle(demo: DemoServer, page=None, timeout: float = CHANGE_S) -> None:  
         time.sleep(0.02)
 
 
+def wait_home(demo: DemoServer, page, timeout: float = 3 * CHANGE_S) -> None:  # type: ignore[no-untyped-def]
+    """Until the arm rests at home, Home pressed: a slow page sends it late (the arm rests before it
+    comes), and Home from far takes seconds of the loop's time, longer with the loop run late."""
+    home_q = demo.loop.settings()["home_q"]
+    deadline = time.monotonic() + timeout
+    while True:
+        wait_idle(demo, page, timeout)
+        if np.allclose(demo.loop.latest.cycle_report.q, home_q, rtol=0, atol=2e-4):
+            return
+        assert time.monotonic() < deadline, f"the arm did not come to rest at home ({demo.loop.latest.stopped})"
+        time.sleep(0.05)
+
+
 def wait_still(demo: DemoServer, before: np.ndarray, timeout: float = CHANGE_S) -> None:
     """Until the arm has left ``before`` (a slow page sends its click late) and rests, or a stop holds it."""
     deadline = time.monotonic() + timeout
@@ -287,9 +300,7 @@ def test_the_keys_drive_and_space_latches_a_stop(page, demo: DemoServer) -> None
     wait_idle(demo, page)
     close_notifications(page)
     page.keyboard.press("h")  # Home
-    time.sleep(0.2)
-    wait_idle(demo, page)
-    np.testing.assert_allclose(demo.loop.latest.cycle_report.q, demo.loop.settings()["home_q"], atol=2e-4)
+    wait_home(demo, page)
 
 
 MONITOR_PICTURE_JS = "() => document.querySelector('img[ismap]')?.getAttribute('src') ?? ''"

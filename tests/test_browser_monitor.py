@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from PIL import Image
 from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, demo, press
-from test_browser_console import WATCHDOG_STOPS, page, wait_camera_on, wait_idle
+from test_browser_console import WATCHDOG_STOPS, page, wait_camera_on, wait_home, wait_idle
 
 from app.monitor.picture import HEIGHT, WIDTH, image_ray
 from app.scene import meshes
@@ -295,8 +295,7 @@ def test_a_click_on_the_gallbladder_in_the_monitor_brings_it_to_the_image_centre
     ctl = controls(demo)
     monitor = ctl.monitor
     page.get_by_role("button", name="Home").click()  # (an earlier test may have centred the gallbladder)
-    time.sleep(0.5)
-    wait_idle(demo, page)
+    wait_home(demo, page)
     rest = demo.loop.latest.cycle_report.q.tobytes()
     deadline = time.monotonic() + MONITOR_S
     while not (monitor.showing(rest) and monitor.picture_view is not None and monitor.picture_view.scope):

@@ -9,6 +9,7 @@ import pytest
 from hisar import commands as cmd
 from hisar.simulation import Simulation
 from hisar.teleop import Teleoperator
+from tests.waiting import SETTLE_S
 
 DT = 0.002
 
@@ -89,7 +90,7 @@ def test_a_click_on_the_gallbladder_over_the_protocol_centres_it() -> None:
                 }
             )
             clock = asyncio.get_running_loop().time
-            deadline = clock() + 30.0  # generous: the verdict must not depend on the machine's speed
+            deadline = clock() + SETTLE_S  # generous: the verdict must not depend on the machine's speed
             while server.loop.latest.motion != "centre":  # the click has reached the loop
                 assert clock() < deadline, "the click never started a centring"
                 await asyncio.sleep(0.02)
@@ -140,7 +141,7 @@ def test_a_click_on_the_monitors_picture_centres_the_driver_s_point_and_nobody_e
             receivers.append(asyncio.create_task(client.receive()))
             await client.wait_for_element("Stop", timeout=30.0)
         loop = asyncio.get_running_loop()
-        deadline = loop.time() + 30.0
+        deadline = loop.time() + SETTLE_S
         while len(server.clients) < 2 or any(c.monitor.picture_view is None for c in server.clients.values()):
             assert loop.time() < deadline, "no monitor picture"
             await asyncio.sleep(0.05)
@@ -160,7 +161,7 @@ def test_a_click_on_the_monitors_picture_centres_the_driver_s_point_and_nobody_e
         assert np.array_equal(server.loop.latest.cycle_report.q, q), "a refused click moved the arm"
         assert await asyncio.to_thread(get, mine.monitor.token, f"{x},{y}") == 204
         await asyncio.sleep(0.5)
-        deadline = loop.time() + 20.0
+        deadline = loop.time() + SETTLE_S
         while server.loop.latest.motion == "centre" and loop.time() < deadline:
             await asyncio.sleep(0.05)
         for receiver in receivers:

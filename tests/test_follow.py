@@ -32,6 +32,7 @@ from hisar.script import ScriptError, ScriptRunner, ScriptSetup, load_script, pa
 from hisar.simulation import Simulation
 from hisar.teleop import Teleoperator, TeleopReport
 from hisar.transforms import make_pose, rot, rotation_from_quat_wxyz
+from tests.waiting import SETTLE_S
 
 RATE = 500.0
 SCRIPT = assets_dir() / "scripts" / "follow-instrument.script"
@@ -274,7 +275,7 @@ def test_the_demo_draws_the_instrument_and_offers_the_follow_mode() -> None:
     demo.start()
     try:
         with browser_in_background(f"ws://127.0.0.1:{demo.port}"):  # (the arm is drawn per browser)
-            deadline = time.monotonic() + 20
+            deadline = time.monotonic() + SETTLE_S
             while time.monotonic() < deadline:
                 report = demo.loop.latest
                 controls = next(iter(demo.clients.values()), None)  # (its panel shows before it is listed)
@@ -366,7 +367,7 @@ def test_the_driver_drags_the_instrument_tip_over_the_websocket_and_the_camera_f
             client = RawClient(f"ws://127.0.0.1:{demo.port}", "driver")
             await client.connect()
             receiver = asyncio.create_task(client.receive())
-            deadline = time.monotonic() + 20
+            deadline = time.monotonic() + SETTLE_S
             while GIZMO_NAME not in client.owners or demo.loop.latest is None or demo.loop.latest.instrument is None:
                 assert time.monotonic() < deadline, "no instrument gizmo"
                 await asyncio.sleep(0.05)
@@ -379,8 +380,8 @@ def test_the_driver_drags_the_instrument_tip_over_the_websocket_and_the_camera_f
                 await client.send({**message, "wxyz": (1.0, 0.0, 0.0, 0.0), "position": tuple(tip.tolist())})
                 await asyncio.sleep(1 / 30)
             await client.send({"type": "TransformControlsDragEndMessage", "name": GIZMO_NAME, "owner": owner})
-            deadline = time.monotonic() + 20  # the camera catches up (at the loop's rate, on a busy machine)
-            while demo.loop.latest.motion != "idle" or time.monotonic() < deadline - 19:
+            deadline = time.monotonic() + SETTLE_S  # the camera catches up (at the loop's rate, on a busy machine)
+            while demo.loop.latest.motion != "idle" or time.monotonic() < deadline - SETTLE_S + 1:
                 assert time.monotonic() < deadline, "Follow never came to rest after the drag"
                 await asyncio.sleep(0.05)
             receiver.cancel()

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, FIRST_CONTENT_MS, PAGE_TEST_WATCHDOG_S, gaze, open_page
-from test_browser_console import WATCHDOG_STOPS, protective_stop, wait_idle
+from test_browser_console import WATCHDOG_STOPS, protective_stop, wait_home, wait_idle
 
 from app.input import evdev
 from app.server import DemoConfig, DemoServer
@@ -159,8 +159,7 @@ def test_the_stick_moves_the_gaze_in_proportion_and_the_page_shows_the_device(pa
 
 def home(demo: DemoServer, page) -> None:  # type: ignore[no-untyped-def]
     demo.seam.submit(demo.ownership.driver, cmd.Home())
-    time.sleep(0.2)
-    wait_idle(demo, page, timeout=3 * CHANGE_S)
+    wait_home(demo, page)
 
 
 def test_its_button_latches_a_stop_that_the_page_shows(page, demo, pad) -> None:  # type: ignore[no-untyped-def]

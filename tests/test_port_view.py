@@ -16,6 +16,7 @@ from hisar.estimator import ESTIMATORS
 from hisar.port import PortOptions
 from hisar.simulation import SimulationOptions
 from hisar.tasks import Mode
+from tests.waiting import SETTLE_S
 
 
 def test_the_cli_takes_the_port_model_the_noise_and_the_estimator():
@@ -50,7 +51,7 @@ def test_the_scene_and_the_panel_show_the_moving_pivot_its_push_and_both_estimat
             assert np.linalg.norm(cycle.plant.pivot - loop.port) > 1e-4  # the wall gave
             assert {u.name for u in (cycle.estimator, *(u for _, u in cycle.watched))} == set(ESTIMATORS)
             # The publisher has drawn it: the pivot, a force arrow from it, a point and axes per estimator.
-            deadline = time.monotonic() + 2.0
+            deadline = time.monotonic() + SETTLE_S
             while not demo.clients:  # (a browser's panel shows before it is listed)
                 assert time.monotonic() < deadline, "the browser was never listed"
                 time.sleep(0.05)
@@ -90,7 +91,7 @@ def test_the_driver_switches_the_port_from_the_panel_and_every_page_follows() ->
         await client.wait_for_element("Port", timeout=30.0)
         return client, receiver
 
-    async def until(condition, timeout: float = 10.0) -> None:  # type: ignore[no-untyped-def]
+    async def until(condition, timeout: float = SETTLE_S) -> None:  # type: ignore[no-untyped-def]
         deadline = time.monotonic() + timeout
         while not condition():
             assert time.monotonic() < deadline, "not within the time allowed"

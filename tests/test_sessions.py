@@ -24,6 +24,7 @@ from hisar.session import SessionFormatError, read_session
 from hisar.simulation import Simulation
 from hisar.tasks import Mode
 from hisar.teleop import Teleoperator
+from tests.waiting import SETTLE_S, until
 
 RATE = 500.0
 SCRIPTS = sorted((assets_dir() / "scripts").glob("*.script"))
@@ -260,10 +261,17 @@ def test_a_replay_in_the_browser_has_a_timeline(tmp_path: Path, request) -> None
         assert page.get_by_text("You control the replay").count() >= 1
         assert page.get_by_role("button", name="→ Right").first.is_disabled()
         page.get_by_role("button", name="Play", exact=True).click()
-        page.get_by_text("Replay playing").first.wait_for(timeout=10_000)
+        page.get_by_text("Replay playing").first.wait_for(timeout=SETTLE_S * 1000)
         page.get_by_role("button", name="Pause", exact=True).click()
-        page.get_by_text("Replay paused").first.wait_for(timeout=10_000)
-        time.sleep(0.1)
+        page.get_by_text("Replay paused").first.wait_for(timeout=SETTLE_S * 1000)
+
+        # The page shows the pause at once; the loop (its own process) and its reports follow.
+        def still() -> bool:  # no new cycle for 0.3 s
+            cycle = demo.loop.latest.cycle
+            time.sleep(0.3)
+            return demo.loop.latest.cycle == cycle
+
+        until(still, "the replay ran on after Pause")
         paused_at = demo.loop.latest.cycle
         time.sleep(0.5)
         assert demo.loop.paused and demo.loop.latest.cycle == paused_at

@@ -14,6 +14,7 @@ from app.panel.plots import plot_data
 from app.server import DemoServer
 from bench.wsclient import RawClient, run
 from hisar.weights import PAPER_WEIGHTS, Weights
+from tests.waiting import SETTLE_S
 
 __all__ = ["demo"]  # test_hardening's server (its recordings in tmp_path)
 
@@ -28,7 +29,7 @@ async def connected(server: DemoServer, name: str) -> tuple[RawClient, asyncio.T
     return client, receiver
 
 
-async def eventually(condition, timeout: float) -> None:  # type: ignore[no-untyped-def]
+async def eventually(condition, timeout: float = SETTLE_S) -> None:  # type: ignore[no-untyped-def]
     deadline = asyncio.get_running_loop().time() + timeout
     while not condition():
         assert asyncio.get_running_loop().time() < deadline, "not within the time allowed"
@@ -53,11 +54,11 @@ def test_the_driver_changes_the_weights_while_driving_and_bad_values_are_refused
             await driver.hold("→ Right")
             await asyncio.sleep(0.1)
         await driver.click("→ Right")
-        await eventually(lambda: in_force(demo).L == 0.2, 5.0)
+        await eventually(lambda: in_force(demo).L == 0.2)
         assert demo.loop.latest is not None and demo.loop.latest.cycle_report.qp.ok
         # Every browser shows the weights in force; a watcher cannot change them.
         watcher_l = watcher.elements["L (low)"]
-        await eventually(lambda: watcher.values.get(watcher_l) == 0.2, 5.0)
+        await eventually(lambda: watcher.values.get(watcher_l) == 0.2)
         await watcher.set_value("L (low)", 0.5)
         await watcher.click("Reset to the paper's weights")
         # Negative, zero, NaN, huge: the gate refuses each, with a notice; the loop never sees them.
@@ -78,8 +79,8 @@ def test_the_driver_changes_the_weights_while_driving_and_bad_values_are_refused
         assert np.nanmax(h_rows) > 0 and np.nanmax(l_rows) > 0
         # Back to the paper's, for every browser.
         await driver.click("Reset to the paper's weights")
-        await eventually(lambda: in_force(demo) == PAPER_WEIGHTS, 5.0)
-        await eventually(lambda: watcher.values.get(watcher_l) == PAPER_WEIGHTS.L, 5.0)
+        await eventually(lambda: in_force(demo) == PAPER_WEIGHTS)
+        await eventually(lambda: watcher.values.get(watcher_l) == PAPER_WEIGHTS.L)
         for client, receiver in ((driver, r1), (watcher, r2)):
             receiver.cancel()
             await client.close()
