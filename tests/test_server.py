@@ -340,6 +340,44 @@ def test_a_control_process_that_cannot_start_says_why(tmp_path: Path) -> None:
     assert not loop.running
 
 
+def _sleep_long() -> None:
+    time.sleep(100)
+
+
+def test_a_killed_childs_exit_code_is_found_while_other_threads_ask_whether_it_lives() -> None:
+    """Why the test below failed now and then ("exit code None"): the watchdog's ``running`` reaped the
+    child between the dying pipe and the join (multiprocessing then says None). Without the look
+    again in exit_code about one kill in ten here gave None."""
+    import multiprocessing as mp
+    import multiprocessing.connection
+    import os
+    import signal
+    import threading
+
+    from app.loop.control_process import exit_code
+
+    for _ in range(30):
+        child = mp.get_context("spawn").Process(target=_sleep_long, daemon=True)
+        child.start()
+        done = threading.Event()
+
+        def ask(child: mp.process.BaseProcess = child, done: threading.Event = done) -> None:
+            while not done.is_set():
+                child.is_alive()
+
+        askers = [threading.Thread(target=ask) for _ in range(2)]
+        for asker in askers:
+            asker.start()
+        os.kill(child.pid, signal.SIGKILL)
+        mp.connection.wait([child.sentinel])  # its end of the pipes closed: what the server notices first
+        try:
+            assert exit_code(child) == -signal.SIGKILL
+        finally:
+            done.set()
+            for asker in askers:
+                asker.join()
+
+
 def test_a_dead_control_process_stops_the_server_with_the_reason() -> None:
     import os
     import signal
@@ -349,10 +387,7 @@ def test_a_dead_control_process_stops_the_server_with_the_reason() -> None:
     try:
         assert server.loop.pid is not None
         os.kill(server.loop.pid, signal.SIGKILL)
-        deadline = time.monotonic() + 5.0
-        while not server._stop.is_set():  # the publisher noticed and shut the server down
-            assert time.monotonic() < deadline, "the server went on without its control loop"
-            time.sleep(0.05)
+        until(server._stop.is_set, "the server went on without its control loop")  # the publisher shut it down
         assert not server.loop.running
         assert "died" in str(server.loop.error) and "-9" in str(server.loop.error)
     finally:

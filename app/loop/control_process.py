@@ -24,6 +24,7 @@ import multiprocessing as mp
 import os
 import queue
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -73,6 +74,7 @@ def default_busy_wait() -> float:
 
 START_TIMEOUT_S = 60.0  # the child imports pinocchio and builds its model
 ANSWER_TIMEOUT_S = 0.05  # a refresh waits at most this long for the loop's answer
+EXIT_CODE_TIMEOUT_S = 5.0  # a child gone (its pipe closed) is reaped by then, whatever the load
 
 
 class ControlProcess:
@@ -260,8 +262,7 @@ class ControlProcess:
     def _died(self) -> None:
         self._stopped = True
         if self.error is None and self._process is not None:
-            self._process.join(1.0)
-            self.error = RuntimeError(f"the control process died (exit code {self._process.exitcode})")
+            self.error = RuntimeError(f"the control process died (exit code {exit_code(self._process)})")
 
     def _answered(self, answer: Answer) -> None:
         self._want_outstanding = False
@@ -289,3 +290,16 @@ class ControlProcess:
 
 
 _MIRRORED = {"settings": "_settings", "recording": "_recording", "paused": "_paused"}
+
+
+def exit_code(process: mp.process.BaseProcess, timeout: float = EXIT_CODE_TIMEOUT_S) -> int | None:
+    """A gone child's exit code (None if it is still alive after ``timeout``).
+
+    ``join`` alone is not enough: another thread's ``running`` (``is_alive``: the watchdog asks every
+    few ms) may have reaped the child a moment before, and until it stores the code multiprocessing
+    answers None here (its ``waitpid`` finds no child). So look again until the code is there."""
+    deadline = time.monotonic() + timeout
+    process.join(timeout)
+    while process.exitcode is None and time.monotonic() < deadline:
+        process.join(0.01)
+    return process.exitcode
