@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from app.server import DemoConfig, DemoServer
+from hisar import commands as cmd
 from hisar.tasks import Mode
 from hisar.transforms import pose_displacement
 from tests.waiting import FIRST_CONTENT_S, SETTLE_S
@@ -74,10 +75,25 @@ def gaze(demo: DemoServer) -> np.ndarray:
     return demo.loop.latest.cycle_report.kinematics_after.poses["g"]
 
 
+WATCHDOG_STOPS: list[str] = []  # protective stops of the loop's watchdog met here (a loaded machine)
+
+
+def protective_stop(demo: DemoServer) -> bool:
+    latest = demo.loop.latest
+    return latest.motion == "stopped" and "protective stop" in (latest.stopped or "")
+
+
 def wait_idle(demo: DemoServer, timeout: float = CHANGE_S) -> None:
+    """Until the arm rests. A watchdog's protective stop (the loop starved for PAGE_TEST_WATCHDOG_S by
+    a loaded machine: 1003 ms in a CI run) is counted and resumed: it is not what these tests are about
+    (a test whose motion it cut short sees WATCHDOG_STOPS grow and tries again)."""
     deadline = time.monotonic() + timeout
-    while demo.loop.latest.motion != "idle":
-        assert time.monotonic() < deadline, "the arm did not come to rest"
+    while (latest := demo.loop.latest).motion != "idle":
+        if protective_stop(demo):
+            WATCHDOG_STOPS.append(latest.stopped)
+            demo.seam.submit(demo.ownership.driver, cmd.Resume())  # (the page's button lags a slow page)
+            time.sleep(0.3)
+        assert time.monotonic() < deadline, f"the arm did not come to rest: {latest.motion} ({latest.stopped})"
         time.sleep(0.02)
 
 
@@ -107,10 +123,13 @@ def test_mode_and_jog_move_the_arm_and_update_the_status(page, demo, label, mode
         assert time.monotonic() < deadline, f"mode {label} never reached the loop"
         time.sleep(0.02)
     page.get_by_text(f"Mode {label}").first.wait_for(timeout=CHANGE_MS)  # the page's status changed
-    wait_idle(demo)
-    before = gaze(demo)
-    press(page, button, 0.8)
-    wait_idle(demo)
+    for _attempt in range(3):  # again if a watchdog's stop cut the motion short
+        wait_idle(demo)
+        before, stops = gaze(demo), len(WATCHDOG_STOPS)
+        press(page, button, 0.8)
+        wait_idle(demo)
+        if len(WATCHDOG_STOPS) == stops:
+            break
     moved = pose_displacement(before, gaze(demo))
     threshold = 0.002 if dof < 3 else np.deg2rad(0.5)
     assert sign * moved[dof] > threshold, f"{button} moved the gaze by {moved}"
@@ -204,10 +223,14 @@ def test_one_browser_drives_the_others_watch_and_may_take_control(browser, page,
             time.sleep(0.02)
         np.testing.assert_allclose(gaze(demo), before, atol=1e-9)
         other.get_by_role("button", name="Resume", exact=True).click()
-        wait_idle(demo)
-        press(other, "→ Right", 0.8)
-        wait_idle(demo)
-        assert pose_displacement(before, gaze(demo))[0] > 0.002  # the new driver drives
+        for _attempt in range(3):  # again if a watchdog's stop cut the motion short
+            wait_idle(demo)
+            start, stops = gaze(demo), len(WATCHDOG_STOPS)
+            press(other, "→ Right", 0.8)
+            wait_idle(demo)
+            if len(WATCHDOG_STOPS) == stops:
+                break
+        assert pose_displacement(start, gaze(demo))[0] > 0.002  # the new driver drives
     finally:
         other.context.close()
     deadline = time.monotonic() + CHANGE_S

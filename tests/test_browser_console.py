@@ -10,11 +10,22 @@ import time
 
 import numpy as np
 import pytest
-from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, SURGEON, demo, gaze, open_page, press
+from test_browser import (
+    ARTIFACTS,
+    CHANGE_MS,
+    CHANGE_S,
+    SURGEON,
+    WATCHDOG_STOPS,
+    demo,
+    gaze,
+    open_page,
+    press,
+    protective_stop,
+    wait_idle,
+)
 
 from app.scene.camera_pin import ANGLE_TOLERANCE_RAD, POSITION_TOLERANCE_M, CameraPin, rotation_angle
 from app.server import DemoServer
-from hisar import commands as cmd
 from hisar.modes import Mode
 from hisar.transforms import pose_displacement, quat_wxyz
 
@@ -28,7 +39,7 @@ KEY_PERIOD_S = 1 / 30  # a system's key auto-repeat
 def page(browser, demo: DemoServer):  # type: ignore[no-untyped-def]
     """test_browser.py's page, but a watchdog's protective stop at start (a loaded machine) is resumed."""
     page = open_page(browser, demo, status="· motion")
-    wait_idle(demo, page)
+    wait_idle(demo)
     yield page
     page.close()
 
@@ -82,34 +93,13 @@ def page_frame_rate(page) -> float:  # type: ignore[no-untyped-def]
     )
 
 
-WATCHDOG_STOPS: list[str] = []  # protective stops of the loop's watchdog met here (a loaded machine)
-
-
-def protective_stop(demo: DemoServer) -> bool:
-    latest = demo.loop.latest
-    return latest.motion == "stopped" and "protective stop" in (latest.stopped or "")
-
-
-def wait_idle(demo: DemoServer, page=None, timeout: float = CHANGE_S) -> None:  # type: ignore[no-untyped-def]
-    """Until the arm rests. A watchdog's protective stop (the loop starved for 100 ms by this loaded
-    2-core machine) is counted and, given the page, resumed: it is not what these tests are about."""
-    deadline = time.monotonic() + timeout
-    while (latest := demo.loop.latest).motion != "idle":
-        if page is not None and protective_stop(demo):
-            WATCHDOG_STOPS.append(latest.stopped)
-            demo.seam.submit(demo.ownership.driver, cmd.Resume())  # (the page's button lags a slow page)
-            time.sleep(0.3)
-        assert time.monotonic() < deadline, f"the arm did not come to rest: {latest.motion} ({latest.stopped})"
-        time.sleep(0.02)
-
-
-def wait_home(demo: DemoServer, page, timeout: float = 3 * CHANGE_S) -> None:  # type: ignore[no-untyped-def]
+def wait_home(demo: DemoServer, timeout: float = 3 * CHANGE_S) -> None:
     """Until the arm rests at home, Home pressed: a slow page sends it late (the arm rests before it
     comes), and Home from far takes seconds of the loop's time, longer with the loop run late."""
     home_q = demo.loop.settings()["home_q"]
     deadline = time.monotonic() + timeout
     while True:
-        wait_idle(demo, page, timeout)
+        wait_idle(demo, timeout)
         if np.allclose(demo.loop.latest.cycle_report.q, home_q, rtol=0, atol=2e-4):
             return
         assert time.monotonic() < deadline, f"the arm did not come to rest at home ({demo.loop.latest.stopped})"
@@ -144,7 +134,7 @@ def choose_mode(page, demo: DemoServer, label: str, mode: Mode) -> None:  # type
     while Mode(demo.loop.settings()["mode"]) is not mode:
         assert time.monotonic() < deadline, f"mode {label} never reached the loop"
         time.sleep(0.02)
-    wait_idle(demo, page)
+    wait_idle(demo)
 
 
 def test_surgeons_view_stays_on_the_scope_through_a_drag_and_a_wheel(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
@@ -153,7 +143,7 @@ def test_surgeons_view_stays_on_the_scope_through_a_drag_and_a_wheel(page, demo:
     overview = np.array(client.camera.position), np.array(client.camera.wxyz)
     page.get_by_role("checkbox", name=SURGEON).check()
     wait_camera_on(client, lambda: scope_camera(demo))
-    wait_idle(demo, page)
+    wait_idle(demo)
     box = page.locator("canvas").first.bounding_box()
     x, y = box["x"] + box["width"] * 0.3, box["y"] + box["height"] * 0.5
     undone = pin.undone
@@ -210,7 +200,7 @@ def test_every_jog_click_steps_and_every_hold_moves_without_a_warning(page, demo
     part = slice(0, 3) if spec.linear else slice(3, 6)
     for name, _ in JOG_BUTTONS[mode]:
         for _attempt in range(3):  # again if a watchdog's stop cut the motion short
-            wait_idle(demo, page)
+            wait_idle(demo)
             before = gaze(demo)
             page.get_by_role("button", name=name, exact=True).click()
             wait_still(demo, before)
@@ -261,7 +251,7 @@ def test_the_keys_drive_and_space_latches_a_stop(page, demo: DemoServer) -> None
         time.sleep(0.02)
     for key, mode, dof, sign in KEYS:
         for _attempt in range(3):  # again if a watchdog's stop cut the motion short
-            wait_idle(demo, page)
+            wait_idle(demo)
             camera = np.array(client.camera.position), np.array(client.camera.wxyz)
             before = gaze(demo)
             modifier, _, name = key.rpartition("+")
@@ -297,10 +287,10 @@ def test_the_keys_drive_and_space_latches_a_stop(page, demo: DemoServer) -> None
     time.sleep(0.3)
     np.testing.assert_allclose(gaze(demo), before, atol=1e-12)
     page.get_by_role("button", name="Resume", exact=True).click()
-    wait_idle(demo, page)
+    wait_idle(demo)
     close_notifications(page)
     page.keyboard.press("h")  # Home
-    wait_home(demo, page)
+    wait_home(demo)
 
 
 MONITOR_PICTURE_JS = "() => document.querySelector('img[ismap]')?.getAttribute('src') ?? ''"
@@ -322,7 +312,7 @@ def wait_new_picture(page, before: str) -> None:  # type: ignore[no-untyped-def]
 def drive_and_see(page, demo: DemoServer, key: str, dof: int, sign: float) -> None:  # type: ignore[no-untyped-def]
     """Hold ``key``: the gaze moves that way, and the page's scope monitor shows a new picture."""
     for _attempt in range(3):  # again if a watchdog's stop cut the motion short
-        wait_idle(demo, page)
+        wait_idle(demo)
         before, picture = gaze(demo), monitor_picture(page)
         hold_key(page, key, 0.8)
         wait_still(demo, before)
@@ -351,7 +341,7 @@ def test_the_keys_drive_with_the_panel_folded_away_and_space_still_stops(page, d
     page.get_by_text(TITLE, exact=True).first.click()  # unfolded: the person sees the latch
     page.get_by_text("Stopped").first.wait_for(timeout=CHANGE_MS)
     page.get_by_role("button", name="Resume", exact=True).click()
-    wait_idle(demo, page)
+    wait_idle(demo)
     page.get_by_role("tab", name="Scope monitor").click()  # the monitor's tab now has the focus
     drive_and_see(page, demo, "ArrowLeft", 0, -1)
     shadows = page.get_by_role("checkbox", name="Shadows")

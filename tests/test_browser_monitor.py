@@ -97,7 +97,7 @@ def test_the_monitor_shows_the_scope_image_and_follows_the_arm(page, demo: DemoS
     frames = monitor.frames
     c0 = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
     press(page, "→ Right", 0.8)  # a person's hold of the pan button
-    wait_idle(demo, page)
+    wait_idle(demo)
     wait_frames(monitor, frames)
     rest = demo.loop.latest.cycle_report.q.tobytes()
     deadline = time.monotonic() + MONITOR_S
@@ -136,14 +136,14 @@ COUNT_PICTURES = """() => {
 
 def pictures_during_holds(page, demo: DemoServer) -> int:  # type: ignore[no-untyped-def]
     """The new pictures the page showed while a person held Left, then Right, 1.6 s each (its clock)."""
-    wait_idle(demo, page)
+    wait_idle(demo)
     page.evaluate(COUNT_PICTURES)
     during: set[str] = set()
     for button in ("← Left", "→ Right"):  # a person's holds, there and back: the arm moves the whole time
         start = page.evaluate("performance.now()")
         press(page, button, 1.6)
         end = page.evaluate("performance.now()")
-        wait_idle(demo, page)
+        wait_idle(demo)
         during |= {src for t, src in page.evaluate("window.__pictures") if start + 300 < t < end}
     return len(during)
 
@@ -233,7 +233,7 @@ def clicked_to_rest(page, demo: DemoServer, x: float, y: float) -> bool:  # type
     while np.array_equal(demo.loop.latest.cycle_report.q, start):
         assert time.monotonic() < deadline, f"the click at ({x:.0f}, {y:.0f}) moved nothing"
         time.sleep(0.05)
-    wait_idle(demo, page)
+    wait_idle(demo)
     return len(WATCHDOG_STOPS) == stops
 
 
@@ -243,7 +243,7 @@ def test_a_click_on_the_gallbladder_brings_it_to_the_image_centre(page, demo: De
     pin, reports = ctl.camera_pin, ctl.camera_pin.reports
     page.get_by_role("button", name="Swap: scope in the main view").click()
     page.get_by_role("button", name="Swap: overview in the main view").wait_for(timeout=CHANGE_MS)
-    wait_idle(demo, page)
+    wait_idle(demo)
     wait_frames(ctl.monitor, frames)  # the overview, in the monitor
     # The person clicks on what the page shows: wait for the page to report its camera on the scope
     # (a page in software WebGL applies the server's camera late; a click before picks another point).
@@ -295,7 +295,7 @@ def test_a_click_on_the_gallbladder_in_the_monitor_brings_it_to_the_image_centre
     ctl = controls(demo)
     monitor = ctl.monitor
     page.get_by_role("button", name="Home").click()  # (an earlier test may have centred the gallbladder)
-    wait_home(demo, page)
+    wait_home(demo)
     rest = demo.loop.latest.cycle_report.q.tobytes()
     deadline = time.monotonic() + MONITOR_S
     while not (monitor.showing(rest) and monitor.picture_view is not None and monitor.picture_view.scope):

@@ -78,7 +78,7 @@ def demo(pad: SimulatedPad) -> Iterator[DemoServer]:
 def page(browser, demo: DemoServer):  # type: ignore[no-untyped-def]
     page = open_page(browser, demo, status="· motion")
     page.get_by_text("You drive.").first.wait_for(timeout=CHANGE_MS)
-    wait_idle(demo, page)
+    wait_idle(demo)
     yield page
     page.close()
 
@@ -111,7 +111,7 @@ def measured_speed(demo: DemoServer, page, pad: SimulatedPad, deflection: float)
         return done
 
     for _ in range(3):
-        wait_idle(demo, page)
+        wait_idle(demo)
         pad.write(stick(deflection))
         # The ramp and the window in the loop's time (its cycles): a loaded machine runs it late.
         until(lambda: demo.loop.latest.motion == "jog" or protective_stop(demo), "the stick never jogged")
@@ -159,11 +159,11 @@ def test_the_stick_moves_the_gaze_in_proportion_and_the_page_shows_the_device(pa
 
 def home(demo: DemoServer, page) -> None:  # type: ignore[no-untyped-def]
     demo.seam.submit(demo.ownership.driver, cmd.Home())
-    wait_home(demo, page)
+    wait_home(demo)
 
 
 def test_its_button_latches_a_stop_that_the_page_shows(page, demo, pad) -> None:  # type: ignore[no-untyped-def]
-    wait_idle(demo, page)
+    wait_idle(demo)
     pad.write(stick(1.0))
     time.sleep(RAMP_S)
     pad.write(button(True) + button(False))
