@@ -24,7 +24,7 @@ from hisar.hold import BUTTON_HOLD_HZ, LOST_GRACE_S
 from hisar.tasks import Mode
 from hisar.teleop import HOLD_LOST, TeleopReport
 from hisar.transforms import pose_displacement
-from tests.waiting import SETTLE_S, until
+from tests.waiting import SETTLE_S, eventually, until
 
 HOLD_PERIOD = 1 / BUTTON_HOLD_HZ  # s, as the browser's on_hold
 
@@ -144,9 +144,13 @@ def test_home_returns_to_the_home_pose(demo: DemoServer) -> None:
 
     def home() -> bool:
         report = loop.latest
-        return report.motion == "idle" and np.allclose(report.cycle_report.q, home_q, rtol=0, atol=2e-4)
+        return (
+            report is not None
+            and report.motion == "idle"
+            and np.allclose(report.cycle_report.q, home_q, rtol=0, atol=2e-4)
+        )
 
-    until(home, f"the arm did not come to rest at home: {loop.latest.refusal}")
+    until(home, "the arm did not come to rest at home")
     assert loop.latest.refusal is None or "home" not in loop.latest.refusal
 
 
@@ -283,13 +287,15 @@ def test_hisar_demo_starts_on_its_defaults_and_stops_cleanly(signal_name: str) -
                 break
         assert "ready at http://localhost:" in line, line
         url = line.split("ready at ")[1].strip()
-        assert urllib.request.urlopen(url, timeout=5).status == 200
+        assert urllib.request.urlopen(url, timeout=SETTLE_S).status == 200
         startup = time.monotonic() - started
         process.send_signal(getattr(signal, signal_name))
-        assert process.wait(timeout=10) == 0
+        assert process.wait(timeout=SETTLE_S) == 0
     finally:
         process.kill()
-        process.communicate(timeout=5)  # and close its pipes
+        # And close its pipes: a child it was still spawning (the scope render process, started by the
+        # feed's thread) holds them until it notices (3 s here, longer on a loaded machine).
+        process.communicate(timeout=SETTLE_S)
     print(f"startup to a served page: {startup:.2f} s")
 
 
@@ -310,14 +316,14 @@ def test_the_control_process_stops_when_the_server_is_killed() -> None:
         children = Path(f"/proc/{process.pid}/task/{process.pid}/children").read_text().split()
         (child,) = [int(c) for c in children if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
         os.kill(process.pid, signal.SIGKILL)
-        process.wait(timeout=5)
-        deadline = time.monotonic() + 5.0
-        while os.path.exists(f"/proc/{child}") and "Z" not in _state(child):
-            assert time.monotonic() < deadline, "the control process outlived its server"
-            time.sleep(0.05)
+        process.wait(timeout=SETTLE_S)
+        until(
+            lambda: not os.path.exists(f"/proc/{child}") or "Z" in _state(child),
+            "the control process outlived its server",
+        )
     finally:
         process.kill()
-        process.communicate(timeout=5)  # and close its pipes
+        process.communicate(timeout=SETTLE_S)  # and close its pipes (see the test above)
 
 
 def _state(pid: int) -> str:
@@ -430,9 +436,13 @@ def test_a_light_overview_moves_the_arm_once_a_second_and_shows_where_it_stopped
         server.seam.submit(driver, cmd.Jog((0.0, 0.0), "release"))
         end = time.perf_counter()
         counts = [sum(start + 0.2 < t < end for t in client.motion) for client in clients]
-        await asyncio.sleep(2.0 / LIGHT_OVERVIEW_HZ)  # at rest: the light one's last update comes
-        final = server.scene.frame(server.loop.latest).state
-        assert mine.arm._shown == final and theirs.arm._shown == final, "a browser does not show where it stopped"
+        await eventually(lambda: server.loop.latest.motion == "idle", "the arm did not come to rest")
+
+        def showing_the_end() -> bool:  # at rest: the light one's last update comes (at its rate)
+            final = server.scene.frame(server.loop.latest).state
+            return mine.arm._shown == final and theirs.arm._shown == final
+
+        await eventually(showing_the_end, "a browser does not show where it stopped")
         last = light.motion[-1] - end
         for receiver in receivers:
             receiver.cancel()
@@ -445,6 +455,9 @@ def test_a_light_overview_moves_the_arm_once_a_second_and_shows_where_it_stopped
     finally:
         server.stop()
     print(f"\nin 2.8 s of motion: {live_updates} pose updates live, {light_updates} light")
-    assert live_updates > 30, f"the live overview had {live_updates} pose updates in 2.8 s of motion"
-    assert 1 <= light_updates <= 2.8 * LIGHT_OVERVIEW_HZ + 1, f"the light one had {light_updates}"
+    # The light one is held to its rate; the live one is not (at the publisher's rate: 84 updates on
+    # an idle machine, a third of that when loaded, and the light one's at most 3.8 either way).
+    light_most = 2.8 * LIGHT_OVERVIEW_HZ + 1
+    assert 1 <= light_updates <= light_most, f"the light one had {light_updates}"
+    assert live_updates > 2 * light_most, f"the live overview had {live_updates} pose updates in 2.8 s of motion"
     assert last > 0, "the light overview's last update came before the arm stopped"
