@@ -136,16 +136,23 @@ COUNT_PICTURES = """() => {
 
 def pictures_during_holds(page, demo: DemoServer) -> int:  # type: ignore[no-untyped-def]
     """The new pictures the page showed while a person held Left, then Right, 1.6 s each (its clock)."""
+    return shown_and_sent_during_holds(page, demo)[0]
+
+
+def shown_and_sent_during_holds(page, demo: DemoServer) -> tuple[int, int]:  # type: ignore[no-untyped-def]
+    """As :func:`pictures_during_holds`, and the pictures the server sent this page's monitor meanwhile."""
+    monitor = controls(demo).monitor
     wait_idle(demo)
     page.evaluate(COUNT_PICTURES)
     during: set[str] = set()
+    sent = 0
     for button in ("← Left", "→ Right"):  # a person's holds, there and back: the arm moves the whole time
-        start = page.evaluate("performance.now()")
+        start, frames = page.evaluate("performance.now()"), monitor.frames
         press(page, button, 1.6)
-        end = page.evaluate("performance.now()")
+        end, sent = page.evaluate("performance.now()"), sent + monitor.frames - frames
         wait_idle(demo)
         during |= {src for t, src in page.evaluate("window.__pictures") if start + 300 < t < end}
-    return len(during)
+    return len(during), sent
 
 
 @pytest.mark.usefixtures("server_gl")  # (a monitor the page renders itself shows about one picture in 2 s)
@@ -163,20 +170,24 @@ def test_the_monitors_picture_changes_while_the_arm_moves_not_only_when_it_stops
 def test_a_light_overview_lets_a_software_page_show_the_monitor_more_often(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
     ctl = controls(demo)
     wait_frames(ctl.monitor, 0)
-    live = pictures_during_holds(page, demo)
+    live, live_sent = shown_and_sent_during_holds(page, demo)
     page.get_by_role("checkbox", name="Light overview").check()
     deadline = time.monotonic() + CHANGE_S
     while not ctl.arm.light:
         assert time.monotonic() < deadline, "the tick did not reach the server"
         time.sleep(0.05)
     try:
-        light = pictures_during_holds(page, demo)
+        light, light_sent = shown_and_sent_during_holds(page, demo)
     finally:
         page.get_by_role("checkbox", name="Light overview").uncheck()
     # This page renders WebGL in software: with the arm live in its overview it draws without a pause
     # and shows the monitor only with its own frames; with the arm once a second it shows them as sent.
-    print(f"\nthe monitor showed {live} pictures live, {light} with a light overview, in 2 x 1.3 s of motion")
-    assert light >= 1.5 * live and light >= 8, f"{light} pictures with a light overview, {live} live"
+    # Counted as a share of the pictures the server sent (up to 12 a second, fewer while a loaded machine
+    # starves the render process): how many the page can show is what the light overview changes.
+    print(f"\nthe monitor showed {live} of {live_sent} pictures live, {light} of {light_sent} with a light overview")
+    live_share, light_share = live / max(live_sent, 1), light / max(light_sent, 1)
+    # More of them, unless the page showed nearly all of them live already (then it cannot tell).
+    assert light >= 1 and light_share >= min(0.8, 1.5 * live_share), (live, live_sent, light, light_sent)
     rest = demo.loop.latest.cycle_report.q.tobytes()
     deadline = time.monotonic() + CHANGE_S
     while ctl.arm._shown is None or ctl.arm._shown[0] != rest:
