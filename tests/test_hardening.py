@@ -341,7 +341,7 @@ def test_a_watchers_property_and_value_messages_change_nothing(demo: DemoServer)
 # -- a hung control process -----------------------------------------------------------------------------------
 
 
-def test_a_stopped_control_process_is_shown_within_half_a_second_and_latches_a_stop(demo: DemoServer) -> None:
+def test_a_stopped_control_process_is_shown_while_stopped_and_latches_a_stop(demo: DemoServer) -> None:
     assert isinstance(demo.loop, ControlProcess) and demo.loop.pid is not None
 
     async def scenario() -> float:
