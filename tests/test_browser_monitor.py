@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from PIL import Image
 from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, demo, press
-from test_browser_console import WATCHDOG_STOPS, page, wait_camera_on, wait_idle
+from test_browser_console import WATCHDOG_STOPS, page, wait_camera_on, wait_home, wait_idle
 
 from app.monitor.picture import HEIGHT, WIDTH, image_ray
 from app.scene import meshes
@@ -97,7 +97,7 @@ def test_the_monitor_shows_the_scope_image_and_follows_the_arm(page, demo: DemoS
     frames = monitor.frames
     c0 = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
     press(page, "→ Right", 0.8)  # a person's hold of the pan button
-    wait_idle(demo, page)
+    wait_idle(demo)
     wait_frames(monitor, frames)
     rest = demo.loop.latest.cycle_report.q.tobytes()
     deadline = time.monotonic() + MONITOR_S
@@ -136,16 +136,23 @@ COUNT_PICTURES = """() => {
 
 def pictures_during_holds(page, demo: DemoServer) -> int:  # type: ignore[no-untyped-def]
     """The new pictures the page showed while a person held Left, then Right, 1.6 s each (its clock)."""
-    wait_idle(demo, page)
+    return shown_and_sent_during_holds(page, demo)[0]
+
+
+def shown_and_sent_during_holds(page, demo: DemoServer) -> tuple[int, int]:  # type: ignore[no-untyped-def]
+    """As :func:`pictures_during_holds`, and the pictures the server sent this page's monitor meanwhile."""
+    monitor = controls(demo).monitor
+    wait_idle(demo)
     page.evaluate(COUNT_PICTURES)
     during: set[str] = set()
+    sent = 0
     for button in ("← Left", "→ Right"):  # a person's holds, there and back: the arm moves the whole time
-        start = page.evaluate("performance.now()")
+        start, frames = page.evaluate("performance.now()"), monitor.frames
         press(page, button, 1.6)
-        end = page.evaluate("performance.now()")
-        wait_idle(demo, page)
+        end, sent = page.evaluate("performance.now()"), sent + monitor.frames - frames
+        wait_idle(demo)
         during |= {src for t, src in page.evaluate("window.__pictures") if start + 300 < t < end}
-    return len(during)
+    return len(during), sent
 
 
 @pytest.mark.usefixtures("server_gl")  # (a monitor the page renders itself shows about one picture in 2 s)
@@ -163,20 +170,24 @@ def test_the_monitors_picture_changes_while_the_arm_moves_not_only_when_it_stops
 def test_a_light_overview_lets_a_software_page_show_the_monitor_more_often(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
     ctl = controls(demo)
     wait_frames(ctl.monitor, 0)
-    live = pictures_during_holds(page, demo)
+    live, live_sent = shown_and_sent_during_holds(page, demo)
     page.get_by_role("checkbox", name="Light overview").check()
     deadline = time.monotonic() + CHANGE_S
     while not ctl.arm.light:
         assert time.monotonic() < deadline, "the tick did not reach the server"
         time.sleep(0.05)
     try:
-        light = pictures_during_holds(page, demo)
+        light, light_sent = shown_and_sent_during_holds(page, demo)
     finally:
         page.get_by_role("checkbox", name="Light overview").uncheck()
     # This page renders WebGL in software: with the arm live in its overview it draws without a pause
     # and shows the monitor only with its own frames; with the arm once a second it shows them as sent.
-    print(f"\nthe monitor showed {live} pictures live, {light} with a light overview, in 2 x 1.3 s of motion")
-    assert light >= 1.5 * live and light >= 8, f"{light} pictures with a light overview, {live} live"
+    # Counted as a share of the pictures the server sent (up to 12 a second, fewer while a loaded machine
+    # starves the render process): how many the page can show is what the light overview changes.
+    print(f"\nthe monitor showed {live} of {live_sent} pictures live, {light} of {light_sent} with a light overview")
+    live_share, light_share = live / max(live_sent, 1), light / max(light_sent, 1)
+    # More of them, unless the page showed nearly all of them live already (then it cannot tell).
+    assert light >= 1 and light_share >= min(0.8, 1.5 * live_share), (live, live_sent, light, light_sent)
     rest = demo.loop.latest.cycle_report.q.tobytes()
     deadline = time.monotonic() + CHANGE_S
     while ctl.arm._shown is None or ctl.arm._shown[0] != rest:
@@ -233,7 +244,7 @@ def clicked_to_rest(page, demo: DemoServer, x: float, y: float) -> bool:  # type
     while np.array_equal(demo.loop.latest.cycle_report.q, start):
         assert time.monotonic() < deadline, f"the click at ({x:.0f}, {y:.0f}) moved nothing"
         time.sleep(0.05)
-    wait_idle(demo, page)
+    wait_idle(demo)
     return len(WATCHDOG_STOPS) == stops
 
 
@@ -243,7 +254,7 @@ def test_a_click_on_the_gallbladder_brings_it_to_the_image_centre(page, demo: De
     pin, reports = ctl.camera_pin, ctl.camera_pin.reports
     page.get_by_role("button", name="Swap: scope in the main view").click()
     page.get_by_role("button", name="Swap: overview in the main view").wait_for(timeout=CHANGE_MS)
-    wait_idle(demo, page)
+    wait_idle(demo)
     wait_frames(ctl.monitor, frames)  # the overview, in the monitor
     # The person clicks on what the page shows: wait for the page to report its camera on the scope
     # (a page in software WebGL applies the server's camera late; a click before picks another point).
@@ -295,8 +306,7 @@ def test_a_click_on_the_gallbladder_in_the_monitor_brings_it_to_the_image_centre
     ctl = controls(demo)
     monitor = ctl.monitor
     page.get_by_role("button", name="Home").click()  # (an earlier test may have centred the gallbladder)
-    time.sleep(0.5)
-    wait_idle(demo, page)
+    wait_home(demo)
     rest = demo.loop.latest.cycle_report.q.tobytes()
     deadline = time.monotonic() + MONITOR_S
     while not (monitor.showing(rest) and monitor.picture_view is not None and monitor.picture_view.scope):

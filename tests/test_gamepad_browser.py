@@ -10,19 +10,20 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, FIRST_CONTENT_MS, PAGE_TEST_WATCHDOG_S, gaze, open_page
-from test_browser_console import WATCHDOG_STOPS, protective_stop, wait_idle
+from test_browser_console import WATCHDOG_STOPS, protective_stop, wait_home, wait_idle
 
 from app.input import evdev
 from app.server import DemoConfig, DemoServer
 from hisar import commands as cmd
 from hisar.modes import Mode
 from hisar.transforms import pose_displacement
+from tests.waiting import until
 
 pytestmark = pytest.mark.browser
 
@@ -77,7 +78,7 @@ def demo(pad: SimulatedPad) -> Iterator[DemoServer]:
 def page(browser, demo: DemoServer):  # type: ignore[no-untyped-def]
     page = open_page(browser, demo, status="· motion")
     page.get_by_text("You drive.").first.wait_for(timeout=CHANGE_MS)
-    wait_idle(demo, page)
+    wait_idle(demo)
     yield page
     page.close()
 
@@ -101,12 +102,23 @@ def measured_speed(demo: DemoServer, page, pad: SimulatedPad, deflection: float)
 
     A watchdog protective stop during the window (this loaded machine) is resumed and the window taken
     again, after the stick has come back to centre as the source requires."""
+
+    def jogging_for(seconds: float, since: int) -> Callable[[], bool]:  # (or it stopped: checked below)
+        def done() -> bool:
+            report = demo.loop.latest
+            return report.motion != "jog" or report.cycle >= since + seconds * demo.loop.rate_hz
+
+        return done
+
     for _ in range(3):
-        wait_idle(demo, page)
+        wait_idle(demo)
         pad.write(stick(deflection))
-        time.sleep(RAMP_S)
+        # The ramp and the window in the loop's time (its cycles): a loaded machine runs it late.
+        until(lambda: demo.loop.latest.motion == "jog" or protective_stop(demo), "the stick never jogged")
+        started = demo.loop.latest.cycle
+        until(jogging_for(RAMP_S, started), "the jog's ramp never ended")
         first = demo.loop.latest
-        time.sleep(WINDOW_S)
+        until(jogging_for(WINDOW_S, first.cycle), "the window never ended")
         last = demo.loop.latest
         pad.write(stick(0.0))
         if first.motion == last.motion == "jog" and not last.blocked_by:
@@ -147,12 +159,11 @@ def test_the_stick_moves_the_gaze_in_proportion_and_the_page_shows_the_device(pa
 
 def home(demo: DemoServer, page) -> None:  # type: ignore[no-untyped-def]
     demo.seam.submit(demo.ownership.driver, cmd.Home())
-    time.sleep(0.2)
-    wait_idle(demo, page, timeout=3 * CHANGE_S)
+    wait_home(demo)
 
 
 def test_its_button_latches_a_stop_that_the_page_shows(page, demo, pad) -> None:  # type: ignore[no-untyped-def]
-    wait_idle(demo, page)
+    wait_idle(demo)
     pad.write(stick(1.0))
     time.sleep(RAMP_S)
     pad.write(button(True) + button(False))

@@ -24,6 +24,7 @@ from hisar.hold import BUTTON_HOLD_HZ, LOST_GRACE_S
 from hisar.tasks import Mode
 from hisar.teleop import HOLD_LOST, TeleopReport
 from hisar.transforms import pose_displacement
+from tests.waiting import SETTLE_S, eventually, until
 
 HOLD_PERIOD = 1 / BUTTON_HOLD_HZ  # s, as the browser's on_hold
 
@@ -39,22 +40,25 @@ def demo() -> Iterator[DemoServer]:
         server.stop()
 
 
-def wait_idle(loop: ServedLoop, timeout: float = 5.0) -> TeleopReport:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        report = loop.latest
-        if report is not None and report.motion == "idle":
-            time.sleep(0.02)  # a few cycles at rest
-            return loop.latest
-        time.sleep(0.01)
-    raise AssertionError(f"still moving after {timeout} s: {loop.latest.motion if loop.latest else None}")
+def wait_idle(loop: ServedLoop, timeout: float = SETTLE_S) -> TeleopReport:
+    until(lambda: loop.latest is not None and loop.latest.motion == "idle", "still moving", timeout)
+    time.sleep(0.02)  # a few cycles at rest
+    return loop.latest
+
+
+def holding(loop: ServedLoop, direction: tuple[float, ...]) -> bool:
+    """One hold message, as the browser's on_hold sends them; whether the loop reports the jog."""
+    loop.submit(cmd.Jog(direction, "hold"))
+    time.sleep(HOLD_PERIOD)
+    return loop.latest.motion == "jog"
 
 
 def hold(loop: ServedLoop, direction: tuple[float, ...], seconds: float) -> None:
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        loop.submit(cmd.Jog(direction, "hold"))
-        time.sleep(HOLD_PERIOD)
+    """Hold a jog for ``seconds`` of the loop's time (its cycles), whatever the wall clock: a loaded
+    machine runs the loop late, and the same wall time would be fewer cycles of motion."""
+    until(lambda: holding(loop, direction), "a held jog never moved the arm")
+    end = loop.latest.cycle + round(seconds / loop.period)
+    until(lambda: holding(loop, direction) and loop.latest.cycle >= end, "the jog ended while held", step=0)
     loop.submit(cmd.Jog(direction, "release"))
 
 
@@ -115,24 +119,19 @@ def test_stop_halts_within_a_cycle(demo: DemoServer) -> None:
     loop = demo.loop
     loop.submit(cmd.SetMode(Mode.TRANSLATE_GAZE))
     wait_idle(loop)
-    for _ in range(3):
-        loop.submit(cmd.Jog((0, -1), "hold"))
-        time.sleep(HOLD_PERIOD)
-    moving = loop.latest
-    assert moving.motion == "jog"
+    until(lambda: holding(loop, (0, -1)), "a held jog never moved the arm")
     loop.submit(cmd.Stop())
-    deadline = time.monotonic() + 1.0
-    while loop.latest.motion != "stopped" and time.monotonic() < deadline:
-        time.sleep(0.005)  # the publisher fetches a report every 33 ms
+    until(lambda: loop.latest.motion == "stopped", "Stop did not stop", step=0.005)  # a report every 33 ms
     first = loop.latest
-    assert first.motion == "stopped" and np.all(first.cycle_report.qp.dq == 0)
-    time.sleep(0.1)
+    assert np.all(first.cycle_report.qp.dq == 0)  # the first stopped cycle commands no motion
+    until(lambda: loop.latest.cycle >= first.cycle + 50, "the loop did not run on")  # 0.1 s of its time
     later = loop.latest
-    assert later.cycle >= first.cycle + 25  # (time passed in the loop: 0.1 s is 50 cycles at 500 Hz)
     np.testing.assert_array_equal(later.cycle_report.q, first.cycle_report.q)  # not a nanoradian of creep
-    # The stop is latched: holding a jog button again does nothing until Resume.
+    # The stop is latched: holding a jog button again does nothing until Resume (the hold reached
+    # the loop 50 cycles before the report looked at).
     loop.submit(cmd.Jog((0, -1), "hold"))
-    time.sleep(0.05)
+    held_at = loop.latest.cycle
+    until(lambda: loop.latest.cycle >= held_at + 100, "the loop did not run on")
     assert loop.latest.motion == "stopped" and loop.latest.stopped
     loop.submit(cmd.Resume())
     wait_idle(loop)
@@ -140,11 +139,19 @@ def test_stop_halts_within_a_cycle(demo: DemoServer) -> None:
 
 def test_home_returns_to_the_home_pose(demo: DemoServer) -> None:
     loop = demo.loop
+    home_q = loop.settings()["home_q"]
     loop.submit(cmd.Home())
-    time.sleep(0.05)
-    report = wait_idle(loop, timeout=10.0)
-    assert report.refusal is None or "home" not in report.refusal
-    np.testing.assert_allclose(report.cycle_report.q, loop.settings()["home_q"], atol=2e-4)
+
+    def home() -> bool:
+        report = loop.latest
+        return (
+            report is not None
+            and report.motion == "idle"
+            and np.allclose(report.cycle_report.q, home_q, rtol=0, atol=2e-4)
+        )
+
+    until(home, "the arm did not come to rest at home")
+    assert loop.latest.refusal is None or "home" not in loop.latest.refusal
 
 
 def test_a_jog_without_holds_stops_by_itself(demo: DemoServer) -> None:
@@ -152,17 +159,13 @@ def test_a_jog_without_holds_stops_by_itself(demo: DemoServer) -> None:
     loop.submit(cmd.SetMode(Mode.TRANSLATE_GAZE))
     wait_idle(loop)
     loop.submit(cmd.Jog((1, 0), "hold"))  # and then silence: the browser went away mid-hold
-    time.sleep(0.1)
-    assert loop.latest.motion == "jog"
+    until(lambda: loop.latest.motion == "jog", "the hold did not start a jog", step=0.002)
     started = loop.latest.cycle
-    stopped_after = (wait_idle(loop, timeout=2.0).cycle - started) * loop.period
+    stopped_after = (wait_idle(loop).cycle - started) * loop.period  # the loop's time, whatever its rate
     assert stopped_after < 1.0
     # Why it stopped is in the status panel (and was a notification) once the page has stayed silent
     # for the lost-hold grace: nothing came, so the signal is really lost.
-    deadline = time.monotonic() + LOST_GRACE_S + 1.0
-    while HOLD_LOST not in demo.status.refusal.content:
-        assert time.monotonic() < deadline, f"no reason shown: {demo.status.refusal.content!r}"
-        time.sleep(0.02)
+    until(lambda: HOLD_LOST in demo.status.refusal.content, f"no reason shown: {demo.status.refusal.content!r}")
 
 
 def test_a_late_hold_stops_the_arm_but_warns_nothing(demo: DemoServer) -> None:
@@ -172,9 +175,8 @@ def test_a_late_hold_stops_the_arm_but_warns_nothing(demo: DemoServer) -> None:
     demo.status.show_refusal("")
     wait_idle(loop)
     loop.submit(cmd.Jog((1, 0), "hold"))
-    time.sleep(0.1)
-    assert loop.latest.motion == "jog"
-    wait_idle(loop, timeout=2.0)  # the dead-man stopped it
+    until(lambda: loop.latest.motion == "jog", "the hold did not start a jog", step=0.002)
+    wait_idle(loop)  # the dead-man stopped it
     demo.seam.held_at = time.monotonic()  # what the seam notes when the driver's late hold comes in
     time.sleep(LOST_GRACE_S + 0.5)
     assert HOLD_LOST not in demo.status.refusal.content
@@ -197,10 +199,9 @@ def test_invariants_held_in_every_cycle(demo: DemoServer) -> None:
 def test_the_status_panel_gives_overruns_as_a_share_of_all_cycles(demo: DemoServer) -> None:
     import re
 
-    time.sleep(0.3)  # a fresh status frame (8 Hz)
-    text = demo.status.text.content
-    found = re.search(r"(\d+) overruns \(([\d.e+-]+) % of (\d+) cycles\)", text)
-    assert found, text
+    pattern = r"(\d+) overruns \(([\d.e+-]+) % of (\d+) cycles\)"
+    until(lambda: re.search(pattern, demo.status.text.content), f"no overruns shown: {demo.status.text.content}")
+    found = re.search(pattern, demo.status.text.content)
     overruns, share, cycles = int(found[1]), float(found[2]), int(found[3])
     assert 0 < cycles <= demo.loop.cycles and overruns <= demo.loop.overruns
     assert share == pytest.approx(100 * overruns / cycles, rel=0.05, abs=1e-9)
@@ -222,8 +223,8 @@ def test_the_control_process_runs_at_the_priority_the_status_panel_shows(demo: D
             assert autogroup.split()[-1] == str(CONTROL_NICENESS), autogroup
     else:  # not permitted here (an unprivileged user): as the server
         assert "not permitted" in demo.loop.priority and niceness == os.getpriority(os.PRIO_PROCESS, 0)
-    time.sleep(0.3)  # a fresh status frame
-    assert f"| scheduling | {demo.loop.priority} |" in demo.status.text.content
+    shown = f"| scheduling | {demo.loop.priority} |"
+    until(lambda: shown in demo.status.text.content, f"not shown: {shown}")  # a status frame comes at 8 Hz
 
 
 def test_the_server_listens_on_localhost_only_by_default(caplog) -> None:  # type: ignore[no-untyped-def]
@@ -286,13 +287,15 @@ def test_hisar_demo_starts_on_its_defaults_and_stops_cleanly(signal_name: str) -
                 break
         assert "ready at http://localhost:" in line, line
         url = line.split("ready at ")[1].strip()
-        assert urllib.request.urlopen(url, timeout=5).status == 200
+        assert urllib.request.urlopen(url, timeout=SETTLE_S).status == 200
         startup = time.monotonic() - started
         process.send_signal(getattr(signal, signal_name))
-        assert process.wait(timeout=10) == 0
+        assert process.wait(timeout=SETTLE_S) == 0
     finally:
         process.kill()
-        process.communicate(timeout=5)  # and close its pipes
+        # And close its pipes: a child it was still spawning (the scope render process, started by the
+        # feed's thread) holds them until it notices (3 s here, longer on a loaded machine).
+        process.communicate(timeout=SETTLE_S)
     print(f"startup to a served page: {startup:.2f} s")
 
 
@@ -313,14 +316,14 @@ def test_the_control_process_stops_when_the_server_is_killed() -> None:
         children = Path(f"/proc/{process.pid}/task/{process.pid}/children").read_text().split()
         (child,) = [int(c) for c in children if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
         os.kill(process.pid, signal.SIGKILL)
-        process.wait(timeout=5)
-        deadline = time.monotonic() + 5.0
-        while os.path.exists(f"/proc/{child}") and "Z" not in _state(child):
-            assert time.monotonic() < deadline, "the control process outlived its server"
-            time.sleep(0.05)
+        process.wait(timeout=SETTLE_S)
+        until(
+            lambda: not os.path.exists(f"/proc/{child}") or "Z" in _state(child),
+            "the control process outlived its server",
+        )
     finally:
         process.kill()
-        process.communicate(timeout=5)  # and close its pipes
+        process.communicate(timeout=SETTLE_S)  # and close its pipes (see the test above)
 
 
 def _state(pid: int) -> str:
@@ -343,6 +346,44 @@ def test_a_control_process_that_cannot_start_says_why(tmp_path: Path) -> None:
     assert not loop.running
 
 
+def _sleep_long() -> None:
+    time.sleep(100)
+
+
+def test_a_killed_childs_exit_code_is_found_while_other_threads_ask_whether_it_lives() -> None:
+    """Why the test below failed now and then ("exit code None"): the watchdog's ``running`` reaped the
+    child between the dying pipe and the join (multiprocessing then says None). Without the look
+    again in exit_code about one kill in ten here gave None."""
+    import multiprocessing as mp
+    import multiprocessing.connection
+    import os
+    import signal
+    import threading
+
+    from app.loop.control_process import exit_code
+
+    for _ in range(30):
+        child = mp.get_context("spawn").Process(target=_sleep_long, daemon=True)
+        child.start()
+        done = threading.Event()
+
+        def ask(child: mp.process.BaseProcess = child, done: threading.Event = done) -> None:
+            while not done.is_set():
+                child.is_alive()
+
+        askers = [threading.Thread(target=ask) for _ in range(2)]
+        for asker in askers:
+            asker.start()
+        os.kill(child.pid, signal.SIGKILL)
+        mp.connection.wait([child.sentinel])  # its end of the pipes closed: what the server notices first
+        try:
+            assert exit_code(child) == -signal.SIGKILL
+        finally:
+            done.set()
+            for asker in askers:
+                asker.join()
+
+
 def test_a_dead_control_process_stops_the_server_with_the_reason() -> None:
     import os
     import signal
@@ -352,10 +393,7 @@ def test_a_dead_control_process_stops_the_server_with_the_reason() -> None:
     try:
         assert server.loop.pid is not None
         os.kill(server.loop.pid, signal.SIGKILL)
-        deadline = time.monotonic() + 5.0
-        while not server._stop.is_set():  # the publisher noticed and shut the server down
-            assert time.monotonic() < deadline, "the server went on without its control loop"
-            time.sleep(0.05)
+        until(server._stop.is_set, "the server went on without its control loop")  # the publisher shut it down
         assert not server.loop.running
         assert "died" in str(server.loop.error) and "-9" in str(server.loop.error)
     finally:
@@ -398,9 +436,13 @@ def test_a_light_overview_moves_the_arm_once_a_second_and_shows_where_it_stopped
         server.seam.submit(driver, cmd.Jog((0.0, 0.0), "release"))
         end = time.perf_counter()
         counts = [sum(start + 0.2 < t < end for t in client.motion) for client in clients]
-        await asyncio.sleep(2.0 / LIGHT_OVERVIEW_HZ)  # at rest: the light one's last update comes
-        final = server.scene.frame(server.loop.latest).state
-        assert mine.arm._shown == final and theirs.arm._shown == final, "a browser does not show where it stopped"
+        await eventually(lambda: server.loop.latest.motion == "idle", "the arm did not come to rest")
+
+        def showing_the_end() -> bool:  # at rest: the light one's last update comes (at its rate)
+            final = server.scene.frame(server.loop.latest).state
+            return mine.arm._shown == final and theirs.arm._shown == final
+
+        await eventually(showing_the_end, "a browser does not show where it stopped")
         last = light.motion[-1] - end
         for receiver in receivers:
             receiver.cancel()
@@ -413,6 +455,9 @@ def test_a_light_overview_moves_the_arm_once_a_second_and_shows_where_it_stopped
     finally:
         server.stop()
     print(f"\nin 2.8 s of motion: {live_updates} pose updates live, {light_updates} light")
-    assert live_updates > 30, f"the live overview had {live_updates} pose updates in 2.8 s of motion"
-    assert 1 <= light_updates <= 2.8 * LIGHT_OVERVIEW_HZ + 1, f"the light one had {light_updates}"
+    # The light one is held to its rate; the live one is not (at the publisher's rate: 84 updates on
+    # an idle machine, a third of that when loaded, and the light one's at most 3.8 either way).
+    light_most = 2.8 * LIGHT_OVERVIEW_HZ + 1
+    assert 1 <= light_updates <= light_most, f"the light one had {light_updates}"
+    assert live_updates > 2 * light_most, f"the live overview had {live_updates} pose updates in 2.8 s of motion"
     assert last > 0, "the light overview's last update came before the arm stopped"
