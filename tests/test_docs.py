@@ -13,7 +13,6 @@ ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
 PAGES = [README, *sorted((ROOT / "docs").glob("*.md"))]
 # Written in parallel on another branch: a link to it may precede it, never outlive a file that exists.
-PENDING = {ROOT / "docs" / "architecture.md"}
 FENCE = re.compile(r"^```.*?^```", re.S | re.M)
 CODE = re.compile(r"`[^`\n]*`")
 LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
@@ -51,8 +50,7 @@ def test_every_relative_link_and_picture_resolves(page: Path) -> None:
         file, _, anchor = target.partition("#")
         resolved = (page.parent / file).resolve() if file else page
         if not resolved.exists():
-            if resolved not in PENDING:
-                broken.append(target)
+            broken.append(target)
             continue
         if anchor and resolved.suffix == ".md" and anchor not in anchors(resolved):
             broken.append(target)
