@@ -151,10 +151,12 @@ def test_a_no_go_sphere_placed_from_the_page_is_drawn_and_kept(page, demo: DemoS
     np.testing.assert_allclose(region.centre, ctl.no_go.centre)
     wait_for(lambda: demo.scene.no_go.shown == (region,), "the scene never drew the sphere")
     see(page, "sphere 1: 50 mm about")  # the status panel
-    time.sleep(1.5)  # the page draws it
-    after = screenshot(page, "no-go-sphere.png")[beside]
-    # Translucent magenta over the tissue: more blue than the tissue alone, the tissue still seen.
-    assert after[2] > before[2] + 30, f"{before} became {after} under the sphere ({NOGO_COLOR}, translucent)"
+    # Translucent magenta over the tissue: more blue than the tissue alone, the tissue still seen (a
+    # software page takes its time to draw it: looked at until it shows, generously).
+    deadline = time.monotonic() + CHANGE_S
+    while (after := screenshot(page, "no-go-sphere.png")[beside])[2] <= before[2] + 30:
+        assert time.monotonic() < deadline, f"{before} became {after} under the sphere ({NOGO_COLOR}, translucent)"
+        time.sleep(0.5)
     # The loop keeps it: a zoom in along the axis stops outside it, not at the tissue's clearance.
     page.get_by_role("checkbox", name=SURGEON).uncheck()
     page.get_by_role("button", name="Zoom", exact=True).click()
@@ -162,7 +164,7 @@ def test_a_no_go_sphere_placed_from_the_page_is_drawn_and_kept(page, demo: DemoS
     button.hover()
     page.mouse.down()
     try:
-        wait_for(lambda: demo.loop.latest.tissue.holding, "the zoom never came to rest at the sphere", 45.0)
+        wait_for(lambda: demo.loop.latest.tissue.holding, "the zoom never came to rest at the sphere", HOLD_S)
         see(page, "no-go sphere 1 reached")
     finally:
         page.mouse.up()
