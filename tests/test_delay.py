@@ -9,6 +9,7 @@ import pytest
 from app.edge.delay import InjectedDelay
 from bench.wsclient import RawClient, run
 from tests.test_hardening import connected, start
+from tests.waiting import SETTLE_S
 
 pytestmark = pytest.mark.slow
 
@@ -38,7 +39,7 @@ def test_a_150_ms_delay_each_way_makes_a_drag_s_round_trip_at_least_300_ms() -> 
             try:
                 for offset in ((0.004, 0, 0), (-0.004, 0, 0)):
                     assert await client.wait_until_still(quiet=0.5, timeout=30.0)
-                    trial = await client.drag(offset, hold=0.4, response_timeout=5.0)
+                    trial = await client.drag(offset, hold=0.4, response_timeout=SETTLE_S)
                     assert trial.response_received == trial.response_received, "the arm never moved"
                     round_trips.append(trial.response_received - trial.sent)
             finally:

@@ -8,6 +8,7 @@ import math
 import pytest
 
 from app.edge.latency import APPLY_MARGIN_S, PENDING_S, DelayLine, LatencyMeter
+from tests.waiting import eventually
 
 
 class Clock:
@@ -59,20 +60,21 @@ def test_inputs_nothing_showed_are_forgotten() -> None:
 
 def test_a_delay_line_delivers_in_order_after_its_delay() -> None:
     delivered: list[tuple[int, float]] = []
+    put_at: list[float] = []
 
     async def run() -> None:
         loop = asyncio.get_running_loop()
-        start = loop.time()
-        line = DelayLine(0.05, lambda item: delivered.append((item, loop.time() - start)))
+        line = DelayLine(0.05, lambda item: delivered.append((item, loop.time())))
         for item in range(5):
+            put_at.append(loop.time())
             line.put(item)
             await asyncio.sleep(0.002)
-        await asyncio.sleep(0.2)
+        await eventually(lambda: len(delivered) == 5, "the delay line never delivered all five")
         line.close()
 
     asyncio.run(run())
     assert [item for item, _ in delivered] == [0, 1, 2, 3, 4]
-    assert all(at >= 0.05 + 0.002 * item - 1e-3 for item, at in delivered)  # none early
+    assert all(at >= put_at[item] + 0.05 - 1e-3 for item, at in delivered)  # none early
 
 
 def test_a_delay_line_refuses_a_negative_or_infinite_delay() -> None:

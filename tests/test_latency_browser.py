@@ -15,6 +15,7 @@ import pytest
 
 from app.server import DemoConfig, DemoServer
 from tests.test_browser import ARTIFACTS, PAGE_TEST_WATCHDOG_S, open_page, press
+from tests.waiting import FIRST_CONTENT_S
 
 pytestmark = pytest.mark.browser
 
@@ -39,9 +40,9 @@ def delayed() -> Iterator[DemoServer]:
 def test_a_150_ms_delay_shows_as_at_least_300_ms_in_the_latency_row(browser, delayed: DemoServer, server_gl) -> None:  # type: ignore[no-untyped-def]
     page = open_page(browser, delayed)
     try:
-        page.get_by_text("150 ms delay injected each way").first.wait_for(timeout=15_000)
+        page.get_by_text("150 ms delay injected each way").first.wait_for(timeout=FIRST_CONTENT_S * 1000)
         row = page.get_by_text("input → p50 / p95").first
-        row.wait_for(timeout=15_000)
+        row.wait_for(timeout=FIRST_CONTENT_S * 1000)
         deadline = time.monotonic() + DEADLINE_S
         buttons = ("→ Right", "← Left")
         presses = 0
