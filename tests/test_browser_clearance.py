@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from PIL import Image
 from playwright.sync_api import Error as PlaywrightError
-from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, SURGEON, demo
-from test_browser_console import page, wait_idle
+from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, SURGEON, demo, wait_idle
+from test_browser_console import page
 
 from app.server import DemoServer
 from hisar.keep_clear import DEFAULT_TISSUE_CLEARANCE
@@ -115,7 +115,7 @@ def test_a_no_go_sphere_placed_from_the_page_is_drawn_and_kept(page, demo: DemoS
     ctl = controls(demo)
     page.get_by_role("button", name="Home", exact=True).click()
     time.sleep(0.5)
-    wait_idle(demo, page)
+    wait_idle(demo)
     page.get_by_role("button", name="Add sphere", exact=True).click()  # no centre yet: refused, visibly
     page.get_by_text("No centre for the sphere").first.wait_for(timeout=CHANGE_MS)
     assert demo.loop.latest.tissue.regions == ()

@@ -8,6 +8,7 @@ import math
 import pytest
 
 from app.edge.latency import APPLY_MARGIN_S, PENDING_S, DelayLine, LatencyMeter
+from bench.wsclient import run as in_a_thread
 from tests.waiting import eventually
 
 
@@ -72,7 +73,7 @@ def test_a_delay_line_delivers_in_order_after_its_delay() -> None:
         await eventually(lambda: len(delivered) == 5, "the delay line never delivered all five")
         line.close()
 
-    asyncio.run(run())
+    in_a_thread(run())  # (playwright's sync API may hold an event loop on this thread)
     assert [item for item, _ in delivered] == [0, 1, 2, 3, 4]
     assert all(at >= put_at[item] + 0.05 - 1e-3 for item, at in delivered)  # none early
 

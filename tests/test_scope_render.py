@@ -174,7 +174,7 @@ def test_the_feed_renders_once_per_new_state_for_every_monitor_and_nothing_at_re
 class Broken(Shown):
     """A monitor whose page went wrong: its offer raises (a client that left, a failed send)."""
 
-    def offer(self, key: tuple, jpeg: str) -> None:
+    def offer(self, key: tuple, jpeg: str, state_read: float = math.inf) -> None:
         self.keys.append(key)
         raise RuntimeError("this page is gone")
 
