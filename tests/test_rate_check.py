@@ -24,15 +24,11 @@ def stats_of(periods: list[float], nominal: float):  # type: ignore[no-untyped-d
 
 def test_a_cycle_too_slow_for_the_rate_says_so_with_the_rate_it_can_hold() -> None:
     slow = CycleCalibration(480, median=0.8e-3, p99=1.5e-3)  # 1.5 ms p99: about 510 Hz, with the bookkeeping
-    held = stats_of([1e-3] * 500, 1e-3)
-    verdict = start_verdict(slow, held, 1000.0)
+    verdict = start_verdict(slow, 1000.0)
     assert verdict is not None and "cannot hold 1000 Hz" in verdict and f"about {slow.holds_hz:.0f} Hz" in verdict
-    assert 400 <= slow.holds_hz < 1000
+    assert f"--rate {slow.holds_hz:.0f} or less" in verdict and 400 <= slow.holds_hz < 1000
     fast = CycleCalibration(480, median=0.1e-3, p99=0.2e-3)
-    assert start_verdict(fast, held, 1000.0) is None
-    # A fast cycle whose first second overran anyway (a busy machine) is told too.
-    missed = stats_of([1e-3] * 480 + [2e-3] * 20, 1e-3)
-    assert start_verdict(fast, missed, 1000.0) is not None
+    assert start_verdict(fast, 1000.0) is None and start_verdict(None, 1000.0) is None
 
 
 def test_the_rate_row_warns_while_recent_periods_overrun() -> None:

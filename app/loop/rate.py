@@ -1,8 +1,8 @@
 """Whether the loop holds the rate asked for: the start-up check, and the status row's warning.
 
 Before a loop runs its process measures the moving cycle (hisar.calibration.CycleCalibration); a
-second after it starts, the server compares that and the loop's first second with the rate asked for,
-and says so in the log and the page where it cannot be held, with the rate it can. Later the status
+second after it starts, the server compares it with the rate asked for, and says so in the log and
+the page where it cannot be held, with the rate it can (the log also gives the loop's first second). Later the status
 panel's rate row turns to a warning while more than OVERRUN_WARNING of the recent periods overran.
 """
 
@@ -22,18 +22,15 @@ OVERRUN_WARNING = 0.01  # of the recent periods: above this the rate row warns
 START_CHECK_S = 1.0  # the loop's first second, then the check
 
 
-def start_verdict(calibration: CycleCalibration | None, stats: LoopStats, rate_hz: float) -> str | None:
-    """What to tell the user when the loop cannot hold ``rate_hz`` on this machine (None: it can)."""
-    holds = calibration.holds_hz if calibration is not None else rate_hz
-    missed = stats.recent_overruns > OVERRUN_WARNING
-    if holds >= rate_hz and not missed:
+def start_verdict(calibration: CycleCalibration | None, rate_hz: float) -> str | None:
+    """What to tell the user when this machine's cycle cannot hold ``rate_hz`` (None: it can, or it was
+    not measured). The loop's first seconds do not decide it: a page loading beside it makes them
+    overrun on any machine; the rate row warns of overruns as they happen."""
+    if calibration is None or calibration.holds_hz >= rate_hz:
         return None
-    measured = calibration.describe() if calibration is not None else "no cycle measured at start"
-    first = f"first second: {stats.rate_hz:.0f} Hz, {100 * stats.recent_overruns:.1f} % overruns"
-    can = f"about {min(holds, rate_hz):.0f} Hz" if holds < rate_hz else f"not {rate_hz:.0f} Hz now"
     return (
-        f"this machine cannot hold {rate_hz:.0f} Hz: it holds {can} ({measured}; {first}); "
-        "start with --rate to ask for less"
+        f"this machine cannot hold {rate_hz:.0f} Hz: about {calibration.holds_hz:.0f} Hz "
+        f"({calibration.describe()}); start with --rate {calibration.holds_hz:.0f} or less"
     )
 
 
@@ -60,9 +57,13 @@ class StartRateCheck:
 
     def _check(self) -> None:
         loop, calibration = self.loop, self.loop.calibration
-        verdict = start_verdict(calibration, loop.stats(), loop.rate_hz)
+        verdict = start_verdict(calibration, loop.rate_hz)
+        stats = loop.stats()
+        first = f"first second: {stats.rate_hz:.0f} Hz, {100 * stats.recent_overruns:.1f} % overruns"
         if verdict is None:
-            log.info("the loop holds %.0f Hz (%s)", loop.rate_hz, calibration.describe() if calibration else "")
+            log.info(
+                "the loop holds %.0f Hz (%s; %s)", loop.rate_hz, calibration.describe() if calibration else "", first
+            )
             return
         log.warning(verdict)
         self.show(verdict)
