@@ -22,6 +22,7 @@ from app.server import DemoServer
 from hisar.keep_clear import DEFAULT_TISSUE_CLEARANCE
 from hisar.render import NOGO_COLOR
 from hisar.tasks import Mode
+from tests.waiting import until as wait_for  # (the suite's one poll: returns as soon as it holds)
 
 pytestmark = pytest.mark.browser
 __all__ = ["demo", "page"]  # the module's server and page, as in test_browser_console.py
@@ -32,13 +33,6 @@ DISTANCE = re.compile(r"(\d+\.\d) mm to the (\w[\w ]*) \(the (lens|shaft)")
 
 def controls(demo: DemoServer):  # type: ignore[no-untyped-def]
     return demo.clients[demo.ownership.driver]
-
-
-def wait_for(condition, what: str, timeout: float = CHANGE_S) -> None:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, what
-        time.sleep(0.05)
 
 
 def status_distance(page) -> tuple[float, str]:  # type: ignore[no-untyped-def]
