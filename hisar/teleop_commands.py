@@ -147,17 +147,15 @@ class CommandHandlers:
     def _jog_command(self, command: cmd.Jog) -> str | None:
         dofs = self.spec.dofs
         direction = np.asarray(command.direction, dtype=float)
-        if (
-            direction.shape != (len(dofs),)
-            or not np.all(np.isfinite(direction))
-            or np.max(np.abs(direction), initial=0.0) < MIN_JOG_ENTRY  # (a subnormal's norm underflows to 0)
-        ):
+        if direction.shape != (len(dofs),) or not np.all(np.isfinite(direction)):
             return f"a {self.mode.value} jog takes {len(dofs)} direction entries, got {command.direction}"
         jog = self.active if isinstance(self.active, Jog) else None
-        if command.phase == "release":
+        if command.phase == "release":  # ends the jog whatever its direction (a device releases with zeros)
             if jog is not None:
                 jog.released = True
             return None
+        if np.max(np.abs(direction), initial=0.0) < MIN_JOG_ENTRY:  # (a subnormal's norm underflows to 0)
+            return f"a jog needs a direction, got {command.direction}"
         if self.stopped:
             return self._stopped_refusal()
         six = np.zeros(6)

@@ -128,6 +128,17 @@ def test_bad_values_are_refused_with_a_reason(teleop: Teleoperator) -> None:
     assert teleop.speed_fraction == 0.5 and teleop.mode is Mode.TRANSLATE_GAZE
 
 
+def test_a_release_ends_a_jog_whatever_its_direction_and_a_hold_without_one_is_told_so(teleop: Teleoperator) -> None:
+    """A device releases with zeros (the page-cost bench did, and was told its pan jog "takes 2 direction
+    entries, got (0.0, 0.0)", which it had): a release needs no direction; a hold without one says so."""
+    assert "needs a direction" in (teleop.submit(cmd.Jog((0.0, 0.0), "hold")) or "")
+    assert teleop.submit(cmd.Jog((1.0, 0.0), "hold")) is None
+    assert run(teleop, 5)[-1].motion == "jog"
+    assert teleop.submit(cmd.Jog((0.0, 0.0), "release")) is None
+    reports = run(teleop, 500)  # a second at 500 Hz: the jog decelerates and ends
+    assert reports[-1].motion == "idle" and reports[-1].refusal is None
+
+
 def test_a_target_metres_away_is_clamped_to_the_gizmo_reach(teleop: Teleoperator) -> None:
     g0 = teleop.gaze_pose()
     far = g0[:3, 3] + 5.0 * g0[:3, 0]
