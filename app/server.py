@@ -106,6 +106,7 @@ class DemoServer:
         # take this lock, and a disconnect that comes first leaves a mark so its connect is ignored.
         self._clients_lock = threading.RLock()
         self._left_early: set[int] = set()
+        self._commanded: set[int] = set()  # the browsers whose commands reached the loop
         self._stop = threading.Event()
         self.server: viser.ViserServer | None = None
         self.publisher: Publisher | None = None  # (made in start, with the scene and the panels)
@@ -252,6 +253,7 @@ class DemoServer:
                 controls.close()
                 self.echoes.remove(controls.monitor.token)
             self.ownership.disconnected(client_id)
+            self._commanded.discard(client_id)
         if self.publisher is not None:
             self.publisher.clients_left = True
         self.seam.forget(client_id)
@@ -267,6 +269,7 @@ class DemoServer:
 
     def _input_passed(self, client_id: int, command: cmd.Command) -> None:
         """A command of ``client_id``'s reached the loop: its latency meter times what shows it."""
+        self._commanded.add(client_id)
         controls = self.clients.get(client_id)  # (a device's source is no browser: none)
         if controls is not None:
             arrived = self.gate.arrived.get(client_id) if self.gate is not None else None
@@ -296,12 +299,21 @@ class DemoServer:
 
     def _control_changed(self, previous: int | None, new: int | None) -> None:
         """Tell every browser who drives; a handover or the driver leaving stops the robot (dead-man)."""
-        if previous is not None:
+        if previous is not None and new is None and self._left_without_a_word(previous):
+            log.info("control: browser #%d left having sent nothing, the arm at rest: nothing to stop", previous)
+        elif previous is not None:
             why = "the driving browser left" if new is None else f"browser #{new} took control"
             self.loop.submit(cmd.Stop(why))
         for controls in self._clients_now():
             controls.show_control(new)
         log.info("control: %s -> %s", previous, new)
+
+    def _left_without_a_word(self, client_id: int) -> bool:
+        """A driver that sent no command and leaves an arm at rest has nothing to stop: a page that
+        reloads itself at its start (app/panel/resolution.py) must not greet the person with a latched
+        stop. Any motion (a script's, a device's) or any command of its own, and its leaving stops."""
+        latest = self.loop.latest
+        return client_id not in self._commanded and latest is not None and latest.motion == "idle"
 
     def _mode_changed(self, mode: Mode) -> None:
         self.mode = mode

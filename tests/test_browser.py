@@ -43,6 +43,10 @@ CHANGE_MS = int(CHANGE_S * 1000)  # the same for a change in the page
 # a SIGSTOPped control process in tests/test_hardening.py; here it stops after a second.
 PAGE_TEST_WATCHDOG_S = 1.0
 
+# The tests' pages draw at full resolution, by choice: a page in software WebGL (as here) would
+# otherwise reload itself at half (app/panel/resolution.py), which its own test walks.
+PAGE_QUERY = "?resolution=full"
+
 
 @pytest.fixture(scope="module")
 def demo() -> Iterator[DemoServer]:
@@ -55,7 +59,7 @@ def demo() -> Iterator[DemoServer]:
 def open_page(browser, demo: DemoServer, status: str = "motion idle"):  # type: ignore[no-untyped-def]
     """A page on the demo, connected, its status panel live (showing ``status``), the toast closed."""
     page = browser.new_page(viewport={"width": 1400, "height": 850})
-    page.goto(f"http://127.0.0.1:{demo.port}/")
+    page.goto(f"http://127.0.0.1:{demo.port}/{PAGE_QUERY}")
     page.wait_for_selector("svg.tabler-icon-cloud-check", timeout=FIRST_CONTENT_MS)  # connected
     page.get_by_text(status).first.wait_for(timeout=FIRST_CONTENT_MS)  # the status panel is live
     toast = page.locator(".mantine-Notification-closeButton")  # "software WebGL" warning
@@ -204,7 +208,7 @@ def test_one_browser_drives_the_others_watch_and_may_take_control(browser, page,
     page.get_by_text("You drive.").first.wait_for(timeout=CHANGE_MS)
     other = browser.new_context(viewport={"width": 1400, "height": 850}).new_page()
     try:
-        other.goto(f"http://127.0.0.1:{demo.port}/")
+        other.goto(f"http://127.0.0.1:{demo.port}/{PAGE_QUERY}")
         other.wait_for_selector("svg.tabler-icon-cloud-check", timeout=FIRST_CONTENT_MS)
         other.get_by_text("drives.").first.wait_for(timeout=FIRST_CONTENT_MS)
         assert other.get_by_text("Watching:").count() >= 1

@@ -381,28 +381,3 @@ def test_the_plots_are_off_until_ticked_then_draw_the_motion(page, demo: DemoSer
     assert len(ink) == 4, ink
     page.get_by_role("checkbox", name="Live plots").uncheck()
     page.locator(".uplot").first.wait_for(state="detached", timeout=CHANGE_MS)
-
-
-# The 3D view's canvas: its drawn pixels per CSS pixel of the screen (three.js marks it data-engine).
-CANVAS_SCALE_JS = """() => { const c = document.querySelector('canvas[data-engine]');
-  return c.width / (c.clientWidth * window.devicePixelRatio); }"""
-
-
-def test_the_half_resolution_link_halves_the_pixels_the_page_draws(browser, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
-    """The person on a PC without a GPU picks half resolution with a link, and gets the page back full."""
-    page = open_page(browser, demo, status="· motion")
-    try:
-        assert page.evaluate(CANVAS_SCALE_JS) >= 0.75  # viser's own: the screen's ratio, or 0.75 of it when slow
-        page.get_by_role("link", name="half").click()
-        page.wait_for_url("**fixedDpr=0.5")
-        page.wait_for_selector("svg.tabler-icon-cloud-check", timeout=CHANGE_MS)  # connected again
-        page.get_by_text("· motion").first.wait_for(timeout=CHANGE_MS)
-        assert page.evaluate(CANVAS_SCALE_JS) == pytest.approx(0.5, abs=0.01)
-        page.screenshot(path=str(ARTIFACTS / "half-resolution.png"))
-        page.get_by_role("link", name="full").click()
-        page.wait_for_url(lambda url: "fixedDpr" not in url)
-        page.wait_for_selector("svg.tabler-icon-cloud-check", timeout=CHANGE_MS)
-        page.get_by_text("· motion").first.wait_for(timeout=CHANGE_MS)
-        assert page.evaluate(CANVAS_SCALE_JS) >= 0.75
-    finally:
-        page.close()

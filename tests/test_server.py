@@ -137,6 +137,36 @@ def test_stop_halts_within_a_cycle(demo: DemoServer) -> None:
     wait_idle(loop)
 
 
+def test_a_driver_leaving_stops_the_arm_unless_it_sent_nothing_and_the_arm_rests(demo: DemoServer) -> None:
+    """A page that reloads itself at its start (at half resolution: app/panel/resolution.py) leaves as
+    a driver; nothing of its moves, and the person must not find a latched stop at their first jog. A
+    driver that sent a command, or that leaves the arm moving, stops it by leaving (docs/safety.md)."""
+    loop = demo.loop
+    wait_idle(loop)
+    demo.ownership.connected(9001)  # (browsers as the ownership sees them: the server's callbacks run)
+    assert demo.ownership.driver == 9001
+    demo.ownership.disconnected(9001)
+    seen = loop.latest.cycle
+    until(lambda: loop.latest.cycle >= seen + 100, "the loop did not run on")
+    assert loop.latest.motion == "idle" and loop.latest.stopped is None
+
+    demo.ownership.connected(9002)
+    assert demo.seam.submit(9002, cmd.SetMode(Mode.TRANSLATE_GAZE))  # it sent a command
+    demo.ownership.disconnected(9002)
+    until(lambda: "left" in (loop.latest.stopped or ""), "the driver that commanded left without a stop")
+    loop.submit(cmd.Resume())
+    wait_idle(loop)
+
+    demo.ownership.connected(9003)
+    until(lambda: holding(loop, (0, -1)), "a held jog never moved the arm")  # not its own (a device's)
+    demo.ownership.disconnected(9003)
+    until(lambda: "left" in (loop.latest.stopped or ""), "the driver left the arm moving without a stop")
+    loop.submit(cmd.Jog((0, -1), "release"))
+    loop.submit(cmd.Resume())
+    wait_idle(loop)
+    assert loop.latest.stopped is None
+
+
 def test_home_returns_to_the_home_pose(demo: DemoServer) -> None:
     loop = demo.loop
     home_q = loop.settings()["home_q"]

@@ -241,6 +241,7 @@ def test_a_replay_in_the_browser_has_a_timeline(tmp_path: Path, request) -> None
 
     from app.runs import recipe_for
     from app.server import DemoConfig, DemoServer, serve_loop
+    from tests.test_browser import PAGE_QUERY
 
     browser = request.getfixturevalue("browser")
     path = tmp_path / "session.jsonl"
@@ -252,7 +253,7 @@ def test_a_replay_in_the_browser_has_a_timeline(tmp_path: Path, request) -> None
     demo.start()
     try:
         page = browser.new_context(viewport={"width": 1400, "height": 850}).new_page()
-        page.goto(f"http://127.0.0.1:{demo.port}/")
+        page.goto(f"http://127.0.0.1:{demo.port}/{PAGE_QUERY}")
         # A page's first content may take tens of seconds in software rendering (see test_browser.py).
         page.wait_for_selector("svg.tabler-icon-cloud-check", timeout=60_000)
         page.get_by_text("Replay paused").first.wait_for(timeout=60_000)  # it waits for the viewer

@@ -15,6 +15,7 @@ import numpy as np
 import viser
 
 from app.monitor.picture import View, look_at_pose
+from app.panel.resolution import RESOLUTION_LINKS, auto_resolution_html
 from app.scene.camera_pin import CameraPin
 from hisar.geometry import Geometry
 from hisar.teleop import TeleopReport
@@ -22,16 +23,6 @@ from hisar.transforms import quat_wxyz
 
 KEY_CAMERA_SETTLE_S = 5.0  # after a jog key's release, the camera stays held until the page reports it back, or this
 NEAR_M = 0.002  # the surgeon's view's near plane: the default would clip tissue close to the lens
-
-# viser draws its canvas at the screen's pixel ratio (stepping down to 0.75 of it when slow) unless
-# the page's URL fixes it. A page that renders WebGL in software pays for every pixel of every frame:
-# at half resolution (bench.page_cost, 1280x720, a 2-core VM) its idle page cost 0.10-0.20 core instead
-# of 0.29-0.41, and it showed the scope monitor's pictures 3.5-6.2 times a second instead of 2.2-2.4.
-# The server cannot set a page's pixel ratio, so the person picks it with a link.
-RESOLUTION_LINKS = (
-    "**Resolution:** [full](./) · [half](./?fixedDpr=0.5), for a browser that draws 3D without a GPU "
-    "(a VM, a remote desktop): smoother, and the monitor's picture comes more often."
-)
 
 
 class CameraFolder:
@@ -67,6 +58,7 @@ class CameraFolder:
             self.light_overview.on_update(lambda _: on_light(bool(self.light_overview.value)))
             gui.add_markdown(RESOLUTION_LINKS)
             self.monitor_on.on_update(lambda _: on_monitor(bool(self.monitor_on.value)))
+        gui.add_html(auto_resolution_html())  # outside the folder: it acts folded or not
 
     def _surgeon_toggled(self, event: viser.GuiEvent) -> None:
         if event.client is not None:  # (a change made by the server, as the monitor's swap, is not one)
