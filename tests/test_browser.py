@@ -110,6 +110,19 @@ def press(page, name: str, seconds: float) -> None:  # type: ignore[no-untyped-d
     page.mouse.up()
 
 
+def pressed_motion(demo: DemoServer, page, name: str, seconds: float = 0.8) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """The gaze's displacement (its frame before) from a button held for ``seconds``, held again if a
+    watchdog's protective stop (a loaded machine) cut the motion short."""
+    for _attempt in range(3):
+        wait_idle(demo)
+        before, stops = gaze(demo), len(WATCHDOG_STOPS)
+        press(page, name, seconds)
+        wait_idle(demo)
+        if len(WATCHDOG_STOPS) == stops:
+            break
+    return pose_displacement(before, gaze(demo))
+
+
 # One jog button per mode and the DOF it must move, with the sign (gaze frame, before the jog).
 JOGS = [
     ("Pan", Mode.TRANSLATE_GAZE, "→ Right", 0, +1),
@@ -127,14 +140,7 @@ def test_mode_and_jog_move_the_arm_and_update_the_status(page, demo, label, mode
         assert time.monotonic() < deadline, f"mode {label} never reached the loop"
         time.sleep(0.02)
     page.get_by_text(f"Mode {label}").first.wait_for(timeout=CHANGE_MS)  # the page's status changed
-    for _attempt in range(3):  # again if a watchdog's stop cut the motion short
-        wait_idle(demo)
-        before, stops = gaze(demo), len(WATCHDOG_STOPS)
-        press(page, button, 0.8)
-        wait_idle(demo)
-        if len(WATCHDOG_STOPS) == stops:
-            break
-    moved = pose_displacement(before, gaze(demo))
+    moved = pressed_motion(demo, page, button)
     threshold = 0.002 if dof < 3 else np.deg2rad(0.5)
     assert sign * moved[dof] > threshold, f"{button} moved the gaze by {moved}"
 
@@ -227,14 +233,7 @@ def test_one_browser_drives_the_others_watch_and_may_take_control(browser, page,
             time.sleep(0.02)
         np.testing.assert_allclose(gaze(demo), before, atol=1e-9)
         other.get_by_role("button", name="Resume", exact=True).click()
-        for _attempt in range(3):  # again if a watchdog's stop cut the motion short
-            wait_idle(demo)
-            start, stops = gaze(demo), len(WATCHDOG_STOPS)
-            press(other, "→ Right", 0.8)
-            wait_idle(demo)
-            if len(WATCHDOG_STOPS) == stops:
-                break
-        assert pose_displacement(start, gaze(demo))[0] > 0.002  # the new driver drives
+        assert pressed_motion(demo, other, "→ Right")[0] > 0.002  # the new driver drives
     finally:
         other.context.close()
     deadline = time.monotonic() + CHANGE_S

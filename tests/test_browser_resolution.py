@@ -2,12 +2,11 @@
 unasked, half of them, said so over the view; the way back; the links; and the person's first jog
 after the page reloaded itself, which the reload must not have stopped.
 
-A server of its own: the first page on it drives, as the person's page does.
+A server of its own (test_browser.py's fixture, one per module): the first page on it drives, as the
+person's page does.
 """
 
 from __future__ import annotations
-
-from collections.abc import Iterator
 
 import pytest
 from test_browser import (
@@ -15,32 +14,21 @@ from test_browser import (
     CHANGE_MS,
     FIRST_CONTENT_MS,
     PAGE_QUERY,
-    PAGE_TEST_WATCHDOG_S,
-    WATCHDOG_STOPS,
-    gaze,
+    demo,
     open_page,
-    press,
-    wait_idle,
+    pressed_motion,
 )
 
 from app.panel.resolution import FULL_LINK_TEXT, NOTE_ID, NOTE_TEXT
-from app.server import DemoConfig, DemoServer
-from hisar.transforms import pose_displacement
+from app.server import DemoServer
 
 pytestmark = pytest.mark.browser
+__all__ = ["demo"]  # test_browser.py's server, one for this module: its first page drives
 WIDTH, HEIGHT = 1400, 900
 
 # The 3D view's canvas: its drawn pixels per CSS pixel of the screen (three.js marks it data-engine).
 CANVAS_SCALE_JS = """() => { const c = document.querySelector('canvas[data-engine]');
   return c.width / (c.clientWidth * window.devicePixelRatio); }"""
-
-
-@pytest.fixture(scope="module")
-def demo() -> Iterator[DemoServer]:
-    server = DemoServer(DemoConfig(port=0, watchdog_stop_s=PAGE_TEST_WATCHDOG_S))
-    server.start()
-    yield server
-    server.stop()
 
 
 def test_a_page_drawing_in_software_starts_at_half_resolution_and_says_so(browser, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
@@ -62,14 +50,7 @@ def test_a_page_drawing_in_software_starts_at_half_resolution_and_says_so(browse
         assert page.evaluate(f"{at_note}.closest('#{NOTE_ID}') !== null"), "the note is under something"
 
         # The first press drives: the page's reload left no latched stop behind.
-        for _attempt in range(3):  # again if a watchdog's stop (a loaded machine) cut the motion short
-            wait_idle(demo)
-            start, stops = gaze(demo), len(WATCHDOG_STOPS)
-            press(page, "→ Right", 0.8)
-            wait_idle(demo)
-            if len(WATCHDOG_STOPS) == stops:
-                break
-        assert pose_displacement(start, gaze(demo))[0] > 0.002, demo.loop.latest.stopped
+        assert pressed_motion(demo, page, "→ Right")[0] > 0.002, demo.loop.latest.stopped
         assert page.get_by_text("Motion refused").count() == 0
         page.screenshot(path=str(ARTIFACTS / "auto-half-resolution.png"))
 
