@@ -1,4 +1,4 @@
-"""A supervisor's stop (SIGTERM to the whole process group, as systemd sends it) is a clean stop."""
+"""A supervisor's stop (SIGTERM to the whole process group, as systemd sends it) and Ctrl-C are clean stops."""
 
 from __future__ import annotations
 
@@ -8,10 +8,15 @@ import subprocess
 import sys
 import time
 
+import pytest
 
-def _group_members(pgid: int) -> list[int]:
-    """Live (non-zombie) processes of the process group ``pgid``, from /proc."""
-    members = []
+from app.monitor.render import RENDER_NICENESS
+from tests.waiting import until
+
+
+def _processes() -> dict[int, tuple[str, int, int]]:
+    """Every live (non-zombie) process: its state, parent and process group, from /proc."""
+    found = {}
     for entry in os.listdir("/proc"):
         if not entry.isdigit():
             continue
@@ -20,13 +25,27 @@ def _group_members(pgid: int) -> list[int]:
                 fields = f.read().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        state, process_group = fields[0], int(fields[2])
-        if process_group == pgid and state != "Z":
-            members.append(int(entry))
-    return members
+        if fields[0] != "Z":
+            found[int(entry)] = (fields[0], int(fields[1]), int(fields[2]))
+    return found
 
 
-def test_sigterm_to_the_process_group_stops_cleanly_and_leaves_no_child() -> None:
+def _group_members(pgid: int) -> list[int]:
+    """Live processes of the process group ``pgid``."""
+    return [pid for pid, (_, _, group) in _processes().items() if group == pgid]
+
+
+def _children(pid: int) -> list[int]:
+    """Live processes whose parent is ``pid`` (the control process has a session of its own, app/loop/child.py)."""
+    return [child for child, (_, parent, _) in _processes().items() if parent == pid]
+
+
+@pytest.mark.parametrize("signal_name", ["SIGTERM", "SIGINT"])
+def test_a_stop_signal_to_the_process_group_stops_cleanly_and_leaves_no_child(
+    signal_name: str, server_gl: None
+) -> None:
+    """A supervisor's SIGTERM, and Ctrl-C in the terminal (SIGINT to the foreground group), once every
+    child runs (the control loop's, the scope monitor's render): a clean stop, no traceback."""
     process = subprocess.Popen(
         [sys.executable, "-m", "app.cli", "--port", "0"],
         stdout=subprocess.PIPE,
@@ -42,16 +61,23 @@ def test_sigterm_to_the_process_group_stops_cleanly_and_leaves_no_child() -> Non
             if "ready at" in line:
                 break
         assert "ready at" in seen[-1], "".join(seen)
-        assert len(_group_members(pgid)) >= 2, "the control loop should run in a child process of the group"
-        os.killpg(pgid, signal.SIGTERM)
+        # Its children: the control process, multiprocessing's resource tracker, the scope monitor's
+        # render process (which lowers its priority once it runs: its signal handlers are set by then).
+        until(
+            lambda: any(os.getpriority(os.PRIO_PROCESS, c) == RENDER_NICENESS for c in _children(process.pid)),
+            "the scope monitor's render process never started",
+        )
+        children = _children(process.pid)
+        assert len(children) >= 3, children
+        os.killpg(pgid, getattr(signal, signal_name))
         rest, _ = process.communicate(timeout=15)
         output = "".join(seen) + rest
         assert process.returncode == 0, output
         assert "ERROR" not in output and "died" not in output, output
-        assert "stopped (SIGTERM)" in output, output
+        assert f"stopped ({signal_name})" in output and "Traceback" not in output, output
         deadline = time.monotonic() + 5.0
-        while _group_members(pgid):
-            assert time.monotonic() < deadline, f"left behind: {_group_members(pgid)}"
+        while left := [pid for pid in _processes() if pid in children or pid in _group_members(pgid)]:
+            assert time.monotonic() < deadline, f"left behind: {left}"
             time.sleep(0.05)
     finally:
         if _group_members(pgid):

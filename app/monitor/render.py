@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import signal
 from multiprocessing.connection import Connection
 
 import numpy as np
@@ -25,6 +26,7 @@ from hisar.transforms import Mat
 
 __all__ = ["Cavity", "CavityRenderer", "RenderProcess"]
 
+RENDER_NICENESS = 10  # the picture yields to the control loop and the browsers on a small machine
 STARTUP_S = 30.0  # for the render process to import, open EGL and load the cavity (~1 s here)
 
 
@@ -75,7 +77,11 @@ class RenderProcess:
 
 def _serve(conn: Connection, cavity: Cavity, width: int, height: int) -> None:
     """The render process: open the renderer, say so (or why not), then answer each request with pixels."""
-    os.nice(10)  # the picture yields to the control loop and the browsers on a small machine
+    # Ctrl-C, and a supervisor's SIGTERM, reach the whole process group; the server ends us (its pipe
+    # closes). Without this a Ctrl-C printed this process's KeyboardInterrupt traceback to the person.
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, signal.SIG_IGN)
+    os.nice(RENDER_NICENESS)
     try:
         renderer = CavityRenderer(cavity, width, height)
     except Exception as error:  # no EGL, no OpenGL 3.3: the server's browsers render instead
