@@ -326,7 +326,7 @@ def test_a_click_on_the_gallbladder_in_the_monitor_brings_it_to_the_image_centre
     assert hit is not None
     away = off_axis_mm(demo, hit)
     assert away > 10, f"the gallbladder starts {away:.1f} mm off the image centre"
-    box = monitor_box(page)
+    box, opened = monitor_box(page), page.url
     for _ in range(3):  # a protective stop of the watchdog (a loaded machine) cuts a motion short: click again
         if clicked_to_rest(page, demo, box["x"] + x, box["y"] + y):
             break
@@ -338,7 +338,7 @@ def test_a_click_on_the_gallbladder_in_the_monitor_brings_it_to_the_image_centre
         in_c = view.pose[:3, :3].T @ (hit - view.pose[:3, 3])
         x, y = WIDTH / 2 + f * in_c[0] / in_c[2], HEIGHT / 2 + f * in_c[1] / in_c[2]
     assert off_axis_mm(demo, hit) < CENTRED_MM, f"the clicked point is {off_axis_mm(demo, hit):.1f} mm from the centre"
-    assert page.url.rstrip("/").endswith(str(demo.port)), f"the click took the page elsewhere ({page.url})"
+    assert page.url == opened, f"the click took the page elsewhere ({page.url})"
     rest = demo.loop.latest.cycle_report.q.tobytes()
     deadline = time.monotonic() + MONITOR_S
     while not monitor.showing(rest):
