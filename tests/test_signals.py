@@ -76,7 +76,7 @@ def test_a_stop_signal_to_the_process_group_stops_cleanly_and_leaves_no_child(
         assert "ERROR" not in output and "died" not in output, output
         assert f"stopped ({signal_name})" in output and "Traceback" not in output, output
         deadline = time.monotonic() + 5.0
-        while left := [pid for pid in _processes() if pid in children or pid in _group_members(pgid)]:
+        while left := [pid for pid, (_, _, group) in _processes().items() if pid in children or group == pgid]:
             assert time.monotonic() < deadline, f"left behind: {left}"
             time.sleep(0.05)
     finally:

@@ -2,8 +2,9 @@
 
 Before a loop runs its process measures the moving cycle (hisar.calibration.CycleCalibration); a
 second after it starts, the server compares it with the rate asked for, and says so in the log and
-the page where it cannot be held, with the rate it can (the log also gives the loop's first second). Later the status
-panel's rate row turns to a warning while more than OVERRUN_WARNING of the recent periods overran.
+the page where it cannot be held, with the rate it can (the log also gives the loop's first second).
+Later the status panel's rate row turns to a warning while more than OVERRUN_WARNING of the recent
+periods overran.
 """
 
 from __future__ import annotations
@@ -65,5 +66,5 @@ class StartRateCheck:
                 "the loop holds %.0f Hz (%s; %s)", loop.rate_hz, calibration.describe() if calibration else "", first
             )
             return
-        log.warning(verdict)
+        log.warning("%s (%s)", verdict, first)
         self.show(verdict)

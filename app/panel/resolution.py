@@ -25,7 +25,7 @@ NOTE_TEXT = "Half resolution: this browser draws 3D without a GPU."
 FULL_LINK_TEXT = "Full resolution"
 
 RESOLUTION_LINKS = (
-    "**Resolution:** [full](./?resolution=full) · [half](./?fixedDpr=0.5), for a browser that draws 3D "
+    f"**Resolution:** [full](./?resolution=full) · [half](./?fixedDpr={AUTO_DPR}), for a browser that draws 3D "
     "without a GPU (a VM, a remote desktop): smoother, and the monitor's picture comes more often. "
     "A page that draws in software starts at half."
 )
