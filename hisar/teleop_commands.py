@@ -92,7 +92,9 @@ class CommandHandlers:
 
     def _stop(self, command: cmd.Stop) -> None:
         self._end_motion("stopped")
-        self.stopped = command.reason
+        # A latched stop keeps its first reason: what stopped the arm (Space, a fault), not what came
+        # after it (the driving browser leaving an arm already stopped).
+        self.stopped = self.stopped or command.reason
 
     def _resume(self, command: cmd.Resume) -> None:
         self.stopped = None

@@ -256,12 +256,31 @@ def test_a_click_on_the_gallbladder_brings_it_to_the_image_centre(page, demo: De
     page.get_by_role("button", name="Swap: overview in the main view").wait_for(timeout=CHANGE_MS)
     wait_idle(demo)
     wait_frames(ctl.monitor, frames)  # the overview, in the monitor
-    # The person clicks on what the page shows: wait for the page to report its camera on the scope
-    # (a page in software WebGL applies the server's camera late; a click before picks another point).
+    try:
+        click_the_gallbladder_in_the_main_view(page, demo, pin, reports)
+    finally:  # the next test looks at the scope in the monitor
+        page.get_by_role("button", name="Swap: overview in the main view").click()
+    assert ctl is controls(demo)
+
+
+def wait_page_on_scope(pin, reports: int) -> None:  # type: ignore[no-untyped-def]
+    """Until the page has reported its camera since ``reports``, its last report on the scope, and no
+    other report follows within half a second. The person clicks on what the page shows: a page in
+    software WebGL applies the server's camera late, and a click before picks another point (a CI
+    run's second click, after a watchdog stop, centred a point 5.7 mm from the one aimed at)."""
     deadline = time.monotonic() + 2 * CHANGE_S
-    while not (pin.reports > reports and pin.back_on_pin):
-        assert time.monotonic() < deadline, f"the page reported {pin.reports - reports} cameras, none on the scope"
-        time.sleep(0.02)
+    settled = -1  # the count of reports when the last one was on the scope
+    while not (settled == pin.reports and pin.back_on_pin):
+        assert time.monotonic() < deadline, (
+            f"the page reported {pin.reports - reports} cameras, the last on the scope: {pin.back_on_pin}"
+        )
+        settled = pin.reports if pin.reports > reports and pin.back_on_pin else -1
+        time.sleep(0.5 if settled >= 0 else 0.02)
+
+
+def click_the_gallbladder_in_the_main_view(page, demo: DemoServer, pin, reports: int) -> None:  # type: ignore[no-untyped-def]
+    ctl = controls(demo)
+    wait_page_on_scope(pin, reports)
     gallbladder = next(mesh for handle, mesh in demo.scene._tissue if handle.name.endswith("gallbladder"))
     c = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
     viewport = page.viewport_size
@@ -276,8 +295,10 @@ def test_a_click_on_the_gallbladder_brings_it_to_the_image_centre(page, demo: De
     hit = meshes.ray_hit(gallbladder, c[:3, 3], ray / np.linalg.norm(ray))
     assert hit is not None
     for _ in range(3):  # a protective stop of the watchdog (a loaded machine) cuts a motion short: click again
+        reports = pin.reports
         if clicked_to_rest(page, demo, x, y):
             break
+        wait_page_on_scope(pin, reports)  # (the click moved the camera: the page reports it)
         c = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
         in_c = c[:3, :3].T @ (hit - c[:3, 3])  # the same point, where it is in the image now
         x, y = w / 2 + f * in_c[0] / in_c[2], h / 2 + f * in_c[1] / in_c[2]
@@ -291,8 +312,6 @@ def test_a_click_on_the_gallbladder_brings_it_to_the_image_centre(page, demo: De
     main = np.asarray(Image.open(io.BytesIO(page.screenshot(path=str(ARTIFACTS / "centred.png")))).convert("RGB"))
     r, g, b = (int(v) for v in main[h // 2, w // 2])
     assert g > r and g > b, f"the image centre shows ({r}, {g}, {b}), not the gallbladder's green"
-    page.get_by_role("button", name="Swap: overview in the main view").click()
-    assert ctl is controls(demo)
 
 
 def off_axis_mm(demo: DemoServer, point: np.ndarray) -> float:

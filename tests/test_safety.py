@@ -139,6 +139,17 @@ def test_a_release_ends_a_jog_whatever_its_direction_and_a_hold_without_one_is_t
     assert reports[-1].motion == "idle" and reports[-1].refusal is None
 
 
+def test_a_latched_stop_keeps_the_reason_that_stopped_the_arm_until_resume(teleop: Teleoperator) -> None:
+    """Space stops the arm; the driving browser then leaves (the server stops for that too): the
+    person must read why the arm stopped (CI found the leaving overwrite it). Resume clears it."""
+    teleop.submit(cmd.Stop("Space from browser #2"))
+    teleop.submit(cmd.Stop("the driving browser left"))
+    assert run(teleop, 2)[-1].stopped == "Space from browser #2"
+    teleop.submit(cmd.Resume())
+    teleop.submit(cmd.Stop("the driving browser left"))
+    assert run(teleop, 2)[-1].stopped == "the driving browser left"
+
+
 def test_a_target_metres_away_is_clamped_to_the_gizmo_reach(teleop: Teleoperator) -> None:
     g0 = teleop.gaze_pose()
     far = g0[:3, 3] + 5.0 * g0[:3, 0]
