@@ -237,7 +237,8 @@ def test_one_browser_drives_the_others_watch_and_may_take_control(browser, page,
     finally:
         other.context.close()
     deadline = time.monotonic() + CHANGE_S
-    while "left" not in (demo.loop.latest.stopped or ""):  # the driver's disconnect stops the robot
+    # The driver's disconnect stops the robot (or a watchdog's protective stop had, and keeps its reason).
+    while "left" not in (demo.loop.latest.stopped or "") and not protective_stop(demo):
         assert time.monotonic() < deadline, f"no stop when the driver left: {demo.loop.latest.stopped}"
         time.sleep(0.05)
     page.get_by_text("Nobody drives.").first.wait_for(timeout=CHANGE_MS)

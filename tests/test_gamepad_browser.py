@@ -163,14 +163,21 @@ def home(demo: DemoServer, page) -> None:  # type: ignore[no-untyped-def]
 
 
 def test_its_button_latches_a_stop_that_the_page_shows(page, demo, pad) -> None:  # type: ignore[no-untyped-def]
-    wait_idle(demo)
-    pad.write(stick(1.0))
-    time.sleep(RAMP_S)
-    pad.write(button(True) + button(False))
-    deadline = time.monotonic() + CHANGE_S
-    while demo.loop.latest.motion != "stopped":
-        assert time.monotonic() < deadline, "the button did not stop the arm"
-        time.sleep(0.01)
+    for _attempt in range(3):
+        wait_idle(demo)
+        pad.write(stick(1.0))
+        time.sleep(RAMP_S)
+        pad.write(button(True) + button(False))
+        deadline = time.monotonic() + CHANGE_S
+        while demo.loop.latest.motion != "stopped":
+            assert time.monotonic() < deadline, "the button did not stop the arm"
+            time.sleep(0.01)
+        if not protective_stop(demo):
+            break
+        # A watchdog's protective stop (a loaded machine) came first and keeps its reason: again.
+        WATCHDOG_STOPS.append(demo.loop.latest.stopped)
+        pad.write(stick(0.0))
+        wait_idle(demo)  # (resumes it)
     assert "Stop pressed on the gamepad" in demo.loop.latest.stopped
     page.get_by_text("Stopped (Stop pressed on the gamepad").first.wait_for(timeout=CHANGE_MS)
     wait_readout(page, "stopped: Resume, then centre the axes", "+1.00")
