@@ -24,7 +24,9 @@ from hisar.session import SessionFormatError, read_session
 from hisar.simulation import Simulation
 from hisar.tasks import Mode
 from hisar.teleop import Teleoperator
-from tests.waiting import SETTLE_S, until
+from tests.waiting import FIRST_CONTENT_S, SETTLE_S, until
+
+FIRST_CONTENT_MS = int(FIRST_CONTENT_S * 1000)
 
 RATE = 500.0
 SCRIPTS = sorted((assets_dir() / "scripts").glob("*.script"))
@@ -215,23 +217,26 @@ def test_a_viser_export_plays_back_from_a_static_server(tmp_path: Path, request)
     handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(tmp_path))
     httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
     threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    context = browser.new_context(viewport={"width": 1000, "height": 700})
     try:
-        page = browser.new_context(viewport={"width": 1000, "height": 700}).new_page()
+        page = context.new_page()
         page.goto(f"http://127.0.0.1:{httpd.server_address[1]}/index.html?playbackPath=recording.viser")
-        page.wait_for_selector("canvas", timeout=30_000)
+        page.wait_for_selector("canvas", timeout=FIRST_CONTENT_MS)
         from PIL import Image
 
         shot = tmp_path / "playback.png"
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + FIRST_CONTENT_S
         while True:  # the client fetches and decodes the file, then starts playing
             time.sleep(2.0)
-            page.screenshot(path=str(shot))
+            # A page that plays draws without a pause; in software beside a busy core one screenshot
+            # took over 30 s (a CI run's red, playwright's default limit).
+            page.screenshot(path=str(shot), timeout=FIRST_CONTENT_MS)
             image = np.asarray(Image.open(shot).convert("RGB"), dtype=float)
             if image.std() > 20 and len(np.unique(image.reshape(-1, 3) // 16, axis=0)) > 50:
                 break
             assert time.monotonic() < deadline, "the .viser playback never showed the scene"
-        page.context.close()
     finally:
+        context.close()  # (a page left playing starves the next test's in the shared browser)
         httpd.shutdown()
 
 
@@ -251,11 +256,12 @@ def test_a_replay_in_the_browser_has_a_timeline(tmp_path: Path, request) -> None
     config = DemoConfig(port=0, watchdog_stop_s=1.0)  # (a page test: see test_browser.PAGE_TEST_WATCHDOG_S)
     demo = DemoServer(config, loop=serve_loop(recipe_for(args, config), config), replay=True)  # as hisar-demo --replay
     demo.start()
+    context = browser.new_context(viewport={"width": 1400, "height": 850})
     try:
-        page = browser.new_context(viewport={"width": 1400, "height": 850}).new_page()
+        page = context.new_page()
         page.goto(f"http://127.0.0.1:{demo.port}/{PAGE_QUERY}")
         # A page's first content may take tens of seconds in software rendering (see test_browser.py).
-        page.wait_for_selector("svg.tabler-icon-cloud-check", timeout=60_000)
+        page.wait_for_selector("svg.tabler-icon-cloud-check", timeout=FIRST_CONTENT_MS)
         page.get_by_text("Replay paused").first.wait_for(timeout=60_000)  # it waits for the viewer
         assert demo.loop.latest.cycle == 0  # the first cycle, shown
         # The first browser controls the replay's timeline; the robot's controls stay disabled.
@@ -280,8 +286,8 @@ def test_a_replay_in_the_browser_has_a_timeline(tmp_path: Path, request) -> None
         demo.loop.speed = 4.0
         page.get_by_text("Replay finished").first.wait_for(timeout=60_000)
         assert demo.loop.source_finished
-        page.context.close()
     finally:
+        context.close()
         demo.stop()
 
 
