@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.scene.camera_pin import CameraPin
 from app.server import DemoConfig, DemoServer
 from hisar import commands as cmd
 from hisar.tasks import Mode
@@ -99,6 +100,22 @@ def wait_idle(demo: DemoServer, timeout: float = CHANGE_S) -> None:
             time.sleep(0.3)
         assert time.monotonic() < deadline, f"the arm did not come to rest: {latest.motion} ({latest.stopped})"
         time.sleep(0.02)
+
+
+def wait_page_on_scope(pin: CameraPin, reports: int) -> None:
+    """Until the page has reported its camera since ``reports``, its last report on the scope, and no
+    other report follows within half a second. The person clicks on what the page shows: a page in
+    software WebGL applies the server's camera late, and a click before picks another point (a CI
+    run's second click, after a watchdog stop, centred a point 5.7 mm from the one aimed at). A
+    single report on the pin is not enough: it may be one sent before the pin's last move."""
+    deadline = time.monotonic() + 2 * CHANGE_S
+    settled = -1  # the count of reports when the last one was on the scope
+    while not (settled == pin.reports and pin.back_on_pin):
+        assert time.monotonic() < deadline, (
+            f"the page reported {pin.reports - reports} cameras, the last on the scope: {pin.back_on_pin}"
+        )
+        settled = pin.reports if pin.reports > reports and pin.back_on_pin else -1
+        time.sleep(0.5 if settled >= 0 else 0.02)
 
 
 def press(page, name: str, seconds: float) -> None:  # type: ignore[no-untyped-def]

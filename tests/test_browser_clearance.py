@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from PIL import Image
 from playwright.sync_api import Error as PlaywrightError
-from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, SURGEON, demo, wait_idle
+from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, SURGEON, demo, protective_stop, wait_idle, wait_page_on_scope
 from test_browser_console import page
 
 from app.server import DemoServer
@@ -72,6 +72,23 @@ def scroll_to(page, text: str) -> None:  # type: ignore[no-untyped-def]
     raise AssertionError(f"{text!r} never stayed in the page")
 
 
+def hold_until_held_back(page, demo: DemoServer, button, what: str) -> None:  # type: ignore[no-untyped-def]
+    """Press ``button`` and keep it down until the loop holds the motion at a clearance (the caller
+    releases it). A watchdog's protective stop (a loaded machine) cuts the motion short: released,
+    resumed (wait_idle counts it) and pressed again."""
+    deadline = time.monotonic() + HOLD_S
+    button.hover()
+    page.mouse.down()
+    while not demo.loop.latest.tissue.holding:
+        assert time.monotonic() < deadline, what
+        if protective_stop(demo):
+            page.mouse.up()
+            wait_idle(demo)
+            button.hover()
+            page.mouse.down()
+        time.sleep(0.05)
+
+
 def test_a_full_speed_zoom_in_from_home_stops_at_the_clearance_and_the_page_says_so(page, demo: DemoServer) -> None:  # type: ignore[no-untyped-def]
     page.get_by_role("button", name="Zoom", exact=True).click()
     wait_for(lambda: Mode(demo.loop.settings()["mode"]) is Mode.ZOOM_GAZE, "Zoom never reached the loop")
@@ -82,11 +99,9 @@ def test_a_full_speed_zoom_in_from_home_stops_at_the_clearance_and_the_page_says
     far, tissue = status_distance(page)
     assert far > 30, f"at home the page says the lens is {far} mm from the {tissue}"
     button = page.get_by_role("button", name="Zoom in", exact=True)
-    button.hover()
-    page.mouse.down()
     try:
         # Held until the arm rests at the clearance: the loop holds it, the page says so.
-        wait_for(lambda: demo.loop.latest.tissue.holding, "the zoom never came to rest at the clearance", HOLD_S)
+        hold_until_held_back(page, demo, button, "the zoom never came to rest at the clearance")
         page.get_by_text("holding: clearance reached").first.wait_for(timeout=CHANGE_MS)
         shown, tissue = status_distance(page)
         held = demo.loop.latest.tissue.distance
@@ -117,7 +132,7 @@ def test_a_no_go_sphere_placed_from_the_page_is_drawn_and_kept(page, demo: DemoS
     # click lands. The person clicks on what the page shows: wait for the page's camera on the scope.
     pin, reports = ctl.camera_pin, ctl.camera_pin.reports
     page.get_by_role("checkbox", name=SURGEON).check()
-    wait_for(lambda: pin.reports > reports and pin.back_on_pin, "the page's camera is not on the scope", 2 * CHANGE_S)
+    wait_page_on_scope(pin, reports)
     c = demo.loop.latest.cycle_report.kinematics_after.poses["c"]
     on_axis = demo.scene.tissue_hit(c[:3, 3], c[:3, 2])
     assert on_axis is not None, "no tissue on the optical axis at home"
@@ -155,10 +170,8 @@ def test_a_no_go_sphere_placed_from_the_page_is_drawn_and_kept(page, demo: DemoS
     page.get_by_role("checkbox", name=SURGEON).uncheck()
     page.get_by_role("button", name="Zoom", exact=True).click()
     button = page.get_by_role("button", name="Zoom in", exact=True)
-    button.hover()
-    page.mouse.down()
     try:
-        wait_for(lambda: demo.loop.latest.tissue.holding, "the zoom never came to rest at the sphere", HOLD_S)
+        hold_until_held_back(page, demo, button, "the zoom never came to rest at the sphere")
         see(page, "no-go sphere 1 reached")
     finally:
         page.mouse.up()

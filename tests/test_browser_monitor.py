@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 from PIL import Image
-from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, demo, press
+from test_browser import ARTIFACTS, CHANGE_MS, CHANGE_S, demo, press, wait_page_on_scope
 from test_browser_console import WATCHDOG_STOPS, page, wait_camera_on, wait_home, wait_idle
 
 from app.monitor.picture import HEIGHT, WIDTH, image_ray
@@ -261,21 +261,6 @@ def test_a_click_on_the_gallbladder_brings_it_to_the_image_centre(page, demo: De
     finally:  # the next test looks at the scope in the monitor
         page.get_by_role("button", name="Swap: overview in the main view").click()
     assert ctl is controls(demo)
-
-
-def wait_page_on_scope(pin, reports: int) -> None:  # type: ignore[no-untyped-def]
-    """Until the page has reported its camera since ``reports``, its last report on the scope, and no
-    other report follows within half a second. The person clicks on what the page shows: a page in
-    software WebGL applies the server's camera late, and a click before picks another point (a CI
-    run's second click, after a watchdog stop, centred a point 5.7 mm from the one aimed at)."""
-    deadline = time.monotonic() + 2 * CHANGE_S
-    settled = -1  # the count of reports when the last one was on the scope
-    while not (settled == pin.reports and pin.back_on_pin):
-        assert time.monotonic() < deadline, (
-            f"the page reported {pin.reports - reports} cameras, the last on the scope: {pin.back_on_pin}"
-        )
-        settled = pin.reports if pin.reports > reports and pin.back_on_pin else -1
-        time.sleep(0.5 if settled >= 0 else 0.02)
 
 
 def click_the_gallbladder_in_the_main_view(page, demo: DemoServer, pin, reports: int) -> None:  # type: ignore[no-untyped-def]

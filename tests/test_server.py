@@ -175,6 +175,28 @@ def test_a_driver_leaving_stops_the_arm_unless_it_sent_nothing_and_the_arm_rests
     assert loop.latest.stopped is None
 
 
+def test_a_frame_that_raises_leaves_the_publisher_running_and_the_reports_flowing(demo: DemoServer) -> None:
+    """The publisher also refreshes the loop's reports that the rest of the server reads: a frame that
+    raises (a CI run: viser's "deque mutated during iteration") must not end it, or the server's copy
+    of the arm freezes while the arm goes on."""
+    publisher = demo.publisher
+    assert publisher is not None
+    failures, frames = publisher.failed_frames, publisher.published_frames
+    raised = []
+
+    def raises_once(*args: object) -> None:
+        raised.append(True)
+        del publisher._show_frame  # the class's own from now on
+        raise RuntimeError("deque mutated during iteration")
+
+    publisher._show_frame = raises_once  # type: ignore[method-assign]
+    until(lambda: raised, "the publisher never published")
+    cycle = demo.loop.latest.cycle
+    until(lambda: demo.loop.latest.cycle > cycle + 100, "the reports stopped after a frame raised")
+    until(lambda: publisher.published_frames > frames + 10, "no frame was published after one raised")
+    assert publisher.failed_frames == failures + 1
+
+
 def test_home_returns_to_the_home_pose(demo: DemoServer) -> None:
     loop = demo.loop
     home_q = loop.settings()["home_q"]

@@ -87,5 +87,11 @@ class LoopWatchdog:
             self.state = "ok"
 
     def _run(self) -> None:
+        logged = -float("inf")
         while not self._stop.wait(POLL_S):
-            self.check()
+            try:
+                self.check()
+            except Exception:  # showing it to the browsers failed (viser, from this thread): watch on
+                if time.monotonic() - logged >= 10.0:
+                    logged = time.monotonic()
+                    log.exception("watchdog: telling the browsers failed; the watch goes on")

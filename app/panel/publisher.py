@@ -44,6 +44,7 @@ PLOT_HZ = 4.0
 DEVICE_HZ = 8.0  # the gamepad / 3D mouse readout: its axes live, at rest too
 PLOT_TAIL_S = 3.0  # after the arm comes to rest, the plots go on this long (the traces come to zero)
 TRIM_INTERVAL_S = 2.0  # after browsers leave, freed memory is returned at most this often
+FAILURE_LOG_S = 10.0  # a frame that raises is logged at most this often (the count is kept)
 
 
 def _malloc_trim() -> Callable[[], None]:
@@ -94,6 +95,8 @@ class Publisher:
         self.period = 1.0 / scene_hz
         self._stop = stop
         self.published_frames = 0
+        self.failed_frames = 0  # frames that raised (logged at most every FAILURE_LOG_S)
+        self._last_failure_log = -float("inf")
         self.clients_left = False  # since the publisher last returned freed memory
         self._last_status = self._last_plot = self._last_trim = self._last_motion = self._last_devices = 0.0
         self._last_q: bytes | None = None
@@ -113,10 +116,7 @@ class Publisher:
             self.loop.refresh()
             report = self.loop.latest
             if report is not None:
-                clients = self.clients()
-                self._show_frame(report, clients)
-                self._show_readouts(report, clients, time.perf_counter())
-                self.published_frames += 1
+                self._publish(report)
             if not self.loop.running and self.loop.error is not None:
                 log.error("control loop stopped: %r", self.loop.error)
                 self._stop.set()
@@ -126,6 +126,23 @@ class Publisher:
                 self._stop.wait(delay)
             else:
                 next_frame = time.perf_counter()
+
+    def _publish(self, report: TeleopReport) -> None:
+        """One frame to every browser. Whatever it raises, the thread goes on: it also refreshes the
+        loop's reports, which the server's other parts read (a CI run's publisher died of viser's
+        "deque mutated during iteration", a message buffer's asyncio.Event set from this thread while
+        the event loop waited on it, and the server's copy of the arm froze for the rest of the run)."""
+        try:
+            clients = self.clients()
+            self._show_frame(report, clients)
+            self._show_readouts(report, clients, time.perf_counter())
+            self.published_frames += 1
+        except Exception:
+            self.failed_frames += 1
+            now = time.perf_counter()
+            if now - self._last_failure_log >= FAILURE_LOG_S:
+                self._last_failure_log = now
+                log.exception("publisher: a frame failed (%d so far); the next one goes on", self.failed_frames)
 
     def _show_frame(self, report: TeleopReport, clients: list[ClientControls]) -> None:
         q = report.cycle_report.q.tobytes()
