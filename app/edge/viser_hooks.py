@@ -9,7 +9,8 @@ narrowest points, in viser's namespace only (private points: pyproject pins vise
 * the per-connection message consumer (``viser.infra._infra._message_consumer``): each message is
   judged by the gate's ``admit`` before viser dispatches it, after ``--delay-ms`` (app.edge.delay).
 
-A port without a gate (another viser server in the process) passes through unchanged.
+A port without a gate (another viser server in the process) passes through unchanged. The same
+install puts app.edge.viser_buffer's thread-safe event into viser's message buffers.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import websockets
 import websockets.asyncio.server
 from viser.infra import _infra
 
+from app.edge import viser_buffer
 from app.edge.delay import delay_incoming, install_hook
 
 log = logging.getLogger("hisar.demo")
@@ -124,6 +126,7 @@ def _install_hooks() -> None:
         install_hook(gate_for)
         server_module = _Namespace(websockets.asyncio.server, serve=_gated_serve)
         _infra.websockets = _Namespace(websockets, asyncio=_Namespace(websockets.asyncio, server=server_module))
+        viser_buffer.install()  # (not a gate's hook: viser's buffers filled from our threads, safely)
         _INSTALLED = True
 
 
