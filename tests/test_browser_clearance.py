@@ -103,12 +103,19 @@ def test_a_full_speed_zoom_in_from_home_stops_at_the_clearance_and_the_page_says
         # Held until the arm rests at the clearance: the loop holds it, the page says so.
         hold_until_held_back(page, demo, button, "the zoom never came to rest at the clearance")
         page.get_by_text("holding: clearance reached").first.wait_for(timeout=CHANGE_MS)
-        shown, tissue = status_distance(page)
         held = demo.loop.latest.tissue.distance
         time.sleep(1.0)  # still held in: the lens comes no nearer
         later = demo.loop.latest.tissue.distance
         moved = f"{held * 1e3:.2f} -> {later * 1e3:.2f} mm"
         assert later >= DEFAULT_TISSUE_CLEARANCE and abs(later - held) < 0.2e-3, moved
+        # The page redraws its distance row at the status panel's rate, every 5 s once the arm holds
+        # still (a pinned CI run read 10.9 mm beside "holding" while the loop held at 10.5): the
+        # person reads the held distance once it is redrawn.
+        deadline = time.monotonic() + CHANGE_S
+        while abs((shown := status_distance(page)[0]) - later * 1e3) >= 0.2:
+            assert time.monotonic() < deadline, f"the page says {shown} mm, the loop holds at {later * 1e3:.2f} mm"
+            time.sleep(0.5)
+        shown, tissue = status_distance(page)
         scroll_to(page, "holding: clearance reached")  # the status panel's row, in the screenshot
         screenshot(page, "clearance-reached.png")
     finally:

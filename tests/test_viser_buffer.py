@@ -9,6 +9,7 @@ from viser.infra._async_message_buffer import AsyncMessageBuffer
 
 from app.edge import viser_buffer
 from app.edge.viser_hooks import install_hooks
+from bench.wsclient import run  # (asyncio.run on a thread of its own: playwright keeps a loop on this one)
 
 
 def set_from_another_thread(event: asyncio.Event) -> None:
@@ -32,7 +33,7 @@ def test_a_waiter_the_race_left_behind_is_woken_by_the_loop() -> None:
         event.set()  # on the loop
         return bool(await asyncio.wait_for(left_behind, 1.0))
 
-    assert asyncio.run(scenario()) is True
+    assert run(scenario()) is True
 
 
 def test_another_thread_never_touches_the_waiters() -> None:
@@ -69,7 +70,7 @@ def test_another_thread_never_touches_the_waiters() -> None:
         assert not errors, errors[:1]
         return woken
 
-    assert asyncio.run(scenario()) == 6000
+    assert run(scenario()) == 6000
 
 
 def test_viser_makes_its_buffers_with_it_once_the_hooks_are_in() -> None:
